@@ -1,0 +1,302 @@
+"""The Python API: load a shader, render it, take gradients, export it.
+
+    >>> import adelta
+    >>> shader = adelta.load("corpus/disk.adsl")
+    >>> image = shader.render((256, 256))                  # HxWx3 float32, top row first
+    >>> g = shader.grad((256, 256), "radius")              # HxW d(R+G+B)/d radius
+    >>> shader.info()                                      # parameters and Dirac flags
+
+The command line (``adelta.cli``) is a thin layer over this module.  Images
+are numpy arrays with the top row first, as files store them; internally
+backends work bottom row first (Shadertoy's ``fragCoord``), and this
+module flips at the boundary.
+
+Parameter values may be given as ``None`` (the file's initial values), a
+dict in the parameter-file shape (``{"center": [0.5, 0.5]}``), or a flat
+vector in declaration order (``shader.layout``).
+"""
+
+from __future__ import annotations
+
+import os
+import time as _time
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from adelta.diagnostics import AdeltaError, FileError, SourceFile
+from adelta.emit.numpy import EvalInputs, evaluate as numpy_evaluate
+from adelta.ir.ops import Op
+from adelta.ir.program import Program
+from adelta.params import ParamInfo, ParamLayout
+from adelta.sema.continuity import Continuity, analyse
+from adelta.transform.gradient import Wrt, add_random_variables, gradient_program
+
+GRAD_METHODS = ("adelta", "ad", "fd", "spsa")
+DEFAULT_FD_STEP = 1e-3
+DEFAULT_SPSA_STEP = 1e-2
+DEFAULT_RV_SCALE = 0.05  # random-variable scale as a fraction of the range width
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = text.lower().split("x")
+        size = int(w), int(h)
+    except ValueError:
+        raise AdeltaError(f"bad size '{text}': expected WIDTHxHEIGHT, for example 512x512") from None
+    if size[0] <= 0 or size[1] <= 0 or size[0] * size[1] > 64_000_000:
+        raise AdeltaError(f"bad size '{text}': width and height must be positive and at most 64 megapixels")
+    return size
+
+
+class NumpyBackend:
+    name = "numpy"
+
+    def evaluate(self, program, width, height, inputs, dtype=np.float32, outputs=None, reduce=False):
+        out = numpy_evaluate(program, width, height, inputs, dtype=dtype, outputs=outputs)
+        if reduce:
+            return {k: float(np.sum(v, dtype=np.float64)) for k, v in out.items()}
+        return out
+
+
+_BACKENDS: dict[str, object] = {}
+
+
+def get_backend(name: str):
+    """The evaluation backend by name: 'numpy' (reference) or 'opencl'."""
+    if name in _BACKENDS:
+        return _BACKENDS[name]
+    if name == "numpy":
+        backend = NumpyBackend()
+    elif name == "opencl":
+        from adelta.runtime.opencl import OpenCLRuntime
+        backend = OpenCLRuntime()
+    else:
+        raise AdeltaError(f"unknown backend '{name}' (choose opencl or numpy)")
+    _BACKENDS[name] = backend
+    return backend
+
+
+def default_backend() -> str:
+    return os.environ.get("ADELTA_BACKEND", "opencl")
+
+
+@dataclass
+class GradResult:
+    grad: np.ndarray  # HxW float32, top row first
+    seconds: float
+
+
+class Shader:
+    """A checked and lowered .adsl program."""
+
+    def __init__(self, source: SourceFile, unit, elaborated):
+        self.source = source
+        self.unit = unit
+        self._elab = elaborated
+        self.program: Program = elaborated.program
+        self.params: list[ParamInfo] = elaborated.params
+        self.layout = ParamLayout(self.params)
+        info = self.continuity
+        for p in self.params:
+            off = self.layout.offsets[p.name]
+            p.dirac = any(info.is_dirac_component(off + j) for j in range(p.size))
+        self._grad_cache: dict = {}
+
+    # ------------------------------------------------------------ loading
+
+    @classmethod
+    def from_source(cls, text: str, path: str = "<string>", pruned=frozenset()) -> "Shader":
+        from adelta.parser import parse
+        from adelta.sema.lower import elaborate
+        unit = parse(text, path)
+        return cls(SourceFile(path, text), unit, elaborate(unit, pruned))
+
+    @classmethod
+    def load(cls, path: str, pruned=frozenset()) -> "Shader":
+        from adelta.parser import parse_file
+        from adelta.sema.lower import elaborate
+        unit = parse_file(path)
+        text = _read_text(path)
+        return cls(SourceFile(str(path), text), unit, elaborate(unit, pruned))
+
+    @cached_property
+    def continuity(self) -> Continuity:
+        return analyse(self.program)
+
+    @property
+    def dirac_components(self) -> list[int]:
+        return [i for i in range(self.layout.size) if self.continuity.is_dirac_component(i)]
+
+    @property
+    def prunable(self):
+        return self._elab.prunable
+
+    # ------------------------------------------------------------ parameters
+
+    def values(self, params=None) -> np.ndarray:
+        if params is None:
+            return self.layout.init_vector()
+        if isinstance(params, dict):
+            vec = self.layout.init_vector()
+            for name, value in params.items():
+                if name not in self.layout.by_name:
+                    raise AdeltaError(f"unknown parameter '{name}'")
+                p = self.layout.by_name[name]
+                flat = np.asarray(value, dtype=np.float64).ravel()
+                if flat.size != p.size:
+                    raise AdeltaError(f"parameter '{name}' needs {p.size} values, got {flat.size}")
+                off = self.layout.offsets[name]
+                vec[off:off + p.size] = flat
+            return vec
+        vec = np.asarray(params, dtype=np.float64).ravel()
+        if vec.size != self.layout.size:
+            raise AdeltaError(f"expected {self.layout.size} parameter values, got {vec.size}")
+        return vec
+
+    def info(self) -> list[dict]:
+        out = []
+        for p in self.params:
+            out.append({"name": p.name, "type": p.type_name, "init": p.nested(p.init),
+                        "range": [p.lo, p.hi] if p.bounded else None, "dirac": bool(p.dirac)})
+        return out
+
+    # ------------------------------------------------------------ evaluation
+
+    @staticmethod
+    def uniforms(width: int, height: int, time: float = 0.0) -> dict[str, float]:
+        return {"iResolution.x": float(width), "iResolution.y": float(height), "iResolution.z": 1.0,
+                "iTime": float(time), "iFrame": 0, "iTimeDelta": 1.0 / 60.0, "iFrameRate": 60.0}
+
+    def _inputs(self, size, params, time, **kw) -> EvalInputs:
+        return EvalInputs(params=self.values(params), uniforms=self.uniforms(size[0], size[1], time), **kw)
+
+    def render(self, size, params=None, backend: str = "numpy", time: float = 0.0,
+               fp64: bool = False) -> np.ndarray:
+        """The image, HxWx3 float32, top row first."""
+        w, h = size
+        dtype = np.float64 if fp64 else np.float32
+        out = get_backend(backend).evaluate(self.program, w, h, self._inputs(size, params, time), dtype=dtype)
+        img = np.stack([out["r"], out["g"], out["b"]], axis=-1)
+        return np.ascontiguousarray(img[::-1]).astype(np.float32)
+
+    def gradient_program(self, wrt: list[Wrt], method: str = "adelta", random_vars: bool = False) -> Program:
+        key = (tuple(wrt), method, random_vars)
+        prog = self._grad_cache.get(key)
+        if prog is None:
+            forward = self.forward_program(random_vars)
+            prog = gradient_program(forward, wrt, method)
+            self._grad_cache[key] = prog
+        return prog
+
+    def forward_program(self, random_vars: bool = False) -> Program:
+        if not random_vars:
+            return self.program
+        key = ("forward", True)
+        prog = self._grad_cache.get(key)
+        if prog is None:
+            prog = add_random_variables(self.program, self.dirac_components)
+            self._grad_cache[key] = prog
+        return prog
+
+    def default_scales(self, rv_scale: float = DEFAULT_RV_SCALE) -> np.ndarray:
+        lo, hi = self.layout.lo_hi()
+        width = np.where(np.isnan(hi - lo), 1.0, hi - lo)
+        scales = np.zeros(self.layout.size)
+        for i in self.dirac_components:
+            scales[i] = rv_scale * width[i]
+        return scales
+
+    def grad(self, size, param: str, params=None, method: str = "adelta", step: float | None = None,
+             backend: str = "numpy", random_vars: bool = False, seed: int = 0, samples: int = 1,
+             time: float = 0.0, fp64: bool = False, rv_scale: float = DEFAULT_RV_SCALE,
+             seeds: dict[str, np.ndarray] | None = None) -> np.ndarray:
+        """Per-pixel d(R+G+B)/d(param component), HxW float32, top row first
+        (or d(sum of seed*colour) when ``seeds`` (top row first) is given)."""
+        if method not in GRAD_METHODS:
+            raise AdeltaError(f"unknown method '{method}' (choose {', '.join(GRAD_METHODS)})")
+        try:
+            comp = self.layout.component(param)
+        except KeyError as e:
+            raise AdeltaError(str(e.args[0])) from None
+        w, h = size
+        vec = self.values(params)
+        dtype = np.float64 if fp64 else np.float32
+        be = get_backend(backend)
+        seed_arrays = {c: np.ones((h, w), dtype) for c in "rgb"} if seeds is None else \
+            {c: np.ascontiguousarray(seeds[c][::-1]).astype(dtype) for c in "rgb"}
+        scales = self.default_scales(rv_scale) if random_vars else None
+        if method in ("adelta", "ad"):
+            prog = self.gradient_program([Wrt(Op.PARAM, comp)], method, random_vars)
+            inputs = EvalInputs(vec, self.uniforms(w, h, time), scales=scales, seed=seed,
+                                iteration=0, seeds=seed_arrays)
+            out = be.evaluate(prog, w, h, inputs, dtype=dtype)[Wrt(Op.PARAM, comp).name]
+            return np.ascontiguousarray(out[::-1]).astype(np.float32)
+        forward = self.forward_program(random_vars)
+        weights = np.stack([seed_arrays[c] for c in "rgb"], axis=-1)
+
+        def colour_sum(v):
+            inputs = EvalInputs(v, self.uniforms(w, h, time), scales=scales, seed=seed)
+            out = be.evaluate(forward, w, h, inputs, dtype=dtype)
+            img = np.stack([out["r"], out["g"], out["b"]], axis=-1).astype(np.float64)
+            return np.sum(img * weights, axis=-1)
+
+        if method == "fd":
+            hstep = DEFAULT_FD_STEP if step is None else float(step)
+            e = np.zeros_like(vec)
+            e[comp] = hstep
+            g = (colour_sum(vec + e) - colour_sum(vec - e)) / (2 * hstep)
+        else:
+            hstep = DEFAULT_SPSA_STEP if step is None else float(step)
+            rng = np.random.default_rng(seed)
+            g = np.zeros((h, w))
+            for _ in range(max(1, samples)):
+                delta = rng.choice([-1.0, 1.0], size=vec.size)
+                diff = colour_sum(vec + hstep * delta) - colour_sum(vec - hstep * delta)
+                g += diff / (2 * hstep) * delta[comp]
+            g /= max(1, samples)
+        return np.ascontiguousarray(g[::-1]).astype(np.float32)
+
+    # ------------------------------------------------------------ export
+
+    def emit_ir(self) -> str:
+        from adelta.ir.printer import format_program
+        header = [f"; {self.source.path}: {len(self.program)} instructions"]
+        for p in self.params:
+            rng = f" in [{p.lo:g}, {p.hi:g}]" if p.bounded else ""
+            off = self.layout.offsets[p.name]
+            header.append(f"; param {p.type_name} {p.name} = %param {off}..{off + p.size - 1}{rng}"
+                          f"{'  dirac' if p.dirac else ''}")
+        return format_program(self.program, self.continuity.notes(self.program), header)
+
+
+def _read_text(path) -> str:
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except OSError as e:
+        raise FileError(str(path), f"cannot read file: {e.strerror}") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise FileError(str(path), "file is not UTF-8 text") from None
+
+
+def load(path: str) -> Shader:
+    return Shader.load(path)
+
+
+def from_source(text: str, path: str = "<string>") -> Shader:
+    return Shader.from_source(text, path)
+
+
+def timed(fn, repeat: int = 1):
+    """Run ``fn`` ``repeat`` times; returns (last result, list of seconds)."""
+    times = []
+    result = None
+    for _ in range(max(1, repeat)):
+        t0 = _time.perf_counter()
+        result = fn()
+        times.append(_time.perf_counter() - t0)
+    return result, times

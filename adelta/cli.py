@@ -1,0 +1,255 @@
+"""The ``adelta`` command line (spec section 3), a thin layer over adelta.api.
+
+Every user error (bad source, bad file, bad option) is printed as one
+located message on stderr and exits with status 2, without a traceback;
+``ADELTA_DEBUG=1`` shows tracebacks for debugging adelta itself.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import traceback
+
+from adelta.diagnostics import AdeltaError, FileError
+
+
+class UsageError(AdeltaError):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _add_common_eval(p, backends=("opencl", "numpy")):
+    p.add_argument("--size", required=True, help="image size WIDTHxHEIGHT")
+    p.add_argument("--params", metavar="P.json", help="parameter file")
+    p.add_argument("--backend", choices=backends, default=None,
+                   help="evaluation backend (default: opencl; numpy is the reference)")
+    p.add_argument("--time", type=float, default=0.0, help="value of iTime (default 0)")
+    p.add_argument("--repeat", type=int, default=1, help="run N times (for --timings)")
+    p.add_argument("--timings", metavar="FILE.json", help="write median/min seconds per frame")
+    p.add_argument("--fp64", action="store_true", help="evaluate in double precision")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("-o", "--output", required=True, metavar="OUT")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    top = _Parser(prog="adelta", description="Differentiate discontinuous shader programs and fit them to images.")
+    sub = top.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    p = sub.add_parser("compile", help="dump the IR, OpenCL C or Shadertoy GLSL")
+    p.add_argument("file")
+    p.add_argument("--emit", choices=("ir", "opencl", "glsl"), required=True)
+    p.add_argument("--params", metavar="P.json")
+    p.add_argument("--uniforms", action="store_true", help="GLSL: parameters as uniforms")
+    p.add_argument("--fp64", action="store_true")
+    p.add_argument("-o", "--output", metavar="OUT")
+
+    p = sub.add_parser("info", help="list the parameters and whether each is a Dirac parameter")
+    p.add_argument("file")
+    p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser("render", help="render an image")
+    p.add_argument("file")
+    _add_common_eval(p, ("opencl", "numpy", "gl"))
+
+    p = sub.add_parser("grad", help="per-pixel gradient map of R+G+B wrt one parameter component")
+    p.add_argument("file")
+    _add_common_eval(p)
+    p.add_argument("--param", required=True, help="component: radius, center.y, r[3]")
+    p.add_argument("--method", choices=("adelta", "ad", "fd", "spsa"), default="adelta")
+    p.add_argument("--step", type=float, default=None,
+                   help="fd/spsa step in the parameter's units (default fd 1e-3, spsa 1e-2)")
+    p.add_argument("--samples", type=int, default=1, help="spsa: perturbations averaged")
+    p.add_argument("--random-vars", action="store_true", help="perturb Dirac parameters per pixel")
+    p.add_argument("--rv-scale", type=float, default=None,
+                   help="random-variable scale as a fraction of each range (default 0.05)")
+    p.add_argument("--seed", type=int, default=0)
+    return top
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help(sys.stderr)
+            return 2
+        return COMMANDS[args.command](args) or 0
+    except SystemExit as e:  # -h / --help
+        return int(e.code or 0) if isinstance(e.code, int) else 0
+    except AdeltaError as e:
+        print(e.format(), file=sys.stderr)
+        if os.environ.get("ADELTA_DEBUG"):
+            traceback.print_exc()
+        return 2
+    except KeyboardInterrupt:
+        print("adelta: interrupted", file=sys.stderr)
+        return 130
+    except RecursionError:
+        print("adelta: error: the program is nested too deeply to compile", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        return 0
+    except MemoryError:
+        print("adelta: error: out of memory (try a smaller --size)", file=sys.stderr)
+        return 2
+    except Exception:
+        if os.environ.get("ADELTA_DEBUG"):
+            raise
+        print("adelta: internal error (this is a bug in adelta; rerun with ADELTA_DEBUG=1 "
+              "for a traceback)", file=sys.stderr)
+        print("".join(traceback.format_exc().splitlines(True)[-1:]).strip(), file=sys.stderr)
+        return 1
+
+
+# ---------------------------------------------------------------- commands
+
+def _load(path):
+    from adelta.api import Shader
+    if os.path.isdir(path):
+        raise FileError(path, "is a directory, not a shader file")
+    if not os.path.exists(path):
+        raise FileError(path, "no such file")
+    return Shader.load(path)
+
+
+def _values(shader, params_path, inputs):
+    from adelta.io.paramfile import load_params
+    if params_path is None:
+        return shader.layout.init_vector()
+    vec, warnings = load_params(params_path, shader.layout)
+    for w in warnings:
+        print(f"{params_path}: warning: {w}", file=sys.stderr)
+    return vec
+
+
+def _write_stdout_or_file(text, out):
+    from adelta.io.atomic import atomic_write_text
+    if out is None or out == "-":
+        sys.stdout.write(text)
+    else:
+        atomic_write_text(out, text)
+
+
+def cmd_compile(args):
+    shader = _load(args.file)
+    if args.output:
+        from adelta.io.atomic import check_output_path
+        check_output_path(args.output, [args.file] + ([args.params] if args.params else []))
+    vec = _values(shader, args.params, [args.file])
+    if args.emit == "ir":
+        text = shader.emit_ir()
+    elif args.emit == "opencl":
+        from adelta.emit.opencl import emit_source
+        text = emit_source(shader.program, "forward", fp64=args.fp64)
+        from adelta.ir.ops import Op
+        from adelta.transform.gradient import Wrt
+        wrt = [Wrt(Op.PARAM, i) for i in range(shader.layout.size)]
+        if wrt:
+            text += "\n" + emit_source(shader.gradient_program(wrt, "adelta"), "gradient", fp64=args.fp64)
+    else:
+        from adelta.emit.glsl import export_glsl
+        text = export_glsl(shader, vec, uniforms=args.uniforms)
+    _write_stdout_or_file(text, args.output)
+    return 0
+
+
+def cmd_info(args):
+    shader = _load(args.file)
+    rows = shader.info()
+    if args.json:
+        print(json.dumps({"params": rows}, indent=2))
+        return 0
+    if not rows:
+        print(f"{args.file}: no parameters")
+        return 0
+    print(f"{'name':<16} {'type':<10} {'dirac':<6} {'range':<18} init")
+    for r in rows:
+        rng = f"[{r['range'][0]:g}, {r['range'][1]:g}]" if r["range"] else "unbounded"
+        init = json.dumps(r["init"])
+        if len(init) > 40:
+            init = init[:37] + "..."
+        print(f"{r['name']:<16} {r['type']:<10} {'yes' if r['dirac'] else 'no':<6} {rng:<18} {init}")
+    return 0
+
+
+def _timings(fn, args):
+    from adelta.api import timed
+    result, _ = timed(fn, 1)  # warm-up: kernel build, caches
+    times = []
+    if args.repeat > 1 or args.timings:
+        result, times = timed(fn, max(1, args.repeat))
+    if args.timings:
+        from adelta.io.atomic import atomic_write_text
+        payload = {"median_s": statistics.median(times), "min_s": min(times), "frames": len(times)}
+        atomic_write_text(args.timings, json.dumps(payload) + "\n")
+    return result
+
+
+def cmd_render(args):
+    from adelta.api import parse_size, default_backend
+    from adelta.io.atomic import check_output_path
+    from adelta.io.images import write_image
+    size = parse_size(args.size)
+    shader = _load(args.file)
+    check_output_path(args.output, [args.file] + ([args.params] if args.params else []))
+    vec = _values(shader, args.params, [args.file])
+    backend = args.backend or default_backend()
+    if backend == "gl":
+        from adelta.runtime.gl import render_gl
+        img = _timings(lambda: render_gl(shader, size, vec, time=args.time), args)
+    else:
+        img = _timings(lambda: shader.render(size, vec, backend=backend, time=args.time, fp64=args.fp64), args)
+    write_image(args.output, img)
+    return 0
+
+
+def cmd_grad(args):
+    from adelta.api import parse_size, default_backend, DEFAULT_RV_SCALE
+    from adelta.io.atomic import check_output_path
+    size = parse_size(args.size)
+    shader = _load(args.file)
+    check_output_path(args.output, [args.file] + ([args.params] if args.params else []))
+    vec = _values(shader, args.params, [args.file])
+    backend = args.backend or default_backend()
+    try:
+        shader.layout.component(args.param)
+    except KeyError as e:
+        raise AdeltaError(f"--param: {e.args[0]}") from None
+    rv_scale = DEFAULT_RV_SCALE if args.rv_scale is None else args.rv_scale
+    g = _timings(lambda: shader.grad(size, args.param, vec, method=args.method, step=args.step,
+                                     backend=backend, random_vars=args.random_vars, seed=args.seed,
+                                     samples=args.samples, time=args.time, fp64=args.fp64,
+                                     rv_scale=rv_scale), args)
+    _write_grad(args.output, g)
+    return 0
+
+
+def _write_grad(path, g):
+    import numpy as np
+    from adelta.io.atomic import atomic_path
+    low = path.lower()
+    if low.endswith(".npy"):
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.save(fh, g.astype(np.float32))
+    elif low.endswith(".png"):
+        from adelta.io.images import write_gradient_png
+        write_gradient_png(path, g)
+    else:
+        raise FileError(path, "gradient maps are written as .npy or .png")
+
+
+COMMANDS = {"compile": cmd_compile, "info": cmd_info, "render": cmd_render, "grad": cmd_grad}
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,59 @@
+"""Small pure passes over a Program.
+
+``eliminate_dead_code`` keeps what the outputs need and renumbers;
+``rebuild`` re-creates a program through a Builder, which re-applies
+hash-consing (common subexpression elimination) and constant folding after a
+transformation has substituted values.  Each pass returns a new Program and
+leaves its input untouched.
+"""
+
+from __future__ import annotations
+
+from adelta.ir.program import Builder, Instr, Program
+
+
+def live_values(program: Program, roots=None) -> list[bool]:
+    live = [False] * len(program.instrs)
+    stack = list(roots if roots is not None else (v for _, v in program.outputs))
+    while stack:
+        v = stack.pop()
+        if live[v]:
+            continue
+        live[v] = True
+        stack.extend(program.instrs[v].args)
+    return live
+
+
+def eliminate_dead_code(program: Program, keep=()) -> Program:
+    roots = [v for _, v in program.outputs] + list(keep)
+    live = live_values(program, roots)
+    remap: dict[int, int] = {}
+    out = Program(meta=dict(program.meta))
+    for k, ins in enumerate(program.instrs):
+        if not live[k]:
+            continue
+        remap[k] = len(out.instrs)
+        out.instrs.append(Instr(ins.op, tuple(remap[a] for a in ins.args), ins.type, ins.attr))
+        out.spans.append(program.spans[k])
+        if k in program.names:
+            out.names[remap[k]] = program.names[k]
+    out.outputs = [(n, remap[v]) for n, v in program.outputs]
+    out.meta["remap"] = remap
+    return out
+
+
+def rebuild(program: Program) -> Program:
+    """Re-emit every instruction through a Builder (CSE + folding), then DCE."""
+    b = Builder()
+    remap: dict[int, int] = {}
+    for k, ins in enumerate(program.instrs):
+        b.span = program.spans[k]
+        if not ins.args:
+            remap[k] = b._add(Instr(ins.op, (), ins.type, ins.attr))
+        else:
+            remap[k] = b.op(ins.op, *(remap[a] for a in ins.args), attr=ins.attr)
+        if k in program.names and remap[k] not in b.program.names:
+            b.program.names[remap[k]] = program.names[k]
+    b.program.outputs = [(n, remap[v]) for n, v in program.outputs]
+    b.program.meta = dict(program.meta)
+    return eliminate_dead_code(b.program)

@@ -1,0 +1,296 @@
+"""The scalar SSA program and the builder that creates it.
+
+A ``Program`` is a list of instructions in definition order: instruction
+``k`` defines value ``k`` and reads only values ``< k``.  ``outputs`` names
+the values a kernel writes (``r``, ``g``, ``b`` for a shader; gradients for
+a gradient program).  Every instruction records the source span it came
+from, so backends can point generated lines back to ``.adsl`` lines.
+
+The ``Builder`` hash-conses instructions (so common subexpressions are
+shared as they are built), folds constants with the reference semantics of
+``adelta.ir.ops`` and applies algebraic identities that lowering relies on
+to keep predicated code small (``select(true, a, b) = a``,
+``and(x, false) = false``, ``x * 1 = x``...).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from adelta.diagnostics import Span, NO_SPAN
+from adelta.ir.ops import Op, OPS, LEAVES, COMMUTATIVE
+
+
+@dataclass(frozen=True)
+class Instr:
+    op: Op
+    args: tuple[int, ...]
+    type: str
+    attr: object = None
+
+    def key(self):
+        return (self.op, self.args, self.type, self.attr)
+
+
+@dataclass
+class Program:
+    instrs: list[Instr] = field(default_factory=list)
+    spans: list[Span] = field(default_factory=list)
+    outputs: list[tuple[str, int]] = field(default_factory=list)
+    # Names for values that come from user variables, for readable dumps.
+    names: dict[int, str] = field(default_factory=dict)
+    # Free-form facts attached by passes (e.g. the parameter layout size).
+    meta: dict = field(default_factory=dict)
+
+    def __len__(self):
+        return len(self.instrs)
+
+    def __getitem__(self, k: int) -> Instr:
+        return self.instrs[k]
+
+    def output(self, name: str) -> int:
+        for n, v in self.outputs:
+            if n == name:
+                return v
+        raise KeyError(name)
+
+    def users(self) -> list[list[int]]:
+        out: list[list[int]] = [[] for _ in self.instrs]
+        for k, ins in enumerate(self.instrs):
+            for a in ins.args:
+                out[a].append(k)
+        return out
+
+    def leaves(self, op: Op) -> list[int]:
+        return [k for k, ins in enumerate(self.instrs) if ins.op is op]
+
+
+def _is_const(ins: Instr) -> bool:
+    return ins.op is Op.CONST
+
+
+def _py(value, type_: str):
+    if type_ == "f":
+        return float(value)
+    if type_ == "i":
+        v = int(value)
+        return ((v + 2**31) % 2**32) - 2**31
+    return bool(value)
+
+
+class Builder:
+    """Creates a ``Program`` instruction by instruction, sharing and folding."""
+
+    def __init__(self, program: Program | None = None):
+        self.program = program if program is not None else Program()
+        self._index: dict[tuple, int] = {}
+        for k, ins in enumerate(self.program.instrs):
+            self._index.setdefault(ins.key(), k)
+        self.span: Span = NO_SPAN  # the span given to new instructions
+
+    # ------------------------------------------------------------ leaves
+
+    def const(self, value, type_: str = "f") -> int:
+        value = _py(value, type_)
+        if type_ == "f" and value == 0.0:
+            value = 0.0 if math.copysign(1.0, value) > 0 else -0.0
+        # -0.0 and 0.0 must not be merged: key on the bit pattern for floats.
+        attr = ("f", repr(value)) if type_ == "f" else value
+        return self._add(Instr(Op.CONST, (), type_, attr))
+
+    def f(self, value: float) -> int:
+        return self.const(value, "f")
+
+    def i(self, value: int) -> int:
+        return self.const(value, "i")
+
+    def b(self, value: bool) -> int:
+        return self.const(value, "b")
+
+    def leaf(self, op: Op, attr, type_: str = "f") -> int:
+        return self._add(Instr(op, (), type_, attr))
+
+    # ------------------------------------------------------------ queries
+
+    def instr(self, v: int) -> Instr:
+        return self.program.instrs[v]
+
+    def type_of(self, v: int) -> str:
+        return self.program.instrs[v].type
+
+    def const_value(self, v: int):
+        """The Python value of a constant instruction, or None."""
+        ins = self.program.instrs[v]
+        if ins.op is not Op.CONST:
+            return None
+        if ins.type == "f":
+            return float(ins.attr[1])
+        return ins.attr
+
+    def is_const(self, v: int, value=None) -> bool:
+        c = self.const_value(v)
+        if c is None:
+            return False
+        return value is None or c == value
+
+    # ------------------------------------------------------------ ops
+
+    def op(self, op: Op, *args: int, attr=None) -> int:
+        info = OPS[op]
+        types = tuple(self.program.instrs[a].type for a in args)
+        type_ = info.result(types) if args else "f"
+        if op in COMMUTATIVE and len(args) == 2 and args[0] > args[1]:
+            args = (args[1], args[0])
+        simplified = self._simplify(op, args, type_)
+        if simplified is not None:
+            return simplified
+        if args and all(_is_const(self.program.instrs[a]) for a in args) and info.numpy is not None:
+            return self._fold(op, args, type_)
+        return self._add(Instr(op, tuple(args), type_, attr))
+
+    def _fold(self, op: Op, args, type_) -> int:
+        dtype = {"f": np.float64, "i": np.int32, "b": np.bool_}
+        vals = [np.asarray(self.const_value(a), dtype=dtype[self.type_of(a)]) for a in args]
+        out = OPS[op].numpy(*vals)
+        value = np.asarray(out).item()
+        return self.const(value, type_)
+
+    def _simplify(self, op: Op, args, type_):
+        cv = self.const_value
+        if op is Op.SELECT:
+            c, a, b = args
+            if cv(c) is True:
+                return a
+            if cv(c) is False:
+                return b
+            if a == b:
+                return a
+            ins = self.program.instrs[c]
+            if ins.op is Op.NOT:
+                return self.op(Op.SELECT, ins.args[0], b, a)
+            if self.type_of(a) == "b":
+                if cv(a) is True and cv(b) is False:
+                    return c
+                if cv(a) is False and cv(b) is True:
+                    return self.op(Op.NOT, c)
+                if cv(b) is False:
+                    return self.op(Op.AND, c, a)
+                if cv(a) is True:
+                    return self.op(Op.OR, c, b)
+            return None
+        if op is Op.AND:
+            a, b = args
+            for x, y in ((a, b), (b, a)):
+                if cv(x) is False:
+                    return x
+                if cv(x) is True:
+                    return y
+            if a == b:
+                return a
+            return None
+        if op is Op.OR:
+            a, b = args
+            for x, y in ((a, b), (b, a)):
+                if cv(x) is True:
+                    return x
+                if cv(x) is False:
+                    return y
+            if a == b:
+                return a
+            return None
+        if op is Op.NOT:
+            ins = self.program.instrs[args[0]]
+            if ins.op is Op.NOT:
+                return ins.args[0]
+            return None
+        if op is Op.ADD and type_ != "b":
+            a, b = args
+            if cv(a) == 0 and cv(a) is not None and not isinstance(cv(a), bool):
+                return b
+            if cv(b) == 0 and cv(b) is not None and not isinstance(cv(b), bool):
+                return a
+            return None
+        if op is Op.SUB:
+            a, b = args
+            if cv(b) is not None and cv(b) == 0:
+                return a
+            if cv(a) is not None and cv(a) == 0 and not self.is_const(b):
+                return self.op(Op.NEG, b)
+            return None
+        if op is Op.MUL:
+            a, b = args
+            for x, y in ((a, b), (b, a)):
+                c = cv(x)
+                if c is not None and c == 1:
+                    return y
+                if c is not None and c == 0 and not self.is_const(y):
+                    return x
+                if c is not None and c == -1 and not self.is_const(y):
+                    return self.op(Op.NEG, y)
+            return None
+        if op is Op.DIV and type_ == "f":
+            a, b = args
+            if cv(b) is not None and cv(b) == 1:
+                return a
+            return None
+        if op is Op.NEG:
+            ins = self.program.instrs[args[0]]
+            if ins.op is Op.NEG:
+                return ins.args[0]
+            return None
+        if op in (Op.MIN, Op.MAX) and args[0] == args[1]:
+            return args[0]
+        return None
+
+    def _add(self, ins: Instr) -> int:
+        key = ins.key()
+        found = self._index.get(key)
+        if found is not None:
+            return found
+        k = len(self.program.instrs)
+        self.program.instrs.append(ins)
+        self.program.spans.append(self.span)
+        self._index[key] = k
+        return k
+
+    # ------------------------------------------------------------ sugar
+
+    def add(self, a, b):
+        return self.op(Op.ADD, a, b)
+
+    def sub(self, a, b):
+        return self.op(Op.SUB, a, b)
+
+    def mul(self, a, b):
+        return self.op(Op.MUL, a, b)
+
+    def div(self, a, b):
+        return self.op(Op.DIV, a, b)
+
+    def neg(self, a):
+        return self.op(Op.NEG, a)
+
+    def select(self, c, a, b):
+        return self.op(Op.SELECT, c, a, b)
+
+    def and_(self, a, b):
+        return self.op(Op.AND, a, b)
+
+    def or_(self, a, b):
+        return self.op(Op.OR, a, b)
+
+    def not_(self, a):
+        return self.op(Op.NOT, a)
+
+    def output(self, name: str, v: int):
+        self.program.outputs.append((name, v))
+
+
+def const_attr_value(ins: Instr):
+    """Python value of a CONST instruction."""
+    if ins.type == "f":
+        return float(ins.attr[1])
+    return ins.attr

@@ -1,0 +1,140 @@
+"""Shader parameters as the rest of adelta sees them.
+
+A ``param`` declaration becomes a ``ParamInfo``: a name, a GLSL type
+(``float``, ``vec2``, ``vec3``, ``vec4``, or a fixed-size array of these),
+its initial value flattened to floats, an optional per-component range and,
+after continuity analysis, whether it is a Dirac parameter.  Parameter
+values travel through adelta as flat float64 vectors in declaration order;
+``ParamLayout`` maps names and components (``center.y``, ``r[3]``,
+``col[2].z``) to offsets in that vector.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from adelta.diagnostics import Span, NO_SPAN
+
+BASE_SIZES = {"float": 1, "vec2": 2, "vec3": 3, "vec4": 4}
+SWIZZLE = "xyzw"
+
+
+@dataclass
+class ParamInfo:
+    name: str
+    base: str  # float vec2 vec3 vec4
+    array_len: int | None
+    init: tuple[float, ...]
+    lo: float | None = None
+    hi: float | None = None
+    dirac: bool = False
+    span: Span = field(default=NO_SPAN, repr=False)
+    init_span: Span = field(default=NO_SPAN, repr=False)
+    annotations: tuple[str, ...] = ()
+
+    @property
+    def ncomp(self) -> int:
+        return BASE_SIZES[self.base]
+
+    @property
+    def size(self) -> int:
+        return self.ncomp * (self.array_len or 1)
+
+    @property
+    def type_name(self) -> str:
+        return f"{self.base}[{self.array_len}]" if self.array_len is not None else self.base
+
+    @property
+    def bounded(self) -> bool:
+        return self.lo is not None and self.hi is not None
+
+    def component_names(self) -> list[str]:
+        names = []
+        count = self.array_len if self.array_len is not None else 1
+        for i in range(count):
+            stem = f"{self.name}[{i}]" if self.array_len is not None else self.name
+            if self.ncomp == 1:
+                names.append(stem)
+            else:
+                names.extend(f"{stem}.{SWIZZLE[c]}" for c in range(self.ncomp))
+        return names
+
+    def nested(self, flat) -> object:
+        """The JSON shape of a value: a number, a list, or a list of lists."""
+        vals = [float(v) for v in flat]
+        if self.array_len is None:
+            return vals[0] if self.ncomp == 1 else vals
+        if self.ncomp == 1:
+            return vals
+        return [vals[i:i + self.ncomp] for i in range(0, len(vals), self.ncomp)]
+
+
+class ParamLayout:
+    """Offsets of every parameter component in the flat parameter vector."""
+
+    def __init__(self, params: list[ParamInfo]):
+        self.params = list(params)
+        self.offsets: dict[str, int] = {}
+        self.by_name: dict[str, ParamInfo] = {}
+        off = 0
+        self.component_names: list[str] = []
+        for p in self.params:
+            self.offsets[p.name] = off
+            self.by_name[p.name] = p
+            self.component_names.extend(p.component_names())
+            off += p.size
+        self.size = off
+        self.index_of = {n: i for i, n in enumerate(self.component_names)}
+
+    def __len__(self):
+        return self.size
+
+    def init_vector(self) -> np.ndarray:
+        out = np.zeros(self.size, dtype=np.float64)
+        for p in self.params:
+            out[self.offsets[p.name]:self.offsets[p.name] + p.size] = p.init
+        return out
+
+    def lo_hi(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-component ranges; unbounded components get NaN."""
+        lo = np.full(self.size, np.nan)
+        hi = np.full(self.size, np.nan)
+        for p in self.params:
+            if p.bounded:
+                o = self.offsets[p.name]
+                lo[o:o + p.size] = p.lo
+                hi[o:o + p.size] = p.hi
+        return lo, hi
+
+    def component(self, spec: str) -> int:
+        """Index of a component named like ``radius``, ``center.y``,
+        ``r[3]`` or ``col[1].z``; raises KeyError with a message."""
+        s = spec.strip()
+        if s in self.index_of:
+            return self.index_of[s]
+        if s in self.by_name and self.by_name[s].size == 1:
+            return self.offsets[s]
+        # Accept rgba/stpq swizzle letters too.
+        alt = s
+        for a, b in zip("rgba", "xyzw"):
+            if alt.endswith("." + a):
+                alt = alt[:-1] + b
+        for a, b in zip("stpq", "xyzw"):
+            if alt.endswith("." + a):
+                alt = alt[:-1] + b
+        if alt in self.index_of:
+            return self.index_of[alt]
+        base = s.split(".")[0].split("[")[0]
+        if base not in self.by_name:
+            known = ", ".join(p.name for p in self.params) or "none"
+            raise KeyError(f"unknown parameter '{base}' (parameters: {known})")
+        p = self.by_name[base]
+        raise KeyError(f"'{s}' is not a component of parameter '{base}' ({p.type_name}); "
+                       f"components: {', '.join(p.component_names()[:8])}"
+                       + (" ..." if p.size > 8 else ""))
+
+    def values_dict(self, vec) -> dict[str, object]:
+        return {p.name: p.nested(vec[self.offsets[p.name]:self.offsets[p.name] + p.size])
+                for p in self.params}

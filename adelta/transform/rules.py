@@ -1,0 +1,421 @@
+"""Per-operation gradient rules: plain AD partials and the Aδ sampled rules.
+
+``PARTIALS`` gives, for each smooth or C0 operation, its partial
+derivatives as IR built from the operands, written to be finite everywhere
+(numerical safety by design: ``log`` at 0 gives 1e4 as in the reference
+implementation, ``sqrt`` at 0 gives 0, divisions by zero give 0).  These are
+the AD rules, and the fallback of the composition rule.
+
+``GRAD_RULES`` maps every operation to a rule ``rule(ctx, k, adj)`` that
+returns ``[(operand, contribution), ...]``: the reverse-mode contributions
+of value ``k``'s adjoint to its operands.  ``ctx`` (``transform.gradient.
+KernelContext``) supplies the builder, the continuity facts, the neighbour
+sample of a value for the current pre-filtering kernel (``ctx.nb``), and
+``ctx.record_flip`` for the multi-discontinuity and axis bookkeeping.  In
+AD mode ``ctx.adelta`` is false and the rules reduce to ordinary AD: the
+taken branch of a select only, no gradient from comparisons.
+
+Rows follow the paper: Table 2 (Heaviside, addition, multiplication,
+composition with the 1e-4 guard), Eq. 11/12 (efficient select, simplified
+multiplication), appendix C.2 (Boolean conditions: the first flipping clause
+takes the gradient).
+"""
+
+from __future__ import annotations
+
+import math
+
+from adelta.ir.ops import Op, OPS
+
+COMPOSITION_GUARD = 1e-4  # |g+ - g-| at or below this falls back to h'(g) (Table 2)
+HEAVISIDE_GUARD = 1e-8  # |Δc| at or below this gives no Dirac contribution
+LOG_GUARD = 1e4  # d log(x)/dx at x <= 0, as the reference implementation
+
+
+class MissingGradientRule(KeyError):
+    def __init__(self, op, span=None):
+        super().__init__(f"no gradient rule for '{op.value}'" + (f" at {span}" if span else ""))
+        self.op = op
+
+
+# ------------------------------------------------------------------ safe building blocks
+
+def fl(b, v):
+    """v as a float IR value."""
+    t = b.type_of(v)
+    if t == "f":
+        return v
+    return b.op(Op.ITOF, v) if t == "i" else b.op(Op.BTOF, v)
+
+
+def safe_div(b, n, d):
+    zero = b.f(0.0)
+    is_zero = b.op(Op.EQ, d, zero)
+    return b.select(is_zero, zero, b.div(n, b.select(is_zero, b.f(1.0), d)))
+
+
+def finite_or_zero(b, v):
+    return b.select(b.op(Op.LT, b.op(Op.ABS, v), b.f(math.inf)), v, b.f(0.0))
+
+
+def _rsqrt_pos(b, x):
+    """1/sqrt(x) for x > 0, 0 otherwise."""
+    return b.select(b.op(Op.GT, x, b.f(0.0)), b.op(Op.RSQRT, b.op(Op.MAX, x, b.f(1e-38))), b.f(0.0))
+
+
+def _one_minus_sq(b, x):
+    return b.sub(b.f(1.0), b.mul(x, x))
+
+
+# ------------------------------------------------------------------ AD partials
+
+def _p_sin(b, x):
+    return [b.op(Op.COS, x)]
+
+
+def _p_cos(b, x):
+    return [b.neg(b.op(Op.SIN, x))]
+
+
+def _p_tan(b, x):
+    t = b.op(Op.TAN, x)
+    return [finite_or_zero(b, b.add(b.f(1.0), b.mul(t, t)))]
+
+
+def _p_asin(b, x):
+    return [_rsqrt_pos(b, _one_minus_sq(b, x))]
+
+
+def _p_acos(b, x):
+    return [b.neg(_rsqrt_pos(b, _one_minus_sq(b, x)))]
+
+
+def _p_atan(b, x):
+    return [b.div(b.f(1.0), b.add(b.f(1.0), b.mul(x, x)))]
+
+
+def _p_sinh(b, x):
+    return [finite_or_zero(b, b.op(Op.COSH, x))]
+
+
+def _p_cosh(b, x):
+    return [finite_or_zero(b, b.op(Op.SINH, x))]
+
+
+def _p_tanh(b, x):
+    t = b.op(Op.TANH, x)
+    return [_one_minus_sq(b, t)]
+
+
+def _p_asinh(b, x):
+    return [b.op(Op.RSQRT, b.add(b.mul(x, x), b.f(1.0)))]
+
+
+def _p_acosh(b, x):
+    return [_rsqrt_pos(b, b.sub(b.mul(x, x), b.f(1.0)))]
+
+
+def _p_atanh(b, x):
+    return [finite_or_zero(b, safe_div(b, b.f(1.0), _one_minus_sq(b, x)))]
+
+
+def _p_exp(b, x):
+    return [finite_or_zero(b, b.op(Op.EXP, x))]
+
+
+def _p_log(b, x):
+    return [b.select(b.op(Op.GT, x, b.f(0.0)), finite_or_zero(b, b.div(b.f(1.0), x)), b.f(LOG_GUARD))]
+
+
+def _p_exp2(b, x):
+    return [finite_or_zero(b, b.mul(b.f(math.log(2.0)), b.op(Op.EXP2, x)))]
+
+
+def _p_log2(b, x):
+    inv = _p_log(b, x)[0]
+    return [b.mul(inv, b.f(1.0 / math.log(2.0)))]
+
+
+def _p_sqrt(b, x):
+    return [b.mul(b.f(0.5), _rsqrt_pos(b, x))]
+
+
+def _p_rsqrt(b, x):
+    r = _rsqrt_pos(b, x)
+    return [finite_or_zero(b, b.mul(b.f(-0.5), b.mul(r, b.mul(r, r))))]
+
+
+def _p_pow(b, x, y):
+    dx = finite_or_zero(b, b.mul(y, b.op(Op.POW, x, b.sub(y, b.f(1.0)))))
+    dx = b.select(b.op(Op.EQ, y, b.f(0.0)), b.f(0.0), dx)
+    pos = b.op(Op.GT, x, b.f(0.0))
+    dy = b.select(pos, finite_or_zero(b, b.mul(b.op(Op.LOG, b.op(Op.MAX, x, b.f(1e-38))),
+                                               b.op(Op.POW, x, y))), b.f(0.0))
+    return [dx, dy]
+
+
+def _p_atan2(b, y, x):
+    r2 = b.add(b.mul(x, x), b.mul(y, y))
+    return [safe_div(b, x, r2), safe_div(b, b.neg(y), r2)]
+
+
+def _p_add(b, x, y):
+    one = b.f(1.0)
+    return [one, one]
+
+
+def _p_sub(b, x, y):
+    return [b.f(1.0), b.f(-1.0)]
+
+
+def _p_mul(b, x, y):
+    return [fl(b, y), fl(b, x)]
+
+
+def _p_div(b, x, y):
+    x, y = fl(b, x), fl(b, y)
+    inv = safe_div(b, b.f(1.0), y)
+    return [inv, b.neg(finite_or_zero(b, b.mul(x, b.mul(inv, inv))))]
+
+
+def _p_neg(b, x):
+    return [b.f(-1.0)]
+
+
+def _p_abs(b, x):
+    return [fl(b, b.op(Op.SIGN, x))]
+
+
+def _p_min(b, x, y):
+    take_x = b.op(Op.LE, x, y)
+    return [b.op(Op.BTOF, take_x), b.op(Op.BTOF, b.not_(take_x))]
+
+
+def _p_max(b, x, y):
+    take_x = b.op(Op.GE, x, y)
+    return [b.op(Op.BTOF, take_x), b.op(Op.BTOF, b.not_(take_x))]
+
+
+def _p_identity(b, x):
+    return [b.f(1.0)]
+
+
+PARTIALS = {
+    Op.SIN: _p_sin, Op.COS: _p_cos, Op.TAN: _p_tan, Op.ASIN: _p_asin, Op.ACOS: _p_acos,
+    Op.ATAN: _p_atan, Op.SINH: _p_sinh, Op.COSH: _p_cosh, Op.TANH: _p_tanh,
+    Op.ASINH: _p_asinh, Op.ACOSH: _p_acosh, Op.ATANH: _p_atanh, Op.EXP: _p_exp,
+    Op.LOG: _p_log, Op.EXP2: _p_exp2, Op.LOG2: _p_log2, Op.SQRT: _p_sqrt, Op.RSQRT: _p_rsqrt,
+    Op.POW: _p_pow, Op.ATAN2: _p_atan2, Op.ADD: _p_add, Op.SUB: _p_sub, Op.MUL: _p_mul,
+    Op.DIV: _p_div, Op.NEG: _p_neg, Op.ABS: _p_abs, Op.MIN: _p_min, Op.MAX: _p_max,
+    Op.ITOF: _p_identity, Op.BTOF: _p_identity, Op.BTOI: _p_identity,
+}
+
+
+# ------------------------------------------------------------------ rules
+
+def rule_ad(ctx, k, adj):
+    """The AD rule: adjoint times each partial at the current point."""
+    ins = ctx.ins(k)
+    b = ctx.b
+    parts = PARTIALS[ins.op](b, *ins.args)
+    return [(a, b.mul(adj, p)) for a, p in zip(ins.args, parts)]
+
+
+def rule_linear(ctx, k, adj):
+    """Addition, subtraction, negation: the same under every rule."""
+    return rule_ad(ctx, k, adj)
+
+
+def rule_mul(ctx, k, adj):
+    """Table 2 / Eq. 12: with both factors sampled discontinuous,
+    d/da = b and d/db = a at the neighbour; otherwise the AD rule."""
+    a, c = ctx.ins(k).args
+    b = ctx.b
+    if ctx.adelta and ctx.sampled(a) and ctx.sampled(c):
+        return [(a, b.mul(adj, fl(b, c))), (c, b.mul(adj, fl(b, ctx.nb(a))))]
+    return rule_ad(ctx, k, adj)
+
+
+def rule_div(ctx, k, adj):
+    """a / b as a * (1/b): exact difference quotients along each operand."""
+    a, c = ctx.ins(k).args
+    b = ctx.b
+    if not (ctx.adelta and ctx.sampled(c)):
+        return rule_ad(ctx, k, adj)
+    a_at = ctx.nb(a) if ctx.sampled(a) else a
+    da = safe_div(b, b.f(1.0), fl(b, c))
+    dc = b.neg(safe_div(b, fl(b, a_at), b.mul(fl(b, c), fl(b, ctx.nb(c)))))
+    return [(a, b.mul(adj, da)), (c, b.mul(adj, finite_or_zero(b, dc)))]
+
+
+def rule_composition(ctx, k, adj):
+    """Table 2, function composition: h'(g) when h(g) is statically
+    differentiable; otherwise the difference quotient across the kernel,
+    falling back to h'(g) when |g+ - g-| <= 1e-4.  Multi-operand functions
+    take the quotient operand by operand (continuous operands first, by
+    AD), which reduces to Eq. 12 for multiplication."""
+    ins = ctx.ins(k)
+    if not ctx.adelta or not any(ctx.sampled(a) for a in ins.args):
+        return rule_ad(ctx, k, adj)
+    b = ctx.b
+    args = list(ins.args)
+    out = []
+    ad_parts = PARTIALS[ins.op](b, *args)
+    point = list(args)
+    for i, a in enumerate(args):
+        if not ctx.sampled(a):
+            out.append((a, b.mul(adj, ad_parts[i])))
+    for i, a in enumerate(args):
+        if not ctx.sampled(a):
+            continue
+        moved = list(point)
+        moved[i] = ctx.nb(a)
+        delta = b.sub(moved[i], point[i])
+        quotient = b.div(b.sub(b.op(ins.op, *moved), b.op(ins.op, *point)),
+                         b.select(b.op(Op.EQ, delta, b.f(0.0)), b.f(1.0), delta))
+        fallback = PARTIALS[ins.op](b, *point)[i]
+        use_quotient = b.op(Op.GT, b.op(Op.ABS, delta), b.f(COMPOSITION_GUARD))
+        d = b.select(use_quotient, finite_or_zero(b, quotient), fallback)
+        out.append((a, b.mul(adj, d)))
+        point = moved
+    return out
+
+
+def rule_atan2(ctx, k, adj):
+    """atan(y, x): AD away from its branch cut; where the kernel crosses the
+    cut (the angle jumps by more than pi) the jump is a discontinuity and
+    the difference quotient carries its Dirac term."""
+    ins = ctx.ins(k)
+    if not ctx.adelta or not ctx.x_dependent(k):
+        return rule_ad(ctx, k, adj)
+    b = ctx.b
+    jump = b.op(Op.GT, b.op(Op.ABS, b.sub(ctx.nb(k), k)), b.f(math.pi))
+    quotient = rule_composition_forced(ctx, k, adj)
+    ad = rule_ad(ctx, k, adj)
+    ctx.record_flip(jump, adj, b.op(Op.ABS, b.sub(ctx.nb(k), k)))
+    return [(a, b.select(jump, q, p)) for (a, q), (_, p) in zip(quotient, ad)]
+
+
+def rule_composition_forced(ctx, k, adj):
+    ins = ctx.ins(k)
+    b = ctx.b
+    args = list(ins.args)
+    point = list(args)
+    out = []
+    for i, a in enumerate(args):
+        if not ctx.x_dependent(a):
+            out.append((a, b.mul(adj, PARTIALS[ins.op](b, *point)[i])))
+            continue
+        moved = list(point)
+        moved[i] = ctx.nb(a)
+        delta = b.sub(moved[i], point[i])
+        quotient = safe_div(b, b.sub(b.op(ins.op, *moved), b.op(ins.op, *point)), delta)
+        out.append((a, b.mul(adj, finite_or_zero(b, quotient))))
+        point = moved
+    return out
+
+
+def rule_compare(ctx, k, adj):
+    """Heaviside step (Table 2): where the comparison flips between the
+    pixel and its neighbour, dL/d(a-b) = dL/dH * (H_n - H) / (d_n - d);
+    nothing under AD or where |d_n - d| <= 1e-8."""
+    ins = ctx.ins(k)
+    if not ctx.adelta or not ctx.x_dependent(k) or ins.op in (Op.EQ, Op.NE):
+        return []
+    a, c = ins.args
+    if ctx.b.type_of(a) == "b":
+        return []
+    b = ctx.b
+    d = b.sub(fl(b, a), fl(b, c))
+    dn = b.sub(fl(b, ctx.nb(a)), fl(b, ctx.nb(c)))
+    delta = b.sub(dn, d)
+    flip = b.op(Op.NE, k, ctx.nb(k))
+    valid = b.and_(flip, b.op(Op.GT, b.op(Op.ABS, delta), b.f(HEAVISIDE_GUARD)))
+    jump = b.sub(b.op(Op.BTOF, ctx.nb(k)), b.op(Op.BTOF, k))
+    g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
+    ctx.record_flip(valid, adj, b.op(Op.ABS, delta))
+    return [(a, g), (c, b.neg(g))]
+
+
+def rule_jump(ctx, k, adj):
+    """Piecewise-constant functions (floor, ceil, round, trunc, sign, int
+    conversion): zero derivative plus the Dirac term of their jumps,
+    (q_n - q) / (g_n - g) where q jumps between the samples."""
+    ins = ctx.ins(k)
+    if not ctx.adelta or not ctx.x_dependent(k):
+        return []
+    (g,) = ins.args
+    b = ctx.b
+    delta = b.sub(fl(b, ctx.nb(g)), fl(b, g))
+    jumped = b.op(Op.NE, k, ctx.nb(k))
+    valid = b.and_(jumped, b.op(Op.GT, b.op(Op.ABS, delta), b.f(HEAVISIDE_GUARD)))
+    jump = b.sub(fl(b, ctx.nb(k)), fl(b, k))
+    contrib = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
+    ctx.record_flip(valid, adj, b.op(Op.ABS, delta))
+    return [(g, contrib)]
+
+
+def rule_select(ctx, k, adj):
+    """Eq. 11: the taken branch gets the adjoint; under Aδ the condition
+    gets adj * (l_n - r_n), which its comparison turns into a Dirac term."""
+    c, l, r = ctx.ins(k).args
+    b = ctx.b
+    zero = b.f(0.0)
+    out = [(l, b.select(c, adj, zero)), (r, b.select(c, zero, adj))]
+    if ctx.adelta and ctx.x_dependent(c) and ctx.disc(c):
+        out.append((c, b.mul(adj, b.sub(fl(b, ctx.nb(l)), fl(b, ctx.nb(r))))))
+    return out
+
+
+def rule_boolean(ctx, k, adj):
+    """Appendix C.2: only the first clause that flips between the samples
+    receives the gradient, (B_n - B) / (c_n - c) = (B_n - B) * (c_n - c)."""
+    ins = ctx.ins(k)
+    b = ctx.b
+    if ins.op is Op.NOT:
+        return [(ins.args[0], b.neg(adj))]
+    if not ctx.adelta or not ctx.x_dependent(k):
+        return []
+    jump_b = b.sub(b.op(Op.BTOF, ctx.nb(k)), b.op(Op.BTOF, k))
+    out = []
+    earlier = b.b(False)
+    for a in ins.args:
+        flips = b.op(Op.NE, a, ctx.nb(a))
+        first = b.and_(flips, b.not_(earlier))
+        jump_a = b.sub(b.op(Op.BTOF, ctx.nb(a)), b.op(Op.BTOF, a))
+        out.append((a, b.select(first, b.mul(adj, b.mul(jump_b, jump_a)), b.f(0.0))))
+        earlier = b.or_(earlier, flips)
+    return out
+
+
+def rule_none(ctx, k, adj):
+    """Integer-only operations carry no gradient."""
+    return []
+
+
+GRAD_RULES = {}
+for _op, _info in OPS.items():
+    if _info.kind == "leaf" or _op is Op.NB:
+        continue
+    if _op in (Op.ADD, Op.SUB, Op.NEG, Op.ITOF, Op.BTOF, Op.BTOI):
+        GRAD_RULES[_op] = rule_linear
+    elif _op is Op.MUL:
+        GRAD_RULES[_op] = rule_mul
+    elif _op is Op.DIV:
+        GRAD_RULES[_op] = rule_div
+    elif _op is Op.ATAN2:
+        GRAD_RULES[_op] = rule_atan2
+    elif _info.kind == "smooth":
+        GRAD_RULES[_op] = rule_composition
+    elif _info.kind == "c0":
+        GRAD_RULES[_op] = rule_ad
+    elif _info.kind == "jump":
+        GRAD_RULES[_op] = rule_jump
+    elif _info.kind == "compare":
+        GRAD_RULES[_op] = rule_compare
+    elif _info.kind == "boolean":
+        GRAD_RULES[_op] = rule_boolean
+    elif _info.kind == "select":
+        GRAD_RULES[_op] = rule_select
+    elif _info.kind == "int":
+        GRAD_RULES[_op] = rule_none
