@@ -84,7 +84,7 @@ class SourceWriter:
 
     def lines_from(self, text: str) -> None:
         for ln in text.strip("\n").splitlines():
-            self._append(ln) if ln.strip() else self.lines.append("")
+            self._append(ln.rstrip())
 
     def forget_source(self) -> None:
         """Repeat the next source comment (at the start of a new block)."""

@@ -80,6 +80,13 @@ class BoolLit(Expr):
 
 
 @dataclass(eq=False)
+class StringLit(Expr):
+    """A string; only annotation arguments take one (``@prune("ring 3")``)."""
+
+    value: str
+
+
+@dataclass(eq=False)
 class Name(Expr):
     id: str
 
@@ -339,6 +346,7 @@ NODE_CHILDREN: dict[str, tuple[str, ...]] = {
     "FloatLit": (),
     "IntLit": (),
     "BoolLit": (),
+    "StringLit": (),
     "Name": (),
     "Unary": ("operand",),
     "IncDec": ("target",),
@@ -416,5 +424,5 @@ def walk(node: Node):
         stack.extend(reversed(list(n.children())))
 
 
-Expression = Union[FloatLit, IntLit, BoolLit, Name, Unary, IncDec, Binary, Assign,
+Expression = Union[FloatLit, IntLit, BoolLit, StringLit, Name, Unary, IncDec, Binary, Assign,
                    Ternary, Call, Index, Field, MethodCall, Comma]

@@ -16,6 +16,7 @@ arrays); type checking is ``adelta.sema``'s.
 from __future__ import annotations
 
 import copy
+import re
 from dataclasses import dataclass
 from typing import Optional
 
@@ -165,6 +166,11 @@ def _unsupported(quals: _Qualifiers, span: Span) -> Optional[ast.Unsupported]:
     return None
 
 
+def _string_lit(tok) -> ast.StringLit:
+    value = re.sub(r"\\(.)", r"\1", tok.value[1:-1])
+    return ast.StringLit(value, span=tok.span)
+
+
 # ------------------------------------------------------------------ callbacks
 
 class AstBuilder:
@@ -188,7 +194,9 @@ class AstBuilder:
 
     def annotation(self, children):
         name = children[0]
-        return ast.Annotation(name.value, _nodes(children[1:], ast.Expr), span=span_of(children))
+        args = [_string_lit(c) if isinstance(c, Token) and c.type == "STRINGCONST" else c
+                for c in children[2:-1] if not isinstance(c, Token) or c.type == "STRINGCONST"]
+        return ast.Annotation(name.value, args, span=span_of(children))
 
     def precision_decl(self, children):
         return _Dropped(span_of(children))

@@ -27,7 +27,7 @@ from lark import Token
 from lark.lexer import Lexer, PatternStr
 
 from adelta.diagnostics import AdeltaError, Span
-from adelta.parser.preprocess import IDENT, NUMBER, OTHER, PUNCT, PPToken, int_literal_value
+from adelta.parser.preprocess import IDENT, NUMBER, OTHER, PUNCT, STRING, PPToken, int_literal_value
 
 BASIC_TYPES = frozenset(
     "void bool int uint float".split()
@@ -47,7 +47,7 @@ READABLE_TERMINALS = {
     "IDENT": "identifier", "TYPE_NAME": "type", "BASIC_TYPE": "type",
     "PRECISION_QUALIFIER": "precision qualifier", "FLOATCONST": "number",
     "INTCONST": "number", "BOOLCONST": "'true' or 'false'", "PARAM": "'param'",
-    "ANNOT": "annotation", "ANNOT_LPAR": "'('", "COMPOUND_ASSIGN": "assignment operator",
+    "ANNOT": "annotation", "ANNOT_LPAR": "'('", "COMPOUND_ASSIGN": "assignment operator", "STRINGCONST": "string",
     "$END": "end of input",
 }
 
@@ -78,6 +78,7 @@ class AdslLexer(Lexer):
     def __init__(self, lexer_conf):
         self.fixed = {t.pattern.value: t.name for t in lexer_conf.terminals
                       if isinstance(t.pattern, PatternStr)}
+        self._dot, self._struct = self.fixed["."], self.fixed["struct"]
 
     def lex(self, lexer_state, parser_state) -> Iterator[Token]:
         return self.tokens(lexer_state.text)
@@ -93,7 +94,7 @@ class AdslLexer(Lexer):
             kind, text = tok.kind, tok.text
             i += 1
             if kind == IDENT:
-                if previous == "DOT":
+                if previous == self._dot:
                     type_ = "IDENT"
                 elif text in fixed:
                     type_ = fixed[text]
@@ -109,7 +110,7 @@ class AdslLexer(Lexer):
                     type_ = "PARAM"
                 else:
                     type_ = "IDENT"
-                if previous == "STRUCT":
+                if previous == self._struct:
                     struct_names.add(text)
             elif kind == NUMBER:
                 if is_float_literal(text):
@@ -137,6 +138,8 @@ class AdslLexer(Lexer):
                     depth += 1
                 elif text in ")}":
                     depth -= 1
+            elif kind == STRING:
+                type_ = "STRINGCONST"
             elif kind == PUNCT and text in COMPOUND_ASSIGN_OPS:
                 type_ = "COMPOUND_ASSIGN"
             elif kind == OTHER and text[0] in "0123456789.":

@@ -31,6 +31,7 @@ from adelta.diagnostics import AdeltaError, SourceFile, Span
 IDENT = "ident"
 NUMBER = "number"
 PUNCT = "punct"
+STRING = "string"  # "text": only annotations take one
 OTHER = "other"  # a character or malformed number; an error if it reaches the parser
 NEWLINE = "newline"
 
@@ -75,12 +76,13 @@ _SCAN = re.compile(r"""
   | (?P<block_comment>/\*)
   | (?P<number>\.?\d(?:[eE][+-]|[\w.])*)
   | (?P<ident>[A-Za-z_]\w*)
+  | (?P<string>"(?:[^"\\\n]|\\.)*")
   | (?P<punct><<=|>>=|\+\+|--|<<|>>|<=|>=|==|!=|&&|\|\||\^\^|[-+*/%&|^]=|\#\#
               |[\#()\[\]{}.,;:?+\-*/%<>!~=&|^@])
   | (?P<other>.)
 """, re.VERBOSE | re.ASCII | re.DOTALL)
 
-_TOKEN_KINDS = {"number": NUMBER, "ident": IDENT, "punct": PUNCT, "other": OTHER}
+_TOKEN_KINDS = {"number": NUMBER, "ident": IDENT, "string": STRING, "punct": PUNCT, "other": OTHER}
 
 
 def normalize_newlines(text: str) -> str:

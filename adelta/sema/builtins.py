@@ -52,7 +52,9 @@ def _as_float(el, v: Val, span, what) -> Val:
     if k == "float":
         return v
     if k == "int" and isinstance(v.type, (ScalarType, VectorType)):
-        return Val(vec(width(v.type)), [el.b.op(Op.ITOF, c) for c in v.comps])
+        t = vec(width(v.type))
+        el.record_conversion(v, t)
+        return Val(t, [el.b.op(Op.ITOF, c) for c in v.comps])
     raise err(span, f"{what} must be a float or vector, got {v.type}")
 
 

@@ -88,6 +88,12 @@ class Elaborated:
     prunable: list[tuple[str, Span]] = field(default_factory=list)
     animate: list[Span] = field(default_factory=list)
     main: A.FunctionDef | None = None
+    # Expressions of int type that were implicitly converted (leniency over
+    # GLSL ES): id(node) -> (node, target type).  The GLSL export writes
+    # these conversions out so that it stays strict.
+    conversions: dict[int, tuple[object, Type]] = field(default_factory=dict)
+    # The type of every checked expression node: id(node) -> Type.
+    expr_types: dict[int, Type] = field(default_factory=dict)
 
 
 class _Stop(Exception):
@@ -115,6 +121,12 @@ class Elaborator:
         self.prunable: list[tuple[str, Span]] = []
         self.animate: list[Span] = []
         self.builtins = B.BUILTINS
+        self.conversions: dict[int, tuple[object, Type]] = {}
+        self.expr_types: dict[int, Type] = {}
+
+    def record_conversion(self, v: Val, t: Type):
+        if v.node is not None:
+            self.conversions[id(v.node)] = (v.node, t)
 
     # ================================================================ driver
 
@@ -147,7 +159,7 @@ class Elaborator:
         self.check_recursion()
         program = self.lower_main(main)
         return Elaborated(program, self.params, self.functions, self.structs, self.prunable,
-                          self.animate, main.node)
+                          self.animate, main.node, self.conversions, self.expr_types)
 
     # ================================================================ declarations
 
@@ -558,6 +570,7 @@ class Elaborator:
         if v.type == t:
             return v
         if self.convertible(v.type, t):
+            self.record_conversion(v, t)
             return Val(t, [self.convert(c, k) for c, k in zip(v.comps, t.comps())])
         raise err(span, f"{what} has type {v.type}, expected {t}")
 
@@ -885,7 +898,10 @@ class Elaborator:
             method = getattr(self, "expr_" + type(e).__name__, None)
             if method is None:
                 raise err(e.span, f"{type(e).__name__} expressions are not supported")
-            return method(e)
+            v = method(e)
+            v = Val(v.type, v.comps, e)
+            self.expr_types[id(e)] = v.type
+            return v
         finally:
             self.b.span = saved
 

@@ -18,6 +18,7 @@ from adelta.sema.types import Type
 class Val:
     type: Type
     comps: list[int]
+    node: object = field(default=None, repr=False, compare=False)  # the AST expression it came from
 
     def __post_init__(self):
         assert len(self.comps) == self.type.size, (self.type, self.comps)
