@@ -99,6 +99,8 @@ def _describe(token, names: dict[str, str]) -> str:
         return f"number '{token.value}'"
     if token.type == "ANNOT":
         return f"annotation '@{token.value}'"
+    if token.type == "STRINGCONST":
+        return f"string {token.value} (strings are only allowed as annotation arguments)"
     return f"'{token.value}'"
 
 
@@ -109,7 +111,10 @@ def _or_list(items: list[str]) -> str:
 def _syntax_error(err: UnexpectedToken, tokens: list[PPToken], source: SourceFile,
                   parser: Lark) -> AdeltaError:
     names = _readable_names(parser)
-    expected = {names.get(t, t.lower()) for t in err.expected}
+    # `accepts` replays the parser on every terminal; `expected` is the LALR
+    # state's merged lookahead set and may name tokens that cannot follow here.
+    acceptable = err.accepts if err.interactive_parser is not None else err.expected
+    expected = {names.get(t, t.lower()) for t in acceptable}
     listed = sorted(expected, key=lambda n: (_LISTING_ORDER.index(n) if n in _LISTING_ORDER
                                             else len(_LISTING_ORDER), n))
     after_expression = "'*'" in expected  # only an operator can come next
@@ -128,7 +133,9 @@ def _syntax_error(err: UnexpectedToken, tokens: list[PPToken], source: SourceFil
         message = "expected ']'"
     else:
         message = f"unexpected {_describe(err.token, names)}"
-        if wants_expression:
+        if err.token.type == "STRINGCONST":
+            pass
+        elif wants_expression:
             message += " (expected an expression)"
         elif len(listed) <= 4:
             message += f" (expected {_or_list(listed)})"

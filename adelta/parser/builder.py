@@ -219,6 +219,8 @@ class AstBuilder:
         return type_spec
 
     def array_suffix(self, children):
+        if children[3] is not None:
+            raise AdeltaError("arrays of arrays are not supported", children[3].span)
         return _ArraySuffix(children[1], span_of(children))
 
     # -------------------------------------------------------------- declarations

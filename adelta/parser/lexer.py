@@ -121,7 +121,7 @@ class AdslLexer(Lexer):
                     raise AdeltaError(f"invalid number '{text}'", tok.span)
             elif kind == PUNCT and text == "@":
                 name = pp_tokens[i] if i < n else None
-                if name is None or name.kind != IDENT:
+                if name is None or name.kind != IDENT or name.space_before:
                     raise AdeltaError("expected an annotation name after '@'", tok.span)
                 i += 1
                 span = Span(tok.span.source, tok.span.line, tok.span.col, name.span.end_line, name.span.end_col)

@@ -383,7 +383,7 @@ class Elaborator:
             state[name] = 1
             for callee, span in self.call_edges.get(name, []):
                 if state.get(callee) == 1:
-                    cycle = " -> ".join(path + [callee])
+                    cycle = " -> ".join(p.split("(")[0].split()[-1] for p in path + [callee])
                     raise err(span, f"recursion is not supported: {cycle}")
                 if state.get(callee, 0) == 0:
                     visit(callee, path + [callee])
@@ -476,7 +476,7 @@ class Elaborator:
         caller_pred = self.pred()
         F = self.b.b(False)
         frame = Frame(sig.name, sig.return_type, caller_pred, self.zero(sig.return_type).comps,
-                      F, [{}], [], caller_pred)
+                      F, [{}], [], caller_pred, sig.describe())
         for (pname, t, q), a in zip(sig.params, args):
             if not pname:
                 continue
@@ -509,7 +509,7 @@ class Elaborator:
         args = [self.expr(a) for a in e.args]
         sig, conv = self.resolve_overload(name, sigs, args, e)
         if self.frames and self.frame.name != "<global>":
-            self.call_edges.setdefault(self.frame.name, []).append((name, e.span))
+            self.call_edges.setdefault(self.frame.key, []).append((sig.describe(), e.span))
         lvalues = []
         final_args = []
         for k, ((pname, t, q), a, arg_e) in enumerate(zip(sig.params, args, e.args)):
@@ -677,17 +677,27 @@ class Elaborator:
         self.loop(s, s.cond, s.body, None, check_first=False)
 
     def loop(self, s, cond_e, body, step_e, check_first: bool):
+        """Unroll a loop.  The condition and the step run under the loop's
+        entry predicate only (not under ``break``/``return`` flags), so that a
+        counter stays a compile-time constant after a dynamic ``break``; the
+        variables they write are restored, for the pixels that broke out, to
+        their values when they broke."""
         f = self.frame
         F = self.b.b(False)
         state = LoopState(F, F)
         f.loops.append(state)
         saved_mask = f.mask
+        control_vars = self.assigned_vars([cond_e, step_e])
+        at_break = {id(v): list(v.comps) for v in control_vars}
+        at_entry = {id(v): list(v.comps) for v in control_vars}
+        entry_pred = self.pred()
         try:
             iterations = MAX_ITERATIONS if not self.check else 1
             for it in range(iterations + 1):
                 if check_first or it > 0:
                     if cond_e is not None:
-                        c = self.condition(cond_e, "loop condition")
+                        with self.control_flow_free(f):
+                            c = self.condition(cond_e, "loop condition")
                         cv = self.b.const_value(c)
                         if cv is False and not self.check:
                             return
@@ -707,15 +717,58 @@ class Elaborator:
                 finally:
                     self.frame.scopes.pop()
                 state.continued = F
-                if step_e is not None and self.reachable():
+                for v in control_vars:
+                    at_break[id(v)] = [self.b.select(state.broken, old, cur)
+                                       for old, cur in zip(at_break[id(v)], v.comps)]
+                if step_e is not None:
                     self.b.span = step_e.span
-                    self.expr(step_e)
+                    with self.control_flow_free(f):
+                        self.expr(step_e)
                 self.check_size(s.span)
                 if self.check:
                     return
         finally:
+            for v in control_vars:
+                final = [self.b.select(state.broken, old, cur) for old, cur in zip(at_break[id(v)], v.comps)]
+                v.comps = [self.b.select(entry_pred, x, e) for x, e in zip(final, at_entry[id(v)])]
             f.loops.pop()
             f.mask = saved_mask
+
+    def assigned_vars(self, exprs) -> list[Var]:
+        """Variables written (assigned, incremented) by the given expressions."""
+        out: list[Var] = []
+        for e in exprs:
+            if e is None:
+                continue
+            for node in A.walk(e):
+                target = None
+                if isinstance(node, (A.Assign, A.IncDec)):
+                    target = node.target
+                while isinstance(target, (A.Field, A.Index)):
+                    target = target.base
+                if isinstance(target, A.Name):
+                    try:
+                        var = self.lookup(target.id, target.span)
+                    except AdeltaError:
+                        continue
+                    if all(var is not v for v in out):
+                        out.append(var)
+        return out
+
+    def control_flow_free(self, f: Frame):
+        elab = self
+
+        class _Free:
+            def __enter__(self_inner):
+                self_inner.saved = (f.done, f.loops, f.mask)
+                f.done = elab.b.b(False)
+                f.loops = []
+                f.mask = elab.b.b(True)
+
+            def __exit__(self_inner, *exc):
+                f.done, f.loops, f.mask = self_inner.saved
+                return False
+        return _Free()
 
     def stmt_Break(self, s):
         f = self.frame
@@ -775,6 +828,8 @@ class Elaborator:
         if len(a.args) != 1:
             raise err(a.span, "@prunable takes at most one label (a name or a number)")
         arg = a.args[0]
+        if isinstance(getattr(arg, "value", None), str):  # a string literal label
+            return arg.value
         if isinstance(arg, A.Name):
             return arg.id
         if isinstance(arg, (A.IntLit, A.FloatLit)):

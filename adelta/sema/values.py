@@ -55,3 +55,4 @@ class Frame:
     scopes: list[dict[str, Var]] = field(default_factory=list)
     loops: list[LoopState] = field(default_factory=list)
     mask: int = -1  # predicate from enclosing ifs inside this frame (set on creation)
+    key: str = ""  # the function's full signature, for the call graph

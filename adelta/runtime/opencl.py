@@ -1,0 +1,362 @@
+"""Running IR programs as OpenCL kernels on PoCL (the CPU).
+
+``OpenCLRuntime.evaluate`` has exactly the contract of the numpy reference
+``adelta.emit.numpy.evaluate`` (same ``EvalInputs``, same ``{name: [H, W]
+array}`` result, bottom row first), plus ``reduce=True`` for the fitting
+loop, which only needs each output's sum over the image.
+
+Facts about PoCL this module is built around (``notes/stack.md``):
+
+* PoCL links every kernel with the system ``ld`` at first launch and kills
+  the process (SIGABRT, no Python exception) when it is missing, so the
+  runtime checks for ``ld`` before it builds anything and says what to
+  install;
+* the platform is chosen by name ('Portable Computing Language'), since two
+  installs (pip's and Debian's) may both be present;
+* PoCL's on-disk kernel cache is pointed at ``~/.cache/adelta/pocl`` (unless
+  ``POCL_CACHE_DIR`` is already set) before the platform is first touched;
+* programs are built once per (source, options) per runtime and kernels are
+  created once with ``cl.Kernel``; device buffers are reused across calls
+  of the same size, since a fit evaluates the same program thousands of
+  times.
+
+Build failures become an ``AdeltaError`` pointing at the generated line
+and at the ``.adsl`` line behind it.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import re
+import shutil
+import weakref
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from adelta.diagnostics import AdeltaError, Diagnostic
+from adelta.emit.numpy import EvalInputs
+from adelta.emit.opencl import KernelSource, OpenCLEmitter
+from adelta.ir.program import Program
+
+PLATFORM_NAME = "Portable Computing Language"
+TOOLCHAIN_PACKAGES = "apt-get install binutils libc6-dev libgcc-12-dev"
+BUILD_OPTIONS = ("-cl-fp32-correctly-rounded-divide-sqrt",)
+_BUILD_MESSAGE = re.compile(r"(?:error|warning)?:?\s*[^\s:]*:(\d+):(\d+):\s*(?:error:\s*)?(.*)")
+
+
+# ---------------------------------------------------------------- environment
+
+def pocl_cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "adelta" / "pocl"
+
+
+def configure_pocl_cache() -> str:
+    """Point PoCL's kernel cache at adelta's cache dir unless the user chose
+    one; must run before the platform is first queried."""
+    if "POCL_CACHE_DIR" not in os.environ:
+        path = pocl_cache_dir()
+        path.mkdir(parents=True, exist_ok=True)
+        os.environ["POCL_CACHE_DIR"] = str(path)
+    return os.environ["POCL_CACHE_DIR"]
+
+
+def check_linker() -> None:
+    """PoCL aborts the process without ``ld``: fail in plain words first."""
+    if shutil.which("ld") is None:
+        raise AdeltaError(
+            "the OpenCL backend needs the system linker 'ld', which is not on PATH: "
+            f"PoCL links every kernel with it. Install it with `{TOOLCHAIN_PACKAGES}` "
+            "(or run scripts/bootstrap.sh)")
+
+
+def choose_platform(name: str = PLATFORM_NAME):
+    """The OpenCL platform called ``name`` (PoCL by default)."""
+    import pyopencl as cl
+
+    try:
+        platforms = cl.get_platforms()
+    except cl.Error as exc:
+        platforms = []
+        reason = f" ({exc})"
+    else:
+        reason = ""
+    matching = [p for p in platforms if p.name == name]
+    if not matching:
+        found = ", ".join(repr(p.name) for p in platforms) or "none"
+        raise AdeltaError(
+            f"no OpenCL platform named {name!r} (found: {found}){reason}. adelta runs its "
+            "kernels on PoCL: install it with `pip install 'pyopencl[pocl]'` "
+            f"and the toolchain PoCL links with (`{TOOLCHAIN_PACKAGES}`)")
+    return matching[0]
+
+
+# ---------------------------------------------------------------- build errors
+
+def build_error(source: KernelSource, log: str) -> AdeltaError:
+    """An AdeltaError naming the first error of a build log, the generated
+    line it points at and the ``.adsl`` line behind that line."""
+    first = None
+    for raw in log.splitlines():
+        match = _BUILD_MESSAGE.search(raw)
+        if match and ("error" in raw):
+            first = match
+            break
+    if first is None:
+        return AdeltaError(Diagnostic(None, "OpenCL build failed", notes=[log.strip()[-2000:]]))
+    line, message = int(first.group(1)), first.group(3).strip()
+    span = source.line_spans.get(line)
+    notes = [f"generated OpenCL line {line}: {source.source_line(line).strip()}"]
+    if span is None:
+        notes.append("no .adsl line is recorded for that generated line")
+    notes.append("build log:\n" + log.strip()[-2000:])
+    return AdeltaError(Diagnostic(span, f"OpenCL build failed: {message}", notes=notes))
+
+
+# ---------------------------------------------------------------- runtime
+
+@dataclass
+class _Compiled:
+    source: KernelSource
+    kernel: object            # cl.Kernel
+
+
+@dataclass
+class _ProgramEntry:
+    """Kernels emitted for one live Program object."""
+
+    ref: weakref.ref
+    signature: tuple
+    kernels: dict = field(default_factory=dict)
+
+
+class OpenCLRuntime:
+    """Builds and runs adelta kernels on one PoCL device."""
+
+    def __init__(self, platform_name: str = PLATFORM_NAME, vector_width: int = 8,
+                 strategy: str = "shared", local_size: tuple[int, int] = (8, 1),
+                 rows_per_item: int = 16):
+        configure_pocl_cache()
+        check_linker()
+        import pyopencl as cl
+
+        self._cl = cl
+        self.platform = choose_platform(platform_name)
+        self.device = self.platform.get_devices()[0]
+        self.context = cl.Context([self.device])
+        self.queue = cl.CommandQueue(self.context)
+        self.vector_width = vector_width
+        self.strategy = strategy
+        self.local_size = tuple(local_size)
+        self.rows_per_item = rows_per_item
+        self._emitters = {fp64: OpenCLEmitter(fp64, vector_width, self.local_size, strategy)
+                          for fp64 in (False, True)}
+        self._kernels: dict[tuple, object] = {}
+        self._seen: dict[int, _ProgramEntry] = {}
+        self._buffers: dict[tuple, object] = {}
+
+    # ------------------------------------------------------------ building
+
+    @property
+    def supports_fp64(self) -> bool:
+        return "cl_khr_fp64" in self.device.extensions
+
+    def kernel_source(self, program: Program, fp64: bool = False, reduce: bool = False,
+                      outputs: list[str] | None = None) -> KernelSource:
+        return self._compiled(program, fp64, outputs, reduce).source
+
+    def build(self, source: KernelSource, options: tuple[str, ...] = BUILD_OPTIONS):
+        """The kernel of ``source``, built once per (source, options)."""
+        key = (source.text, tuple(options))
+        kernel = self._kernels.get(key)
+        if kernel is None:
+            cl = self._cl
+            program = cl.Program(self.context, source.text)
+            try:
+                program.build(options=list(options))
+            except cl.RuntimeError as exc:
+                raise build_error(source, self._build_log(program, exc)) from None
+            kernel = cl.Kernel(program, source.name)
+            self._kernels[key] = kernel
+        return kernel
+
+    def _build_log(self, program, exc) -> str:
+        try:
+            log = program.get_build_info(self.device, self._cl.program_build_info.LOG)
+        except self._cl.Error:
+            log = ""
+        return log or str(exc)
+
+    def _compiled(self, program: Program, fp64: bool, outputs, reduce: bool) -> _Compiled:
+        entry = self._entry(program)
+        key = (fp64, None if outputs is None else tuple(outputs), bool(reduce))
+        compiled = entry.kernels.get(key)
+        if compiled is None:
+            if fp64 and not self.supports_fp64:
+                raise AdeltaError(f"the OpenCL device {self.device.name!r} has no fp64 support")
+            source = self._emitters[fp64].emit(program, reduce=reduce, outputs=outputs)
+            compiled = _Compiled(source, self.build(source))
+            entry.kernels[key] = compiled
+        return compiled
+
+    def _entry(self, program: Program) -> _ProgramEntry:
+        """The cache entry of a Program object (Programs are mutable and
+        unhashable: keyed by identity, checked by a cheap signature)."""
+        key = id(program)
+        signature = (len(program.instrs), tuple(program.outputs))
+        entry = self._seen.get(key)
+        if entry is not None and entry.ref() is program and entry.signature == signature:
+            return entry
+        seen = self._seen
+
+        def forget(ref, key=key):
+            if key in seen and seen[key].ref is ref:
+                del seen[key]
+
+        entry = _ProgramEntry(weakref.ref(program, forget), signature)
+        self._seen[key] = entry
+        return entry
+
+    # ------------------------------------------------------------ running
+
+    def evaluate(self, program: Program, width: int, height: int, inputs: EvalInputs,
+                 dtype=np.float32, outputs: list[str] | None = None,
+                 reduce: bool = False) -> dict:
+        """Same semantics as ``adelta.emit.numpy.evaluate``; with
+        ``reduce=True`` returns ``{name: float}``, each output summed over
+        the image (in float64 on the host, over per-work-group sums)."""
+        dtype = np.dtype(dtype)
+        if dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
+            raise ValueError(f"dtype must be float32 or float64, not {dtype}")
+        compiled = self._compiled(program, dtype == np.float64, outputs, reduce)
+        source = compiled.source
+        if width <= 0 or height <= 0 or not source.outputs:
+            return self._empty_result(source, width, height, dtype, reduce)
+        launch = self._launch_shape(width, height)
+        args = self._arguments(source, width, height, inputs, dtype, launch)
+        kernel = compiled.kernel
+        kernel.set_args(*args)
+        self._cl.enqueue_nd_range_kernel(self.queue, kernel, launch.global_size, launch.local_size)
+        if reduce:
+            return self._read_sums(source, launch, dtype)
+        return self._read_images(source, width, height, dtype)
+
+    def _launch_shape(self, width: int, height: int) -> "_Launch":
+        vw, (l0, l1) = self.vector_width, self.local_size
+        segments = -(-width // vw)
+        rows = max(1, self.rows_per_item)
+        min_items = 16 * l0 * l1
+        while rows > 1 and segments * -(-height // rows) < min_items:
+            rows //= 2
+        bands = -(-height // rows)
+        g0, g1 = -(-segments // l0) * l0, -(-bands // l1) * l1
+        return _Launch(rows, (g0, g1), (l0, l1), (g0 // l0) * (g1 // l1))
+
+    def _arguments(self, source: KernelSource, width, height, inputs: EvalInputs, dtype, launch):
+        real = dtype.type
+        args = [np.int32(width), np.int32(height), np.int32(launch.rows_per_item),
+                self._upload("params", _leaf_values(inputs.params, source.n_params, "params"), dtype),
+                self._upload("scales", _leaf_values(inputs.scales, source.n_scales, "scales"), dtype),
+                np.uint32(inputs.seed & 0xFFFFFFFF), np.uint32(inputs.iteration & 0xFFFFFFFF)]
+        args += [real(inputs.uniforms.get(name, 0.0)) for name in source.uniforms]
+        for j, name in enumerate(source.seeds):
+            args.append(self._upload(f"seed{j}", _seed_plane(inputs, name, width, height), dtype))
+        if source.reduce:
+            args.append(self._buffer("partial", launch.groups * len(source.outputs) * dtype.itemsize))
+        else:
+            for j, (name, ir_type) in enumerate(source.outputs):
+                item = _host_dtype(ir_type, dtype).itemsize
+                args.append(self._buffer(f"out{j}", width * height * item))
+        return args
+
+    def _read_images(self, source: KernelSource, width, height, dtype) -> dict:
+        hosts = []
+        for j, (_, ir_type) in enumerate(source.outputs):
+            host = np.empty((height, width), dtype=_host_dtype(ir_type, dtype))
+            self._cl.enqueue_copy(self.queue, host, self._buffer(f"out{j}", host.nbytes),
+                                  is_blocking=False)
+            hosts.append(host)
+        self.queue.finish()
+        return {name: _ir_array(host, ir_type) for (name, ir_type), host in zip(source.outputs, hosts)}
+
+    def _read_sums(self, source: KernelSource, launch, dtype) -> dict:
+        n_out = len(source.outputs)
+        partial = np.empty((launch.groups, n_out), dtype=dtype)
+        self._cl.enqueue_copy(self.queue, partial, self._buffer("partial", partial.nbytes))
+        sums = partial.astype(np.float64).sum(axis=0)
+        return {name: float(s) for (name, _), s in zip(source.outputs, sums)}
+
+    @staticmethod
+    def _empty_result(source, width, height, dtype, reduce) -> dict:
+        if reduce:
+            return {name: 0.0 for name, _ in source.outputs}
+        shape = (max(0, height), max(0, width))
+        return {name: _ir_array(np.zeros(shape, _host_dtype(t, dtype)), t) for name, t in source.outputs}
+
+    # ------------------------------------------------------------ buffers
+
+    def _buffer(self, role: str, nbytes: int):
+        """A device buffer for ``role``, reused while the size stays the same."""
+        nbytes = max(16, int(nbytes))
+        key = (role, nbytes)
+        buf = self._buffers.get(key)
+        if buf is None:
+            buf = self._cl.Buffer(self.context, self._cl.mem_flags.READ_WRITE, nbytes)
+            self._buffers[key] = buf
+        return buf
+
+    def _upload(self, role: str, host: np.ndarray, dtype):
+        host = np.ascontiguousarray(host, dtype=dtype)
+        buf = self._buffer(role, host.nbytes)
+        if host.size:
+            self._cl.enqueue_copy(self.queue, buf, host)
+        return buf
+
+
+@dataclass(frozen=True)
+class _Launch:
+    rows_per_item: int
+    global_size: tuple[int, int]
+    local_size: tuple[int, int]
+    groups: int
+
+
+def _host_dtype(ir_type: str, dtype) -> np.dtype:
+    return {"f": np.dtype(dtype), "i": np.dtype(np.int32), "b": np.dtype(np.uint8)}[ir_type]
+
+
+def _ir_array(host: np.ndarray, ir_type: str) -> np.ndarray:
+    """Bool outputs travel as 0/1 bytes; numpy gives them as bool arrays."""
+    return host.view(np.bool_) if ir_type == "b" else host
+
+
+def _leaf_values(values, count: int, what: str) -> np.ndarray:
+    if count == 0:
+        return np.zeros(1)
+    if values is None:
+        if what == "scales":
+            return np.zeros(count)      # numpy: no scales = all zero
+        raise ValueError(f"the program reads {count} {what} but none were given")
+    values = np.asarray(values, dtype=np.float64).ravel()
+    if values.size < count:
+        raise ValueError(f"the program reads {count} {what} but only {values.size} were given")
+    return values[:count]
+
+
+def _seed_plane(inputs: EvalInputs, name: str, width: int, height: int) -> np.ndarray:
+    seed = inputs.seeds.get(name)
+    if seed is None:
+        return np.zeros((height, width))
+    seed = np.asarray(seed)
+    if seed.shape != (height, width):
+        raise ValueError(f"seed {name!r} has shape {seed.shape}, expected {(height, width)}")
+    return seed
+
+
+@functools.lru_cache(maxsize=None)
+def shared_runtime() -> OpenCLRuntime:
+    """One runtime per process, for callers that do not manage their own."""
+    return OpenCLRuntime()
