@@ -664,9 +664,7 @@ class Elaborator:
     def stmt_For(self, s: A.For):
         self.frame.scopes.append({})
         try:
-            if s.init is not None:
-                self.stmt(s.init)
-            self.loop(s, s.cond, s.body, s.step, check_first=True)
+            self.loop(s, s.cond, s.body, s.step, check_first=True, init=s.init)
         finally:
             self.frame.scopes.pop()
 
@@ -676,7 +674,7 @@ class Elaborator:
     def stmt_DoWhile(self, s: A.DoWhile):
         self.loop(s, s.cond, s.body, None, check_first=False)
 
-    def loop(self, s, cond_e, body, step_e, check_first: bool):
+    def loop(self, s, cond_e, body, step_e, check_first: bool, init=None):
         """Unroll a loop.  The condition and the step run under the loop's
         entry predicate only (not under ``break``/``return`` flags), so that a
         counter stays a compile-time constant after a dynamic ``break``; the
@@ -687,10 +685,14 @@ class Elaborator:
         state = LoopState(F, F)
         f.loops.append(state)
         saved_mask = f.mask
-        control_vars = self.assigned_vars([cond_e, step_e])
-        at_break = {id(v): list(v.comps) for v in control_vars}
+        init_e = init.expr if isinstance(init, A.ExprStmt) else None
+        control_vars = self.assigned_vars([init_e, cond_e, step_e])
         at_entry = {id(v): list(v.comps) for v in control_vars}
         entry_pred = self.pred()
+        if init is not None:
+            with self.control_flow_free(f):
+                self.stmt(init)
+        at_break = {id(v): list(v.comps) for v in control_vars}
         try:
             iterations = MAX_ITERATIONS if not self.check else 1
             for it in range(iterations + 1):
