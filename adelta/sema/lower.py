@@ -696,6 +696,7 @@ class Elaborator:
         try:
             iterations = MAX_ITERATIONS if not self.check else 1
             for it in range(iterations + 1):
+                broken_before = state.broken
                 if check_first or it > 0:
                     if cond_e is not None:
                         with self.control_flow_free(f):
@@ -720,7 +721,7 @@ class Elaborator:
                     self.frame.scopes.pop()
                 state.continued = F
                 for v in control_vars:
-                    at_break[id(v)] = [self.b.select(state.broken, old, cur)
+                    at_break[id(v)] = [self.b.select(broken_before, old, cur)
                                        for old, cur in zip(at_break[id(v)], v.comps)]
                 if step_e is not None:
                     self.b.span = step_e.span
