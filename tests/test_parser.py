@@ -751,6 +751,11 @@ def test_preprocessor_errors(src, message, line, col):
     ("float[2][3] a;", "arrays of arrays are not supported", 1, 9),
     ("float f(float a[2][3]);", "arrays of arrays are not supported", 1, 19),
     ("@ x float f();", "expected an annotation name after '@'", 1, 1),
+    ("void f() { x = y ? 1.0 2.0; }", "expected ':'", 1, 24),
+    ("void f() { Ray r; }", "unknown type 'Ray'", 1, 12),
+    ("void f() { x; if (a) Ray r; }", "unknown type 'Ray'", 1, 22),
+    ("Ray trace(vec3 o);", "unknown type 'Ray'", 1, 1),
+    ("float f() { return 1.0; } }", "unexpected '}'", 1, 27),
 ])
 def test_syntax_errors(src, message, line, col):
     err = _error(src)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import functools
 from pathlib import Path
 
-from lark import Lark
+from lark import Lark, Tree
 from lark.exceptions import LarkError, UnexpectedToken
 from lark.lexer import PatternStr
 
@@ -123,6 +123,9 @@ def _syntax_error(err: UnexpectedToken, tokens: list[PPToken], source: SourceFil
     if err.token.type == "$END":
         return _end_of_input_error(tokens, source, expected)
     span = getattr(err.token, "span", None) or Span(source, err.token.line, err.token.column)
+    unknown_type = _unknown_type(err, tokens, expected)
+    if unknown_type is not None:
+        return AdeltaError(f"unknown type '{unknown_type.value}'", unknown_type.span)
     if "';'" in expected and after_expression:
         message = "expected ';' after expression"
     elif "';'" in expected and "'='" in expected and "','" in expected:
@@ -131,6 +134,8 @@ def _syntax_error(err: UnexpectedToken, tokens: list[PPToken], source: SourceFil
         message = "expected ')'"
     elif "']'" in expected and after_expression:
         message = "expected ']'"
+    elif "':'" in expected and after_expression:
+        message = "expected ':'"
     else:
         message = f"unexpected {_describe(err.token, names)}"
         if err.token.type == "STRINGCONST":
@@ -140,6 +145,34 @@ def _syntax_error(err: UnexpectedToken, tokens: list[PPToken], source: SourceFil
         elif len(listed) <= 4:
             message += f" (expected {_or_list(listed)})"
     return AdeltaError(message, span)
+
+
+def _unknown_type(err: UnexpectedToken, tokens: list[PPToken], expected: set[str]):
+    """The identifier used as a type in ``Name name``, if that is the error."""
+    if err.token.type != "IDENT":
+        return None
+    stack = err.interactive_parser.parser_state.value_stack if err.interactive_parser else []
+    if len(stack) >= 2 and getattr(stack[-1], "type", None) == "IDENT" and _starts_statement(stack):
+        return stack[-1]  # `S s` inside a function: S was read as a variable
+    index = getattr(err.token, "index", None)
+    following = tokens[index + 1] if index is not None and index + 1 < len(tokens) else None
+    if "type" in expected and "identifier" not in expected and following is not None \
+            and following.kind == "ident":
+        return err.token  # `S s` at top level
+    return None
+
+
+def _starts_statement(stack) -> bool:
+    """Whether the top of the parser's value stack begins a statement."""
+    before = stack[-2]
+    if isinstance(before, (ast.Stmt, ast.Annotation)):
+        return True
+    if isinstance(before, Tree):  # Lark's helper node collecting a `statement*` list
+        return str(before.data).startswith(("__block_", "__switch_body_"))
+    text = getattr(before, "value", None)
+    if text == "(":
+        return len(stack) >= 3 and getattr(stack[-3], "value", None) == "for"
+    return isinstance(before, str) and text in ("{", "}", ";", ")", "else", "do")
 
 
 def _end_of_input_error(tokens: list[PPToken], source: SourceFile, expected: set[str]) -> AdeltaError:

@@ -53,16 +53,17 @@ READABLE_TERMINALS = {
 
 
 class SpannedToken(Token):
-    """A Lark token that also knows its ``Span`` (in the original file)."""
+    """A Lark token that also knows its ``Span`` (in the original file) and
+    its ``index`` in the preprocessor's token list (for error messages)."""
 
-    __slots__ = ("span",)
+    __slots__ = ("span", "index")
 
 
-def make_token(type_: str, tok: PPToken, value: str | None = None, span: Span | None = None) -> SpannedToken:
+def make_token(type_: str, tok: PPToken, index: int, span: Span | None = None) -> SpannedToken:
     span = span or tok.span
-    out = SpannedToken(type_, tok.text if value is None else value, None,
-                       span.line, span.col, span.end_line, span.end_col, None)
+    out = SpannedToken(type_, tok.text, None, span.line, span.col, span.end_line, span.end_col, None)
     out.span = span
+    out.index = index
     return out
 
 
@@ -125,9 +126,9 @@ class AdslLexer(Lexer):
                     raise AdeltaError("expected an annotation name after '@'", tok.span)
                 i += 1
                 span = Span(tok.span.source, tok.span.line, tok.span.col, name.span.end_line, name.span.end_col)
-                yield make_token("ANNOT", name, span=span)
+                yield make_token("ANNOT", name, i - 2, span=span)
                 if i < n and pp_tokens[i].is_punct("(") and not pp_tokens[i].space_before:
-                    yield make_token("ANNOT_LPAR", pp_tokens[i])
+                    yield make_token("ANNOT_LPAR", pp_tokens[i], i)
                     depth += 1
                     i += 1
                 previous = "ANNOT"
@@ -147,7 +148,7 @@ class AdslLexer(Lexer):
             else:
                 raise AdeltaError(f"unexpected character '{text}'", tok.span)
             previous = type_
-            yield make_token(type_, tok)
+            yield make_token(type_, tok, i - 1)
 
     @staticmethod
     def _starts_type(tok: PPToken, struct_names: set[str]) -> bool:
