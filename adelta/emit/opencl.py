@@ -123,8 +123,11 @@ def _shifted(site, direction: int):
     return (site[0] + step, site[1]) if axis == 0 else (site[0], site[1] + step)
 
 
-def demanded_sites(program: Program, roots: list[int], classes: list[int]) -> list[set]:
-    """For every value, the pixel offsets at which the roots need it."""
+def demanded_sites(program: Program, roots: list[int], classes: list[int],
+                   splice_x: bool = False) -> list[set]:
+    """For every value, the pixel offsets at which the roots need it.
+    ``splice_x``: an x neighbour is spliced from the segment's own lanes
+    and a halo, so it also needs its operand at the unshifted offset."""
     need: list[set] = [set() for _ in program.instrs]
     for v in roots:
         need[v].add(place_of(classes[v], CENTRE))
@@ -132,8 +135,12 @@ def demanded_sites(program: Program, roots: list[int], classes: list[int]) -> li
         ins = program.instrs[k]
         for site in need[k]:
             for a in ins.args:
-                target = _shifted(site, ins.attr) if ins.op is Op.NB else site
-                need[a].add(place_of(classes[a], target))
+                if ins.op is not Op.NB:
+                    need[a].add(place_of(classes[a], site))
+                    continue
+                need[a].add(place_of(classes[a], _shifted(site, ins.attr)))
+                if splice_x and NEIGHBOURS[ins.attr][0] == 0:
+                    need[a].add(place_of(classes[a], site))
     return need
 
 
@@ -424,11 +431,15 @@ class _KernelWriter:
         self.vw = emitter.vector_width
         self.real = "double" if emitter.fp64 else "float"
         self.classes = value_classes(program)
-        self.need = demanded_sites(program, [v for _, v in wanted], self.classes)
-        self._check_seeds()
+        roots = [v for _, v in wanted]
         self.strategy = emitter.strategy
-        if self.strategy == "shared" and not _sharing_possible(program, self.need):
-            self.strategy = "recompute"
+        if self.strategy == "shared":
+            self.need = demanded_sites(program, roots, self.classes, splice_x=True)
+            if not _sharing_possible(program, self.need):
+                self.strategy = "recompute"
+        if self.strategy == "recompute":
+            self.need = demanded_sites(program, roots, self.classes)
+        self._check_seeds()
         self.rolling = self._rolling_values() if self.strategy == "shared" else set()
         self.halo = self._halo_values() if self.strategy == "shared" else set()
         self.carried_previous, self.carried_current = self._carried_values()

@@ -1,0 +1,441 @@
+"""One restart of a fit: Adam on range-normalised parameters over the
+multi-scale loss schedule (paper section 8.2; the reference
+implementation's defaults, ``notes/reference-implementation.md``).
+
+Variables
+    Each free parameter component i is optimised as
+    ``x_i = (theta_i - lo_i) / w_i`` with ``w_i = hi_i - lo_i`` (``lo = 0``,
+    ``w = 1`` for an unbounded component or a zero-width range).  Values
+    are never clipped to the range: ranges bound restarts and scale the
+    optimisation (spec section 2).  Frozen components are held.
+
+Random variables (paper section 7.2)
+    With ``random_vars`` (the default) every free Dirac component becomes
+    ``theta_i + scale_i * u_i(pixel)``, u uniform in [-0.5, 0.5), a fresh
+    draw per iteration (``EvalInputs.iteration``) from the restart's noise
+    seed.  The scales are extra Adam variables, normalised the same way
+    (``scale_i / w_i``), start at ``shader.default_scales()`` (5% of the
+    range) and are kept >= 0 after each step.  Frozen Dirac components get
+    scale 0 (no noise).  The logged loss never has noise.
+
+Schedule
+    ``--loss multiscale``: the 9 stages of ``PyramidLoss`` cycled 5 times
+    (45 stages).  Stage k gets ``floor((k+1) N / 45) - floor(k N / 45)``
+    (at least 1) of the N = ``iters`` iterations, and the run never takes
+    more than N in all.  Each stage starts from the best parameters so far
+    (and their scales) with fresh Adam moments, stops after
+    ``ceil(0.25 * budget)`` iterations in a row that did not improve its own
+    objective (the stage's loss of the noiseless render), and the run stops
+    after 9 consecutive stages that did not improve the best L2.
+    ``--loss l2``: one stage of N iterations with the same patience.
+
+Iterations
+    One iteration is one gradient step followed by a noiseless render at
+    the new parameters whose full-resolution L2 is logged.  The log of a
+    restart has a row for iteration 0 (the starting point, no step) and
+    one per step; "best" is always the lowest logged L2.
+
+Gradient methods
+    ``adelta`` / ``ad``: one gradient program over every free component
+    (and scale), evaluated with ``reduce=True`` and seeded by the loss's
+    adjoint dL/d(render): the whole gradient in one pass.
+    ``fd``: central differences of the stage loss per Adam variable,
+    ``+-step`` in normalised units (default 1e-3), with the same noise draw
+    on both sides.  ``spsa``: one simultaneous +-1 perturbation of all Adam
+    variables per iteration, step in normalised units (default 1e-2).
+
+Non-finite values
+    A NaN or infinity in any render or gradient raises ``NonFiniteError``
+    naming the restart, iteration, what was non-finite and the parameter
+    values; nothing is ever stepped with it.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from adelta.diagnostics import AdeltaError
+from adelta.emit.numpy import EvalInputs
+from adelta.fit.loss import L2Loss, make_loss, l2
+from adelta.ir.ops import Op
+from adelta.transform.gradient import Wrt
+
+METHODS = ("adelta", "ad", "fd", "spsa")
+DEFAULT_STEPS = {"fd": 1e-3, "spsa": 1e-2}
+CYCLES = 5
+PATIENCE = 0.25
+STALE_STAGES = 9
+DEFAULT_LR = 0.01
+
+
+class NonFiniteError(AdeltaError):
+    """A render or gradient had NaN or infinite values."""
+
+
+# ------------------------------------------------------------------ Adam
+
+class Adam:
+    """Adam (Kingma and Ba) with the paper's defaults."""
+
+    def __init__(self, n: int, lr: float = DEFAULT_LR, beta1: float = 0.9, beta2: float = 0.999,
+                 eps: float = 1e-8):
+        self.n = int(n)
+        self.lr, self.beta1, self.beta2, self.eps = float(lr), float(beta1), float(beta2), float(eps)
+        self.reset()
+
+    def reset(self) -> None:
+        self.m = np.zeros(self.n)
+        self.v = np.zeros(self.n)
+        self.t = 0
+
+    def step(self, x: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """The new x after one step along gradient g (x is not modified)."""
+        g = np.asarray(g, dtype=np.float64)
+        self.t += 1
+        self.m = self.beta1 * self.m + (1.0 - self.beta1) * g
+        self.v = self.beta2 * self.v + (1.0 - self.beta2) * g * g
+        mhat = self.m / (1.0 - self.beta1 ** self.t)
+        vhat = self.v / (1.0 - self.beta2 ** self.t)
+        return np.asarray(x, dtype=np.float64) - self.lr * mhat / (np.sqrt(vhat) + self.eps)
+
+
+# ------------------------------------------------------------------ schedule
+
+def stage_schedule(iters: int, n_stages: int, cycles: int = CYCLES) -> list[tuple[int, int]]:
+    """(loss stage, iteration budget) for each stage of a run."""
+    iters = int(iters)
+    if n_stages <= 1:
+        return [(0, max(1, iters))]
+    total = n_stages * cycles
+    return [(k % n_stages, max(1, (k + 1) * iters // total - k * iters // total)) for k in range(total)]
+
+
+def patience(budget: int) -> int:
+    return max(1, math.ceil(PATIENCE * budget))
+
+
+# ------------------------------------------------------------------ config
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Everything one restart needs besides the target (picklable)."""
+
+    shader_path: str
+    size: tuple[int, int]
+    iters: int = 400
+    method: str = "adelta"
+    random_vars: bool = True
+    lr: float = DEFAULT_LR
+    loss: str = "multiscale"
+    step: float | None = None
+    backend: str = "numpy"
+    time: float = 0.0
+    fp64: bool = False
+    frozen: tuple[int, ...] = ()
+    seed: int = 0
+    deadline: float | None = None  # time.monotonic() value; None: no time budget
+    rv_scale: float | None = None   # None: adelta.api.DEFAULT_RV_SCALE
+
+    @property
+    def dtype(self):
+        return np.float64 if self.fp64 else np.float32
+
+    @property
+    def fd_step(self) -> float:
+        return DEFAULT_STEPS.get(self.method, 1e-3) if self.step is None else float(self.step)
+
+
+def restart_seeds(seed: int, restart: int) -> tuple[int, np.random.Generator]:
+    """The noise seed (uint32) and the SPSA generator of a restart."""
+    noise = int(np.random.SeedSequence([int(seed), int(restart), 0x6E6F]).generate_state(1)[0])
+    return noise, np.random.default_rng([int(seed), int(restart), 0x5350])
+
+
+@dataclass
+class RestartResult:
+    restart: int
+    theta: np.ndarray            # best parameters, flat, parameter units
+    scales: np.ndarray           # their random-variable scales, parameter units
+    loss: float                  # best full-resolution L2 (no noise)
+    init_loss: float
+    iterations: int              # gradient steps taken
+    seconds: float
+    log_iteration: np.ndarray    # int, one row per logged evaluation
+    log_seconds: np.ndarray
+    log_loss: np.ndarray
+    stopped: str                 # iterations | converged | time budget | interrupted | non-finite
+    stages: int = 0
+    error: str | None = None     # the NonFiniteError message, when stopped == "non-finite"
+
+
+# ------------------------------------------------------------------ the problem
+
+class Problem:
+    """A shader, a target and the compiled programs of one fit, in one
+    process (each pool worker builds its own)."""
+
+    def __init__(self, config: FitConfig, target: np.ndarray, shader=None):
+        from adelta.api import DEFAULT_RV_SCALE, Shader, get_backend
+        if config.method not in METHODS:
+            raise AdeltaError(f"unknown method '{config.method}' (choose {', '.join(METHODS)})")
+        self.config = config
+        self.shader = shader if shader is not None else Shader.load(config.shader_path)
+        self.width, self.height = config.size
+        target = np.asarray(target, dtype=np.float64)
+        if target.shape != (self.height, self.width, 3):
+            raise ValueError(f"target shape {target.shape} does not match size {config.size}")
+        # Backends work bottom row first; so does every array in here.
+        self.target = np.ascontiguousarray(target[::-1])
+        self.loss = make_loss(config.loss, self.target)
+        self.l2 = self.loss if isinstance(self.loss, L2Loss) else L2Loss(self.target)
+        try:
+            self.backend = get_backend(config.backend)
+        except ImportError as exc:
+            raise AdeltaError(f"the {config.backend} backend is not available ({exc}); "
+                              "try --backend numpy") from None
+        self.dtype = config.dtype
+        self.uniforms = self.shader.uniforms(self.width, self.height, config.time)
+
+        layout = self.shader.layout
+        self.layout = layout
+        n = layout.size
+        lo, hi = layout.lo_hi()
+        width = hi - lo
+        bounded = np.isfinite(width) & (width > 0)
+        self.lo = np.where(bounded, lo, 0.0)
+        self.width_norm = np.where(bounded, width, 1.0)
+        frozen = set(config.frozen)
+        self.free = np.array([i for i in range(n) if i not in frozen], dtype=int)
+        dirac = set(self.shader.dirac_components)
+        self.rv = np.array([i for i in self.free if i in dirac], dtype=int) if config.random_vars \
+            else np.zeros(0, dtype=int)
+        self.random_vars = self.rv.size > 0
+        rv_scale = DEFAULT_RV_SCALE if config.rv_scale is None else config.rv_scale
+        defaults = self.shader.default_scales(rv_scale)
+        self.scales0 = np.zeros(n)
+        self.scales0[self.rv] = defaults[self.rv]
+        self.n_vars = self.free.size + self.rv.size
+
+        self.forward = self.shader.program
+        self.noisy_forward = self.shader.forward_program(True) if self.random_vars else self.forward
+        self.grad_program = None
+        if config.method in ("adelta", "ad") and self.n_vars:
+            wrt = [Wrt(Op.PARAM, int(i)) for i in self.free] + [Wrt(Op.SCALE, int(i)) for i in self.rv]
+            self.grad_names = [w.name for w in wrt]
+            self.grad_program = self.shader.gradient_program(wrt, config.method, self.random_vars)
+
+    # -------------------------------------------------------------- variables
+
+    def to_vars(self, theta: np.ndarray, scales: np.ndarray) -> np.ndarray:
+        x = (theta[self.free] - self.lo[self.free]) / self.width_norm[self.free]
+        s = scales[self.rv] / self.width_norm[self.rv]
+        return np.concatenate([x, s])
+
+    def from_vars(self, z: np.ndarray, theta_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        theta = np.array(theta_base, dtype=np.float64)
+        nf = self.free.size
+        theta[self.free] = self.lo[self.free] + z[:nf] * self.width_norm[self.free]
+        scales = np.zeros(self.layout.size)
+        scales[self.rv] = z[nf:] * self.width_norm[self.rv]
+        return theta, scales
+
+    def clamp_vars(self, z: np.ndarray) -> np.ndarray:
+        z = np.array(z)
+        z[self.free.size:] = np.maximum(z[self.free.size:], 0.0)
+        return z
+
+    # -------------------------------------------------------------- evaluation
+
+    def _where(self, ctx: tuple[int, int]) -> str:
+        return f"restart {ctx[0]}, iteration {ctx[1]}"
+
+    def describe(self, theta) -> str:
+        parts = []
+        for name, value in self.layout.values_dict(theta).items():
+            parts.append(f"{name} = {value}")
+        return ", ".join(parts)
+
+    def render(self, theta, scales=None, noise_seed: int = 0, iteration: int = 0,
+               ctx: tuple[int, int] = (0, 0)) -> np.ndarray:
+        """HxWx3 float64, bottom row first; noise when ``scales`` is given."""
+        noisy = scales is not None and self.random_vars
+        program = self.noisy_forward if noisy else self.forward
+        inputs = EvalInputs(params=np.asarray(theta, dtype=np.float64), uniforms=self.uniforms,
+                            scales=np.asarray(scales, dtype=np.float64) if noisy else None,
+                            seed=noise_seed, iteration=iteration)
+        out = self.backend.evaluate(program, self.width, self.height, inputs, dtype=self.dtype)
+        img = np.stack([out["r"], out["g"], out["b"]], axis=-1).astype(np.float64)
+        if not np.isfinite(img).all():
+            bad = ~np.isfinite(img).all(axis=-1)
+            ys, xs = np.nonzero(bad)
+            y_top = self.height - 1 - int(ys[0])
+            raise NonFiniteError(
+                f"{self._where(ctx)}: the {'noisy ' if noisy else ''}render has NaN or infinite "
+                f"values at {int(bad.sum())} of {bad.size} pixels (first at x={int(xs[0])}, "
+                f"y={y_top} from the top) with parameters {self.describe(theta)}")
+        return img
+
+    def gradient(self, theta, scales, stage: int, noise_seed: int, iteration: int,
+                 rng: np.random.Generator, ctx) -> np.ndarray:
+        """dLoss_stage / dz for the Adam variables z at (theta, scales)."""
+        method = self.config.method
+        if self.n_vars == 0:
+            return np.zeros(0)
+        if method in ("adelta", "ad"):
+            img = self.render(theta, scales, noise_seed, iteration, ctx)
+            _, gimg = self.loss.value_and_grad(img, stage)
+            seeds = {c: np.ascontiguousarray(gimg[:, :, k], dtype=self.dtype) for k, c in enumerate("rgb")}
+            inputs = EvalInputs(params=np.asarray(theta, dtype=np.float64), uniforms=self.uniforms,
+                                scales=np.asarray(scales, dtype=np.float64), seed=noise_seed,
+                                iteration=iteration, seeds=seeds)
+            out = self.backend.evaluate(self.grad_program, self.width, self.height, inputs,
+                                        dtype=self.dtype, reduce=True)
+            g = np.array([out[name] for name in self.grad_names], dtype=np.float64)
+            if not np.isfinite(g).all():
+                names = self.var_names()
+                bad = [names[i] for i in np.nonzero(~np.isfinite(g))[0]]
+                raise NonFiniteError(
+                    f"{self._where(ctx)}: the {method} gradient with respect to {', '.join(bad)} is NaN "
+                    f"or infinite with parameters {self.describe(theta)}")
+            return g * np.concatenate([self.width_norm[self.free], self.width_norm[self.rv]])
+        z = self.to_vars(theta, scales)
+        h = self.config.fd_step
+
+        def loss_at(zz):
+            th, sc = self.from_vars(zz, theta)
+            return self.loss.value(self.render(th, sc if self.random_vars else None, noise_seed,
+                                               iteration, ctx), stage)
+
+        if method == "fd":
+            g = np.zeros(self.n_vars)
+            for j in range(self.n_vars):
+                e = np.zeros(self.n_vars)
+                e[j] = h
+                g[j] = (loss_at(z + e) - loss_at(z - e)) / (2.0 * h)
+            return g
+        delta = rng.choice(np.array([-1.0, 1.0]), size=self.n_vars)
+        return (loss_at(z + h * delta) - loss_at(z - h * delta)) / (2.0 * h) * delta
+
+    def var_names(self) -> list[str]:
+        names = self.layout.component_names
+        return [names[i] for i in self.free] + [f"scale of {names[i]}" for i in self.rv]
+
+
+# ------------------------------------------------------------------ one restart
+
+class Control:
+    """How a restart learns it should stop and reports progress.  The base
+    class never stops early and reports nothing."""
+
+    def should_stop(self) -> bool:
+        return False
+
+    def report(self, restart: int, iteration: int, seconds: float, loss: float, best: float,
+               done: bool = False) -> None:
+        pass
+
+
+def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
+                     control: Control | None = None) -> RestartResult:
+    """Run one restart from ``theta0``; never raises for Ctrl-C, a time
+    budget or a non-finite value: the result says why it stopped and holds
+    the best parameters found before that."""
+    cfg = problem.config
+    control = control or Control()
+    t0 = _time.perf_counter()
+    noise_seed, rng = restart_seeds(cfg.seed, restart)
+    theta0 = np.asarray(theta0, dtype=np.float64).copy()
+    log_it: list[int] = []
+    log_s: list[float] = []
+    log_l: list[float] = []
+    state = {"theta": theta0, "scales": problem.scales0.copy(), "loss": math.inf, "image": None}
+    steps = 0
+    stages_run = 0
+    stopped = "iterations"
+    error = None
+    init_loss = math.inf
+
+    def log(it, loss):
+        log_it.append(it)
+        log_s.append(_time.perf_counter() - t0)
+        log_l.append(loss)
+
+    try:
+        img = problem.render(theta0, ctx=(restart, 0))
+        init_loss = problem.l2.value(img)
+        state.update(loss=init_loss, image=img)
+        log(0, init_loss)
+        control.report(restart, 0, log_s[-1], init_loss, init_loss)
+        schedule = stage_schedule(cfg.iters, problem.loss.n_stages)
+        stale = 0
+        adam = Adam(problem.n_vars, lr=cfg.lr)
+        for stage, budget in schedule:
+            if steps >= cfg.iters:
+                break
+            if control.should_stop():
+                stopped = "interrupted"
+                break
+            if cfg.deadline is not None and _time.monotonic() >= cfg.deadline:
+                stopped = "time budget"
+                break
+            stages_run += 1
+            best_at_start = state["loss"]
+            theta_base = state["theta"]
+            z = problem.to_vars(state["theta"], state["scales"])
+            stage_best = problem.loss.value(state["image"], stage)
+            wait = patience(budget)
+            since = 0
+            adam.reset()
+            for _ in range(min(budget, cfg.iters - steps)):
+                theta, scales = problem.from_vars(z, theta_base)
+                g = problem.gradient(theta, scales, stage, noise_seed, steps, rng, (restart, steps))
+                z = problem.clamp_vars(adam.step(z, g))
+                steps += 1
+                theta, scales = problem.from_vars(z, theta_base)
+                img = problem.render(theta, ctx=(restart, steps))
+                loss = problem.l2.value(img)
+                log(steps, loss)
+                if loss < state["loss"]:
+                    state = {"theta": theta, "scales": scales, "loss": loss, "image": img}
+                control.report(restart, steps, log_s[-1], loss, state["loss"])
+                objective = loss if problem.loss is problem.l2 else problem.loss.value(img, stage)
+                if objective < stage_best:
+                    stage_best, since = objective, 0
+                else:
+                    since += 1
+                if since >= wait:
+                    break
+                if control.should_stop():
+                    break
+                if cfg.deadline is not None and _time.monotonic() >= cfg.deadline:
+                    break
+            stale = 0 if state["loss"] < best_at_start else stale + 1
+            if control.should_stop():
+                stopped = "interrupted"
+                break
+            if cfg.deadline is not None and _time.monotonic() >= cfg.deadline:
+                stopped = "time budget"
+                break
+            if stale >= STALE_STAGES:
+                stopped = "converged"
+                break
+    except KeyboardInterrupt:
+        stopped = "interrupted"
+    except NonFiniteError as exc:
+        stopped = "non-finite"
+        error = exc.message
+    seconds = _time.perf_counter() - t0
+    control.report(restart, steps, seconds, log_l[-1] if log_l else math.inf, state["loss"], done=True)
+    return RestartResult(restart=restart, theta=state["theta"], scales=state["scales"], loss=state["loss"],
+                         init_loss=init_loss, iterations=steps, seconds=seconds,
+                         log_iteration=np.array(log_it, dtype=np.int64), log_seconds=np.array(log_s),
+                         log_loss=np.array(log_l), stopped=stopped, stages=stages_run, error=error)
+
+
+def full_l2(problem: Problem, theta) -> float:
+    """The spec's L2 of ``theta`` against the problem's target."""
+    return l2(problem.render(theta), problem.target)
