@@ -66,28 +66,36 @@ def _as_image(a) -> np.ndarray:
 
 # ------------------------------------------------------------------ pooling
 
+def _factors(h: int, w: int) -> tuple[int, int, int, int]:
+    fy = 2 if h >= 2 else 1
+    fx = 2 if w >= 2 else 1
+    return fy, fx, h // fy, w // fx
+
+
 def pool2(img: np.ndarray) -> np.ndarray:
     """Average-pool an HxWxC array by 2 on each axis of length >= 2; an odd
     last row/column is cropped."""
-    h, w, c = img.shape
-    fy = 2 if h >= 2 else 1
-    fx = 2 if w >= 2 else 1
-    h2, w2 = h // fy, w // fx
-    x = img[:h2 * fy, :w2 * fx]
-    return x.reshape(h2, fy, w2, fx, c).mean(axis=(1, 3))
+    h, w, _ = img.shape
+    fy, fx, h2, w2 = _factors(h, w)
+    acc = None
+    for dy in range(fy):
+        for dx in range(fx):
+            part = img[dy:h2 * fy:fy, dx:w2 * fx:fx]
+            acc = part.copy() if acc is None else acc + part
+    return acc * (1.0 / (fy * fx))
 
 
 def pool2_adjoint(g: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
     """The transpose of ``pool2`` from an array of ``shape``: each coarse
     adjoint spread equally over its (up to four) source pixels, zero on
     cropped ones."""
-    h, w, c = shape
-    fy = 2 if h >= 2 else 1
-    fx = 2 if w >= 2 else 1
-    h2, w2 = h // fy, w // fx
+    h, w, _ = shape
+    fy, fx, h2, w2 = _factors(h, w)
     out = np.zeros(shape, dtype=np.float64)
-    spread = np.repeat(np.repeat(g, fy, axis=0), fx, axis=1) / (fy * fx)
-    out[:h2 * fy, :w2 * fx] = spread
+    share = g * (1.0 / (fy * fx))
+    for dy in range(fy):
+        for dx in range(fx):
+            out[dy:h2 * fy:fy, dx:w2 * fx:fx] = share
     return out
 
 
@@ -114,7 +122,8 @@ def blur_matrix(n: int, sigma: float) -> np.ndarray:
 
 def _apply_separable(my: np.ndarray, mx: np.ndarray, img: np.ndarray) -> np.ndarray:
     # out[y, x, c] = sum_ij my[y, i] img[i, j, c] mx[x, j]
-    return np.einsum("yi,ijc,xj->yxc", my, img, mx, optimize=True)
+    rows = np.tensordot(my, img, axes=(1, 0))   # [y, j, c]
+    return np.matmul(mx, rows)                  # [y, x, c]
 
 
 # ------------------------------------------------------------------ losses
@@ -158,7 +167,7 @@ class PyramidLoss:
         shapes = [self.shape]
         for _ in range(self.levels - 1):
             h, w, c = shapes[-1]
-            shapes.append((h // 2 if h >= 2 else 1, w // 2 if w >= 2 else 1, c))
+            shapes.append((*_factors(h, w)[2:], c))
         self.level_shapes = shapes
         ch, cw, _ = shapes[-1]
         self._blur = [(blur_matrix(ch, s), blur_matrix(cw, s)) for s in self.sigmas]

@@ -167,7 +167,7 @@ class RestartResult:
     log_iteration: np.ndarray    # int, one row per logged evaluation
     log_seconds: np.ndarray
     log_loss: np.ndarray
-    stopped: str                 # iterations | converged | time budget | interrupted | non-finite
+    stopped: str  # iterations | converged | schedule done | time budget | interrupted | non-finite
     stages: int = 0
     error: str | None = None     # the NonFiniteError message, when stopped == "non-finite"
 
@@ -221,6 +221,7 @@ class Problem:
         self.n_vars = self.free.size + self.rv.size
 
         self.forward = self.shader.program
+        self._cached = None  # (theta bytes, image) of the last noiseless render
         self.noisy_forward = self.shader.forward_program(True) if self.random_vars else self.forward
         self.grad_program = None
         if config.method in ("adelta", "ad") and self.n_vars:
@@ -263,6 +264,9 @@ class Problem:
                ctx: tuple[int, int] = (0, 0)) -> np.ndarray:
         """HxWx3 float64, bottom row first; noise when ``scales`` is given."""
         noisy = scales is not None and self.random_vars
+        key = np.asarray(theta, dtype=np.float64).tobytes()
+        if not noisy and self._cached is not None and self._cached[0] == key:
+            return self._cached[1]
         program = self.noisy_forward if noisy else self.forward
         inputs = EvalInputs(params=np.asarray(theta, dtype=np.float64), uniforms=self.uniforms,
                             scales=np.asarray(scales, dtype=np.float64) if noisy else None,
@@ -277,6 +281,8 @@ class Problem:
                 f"{self._where(ctx)}: the {'noisy ' if noisy else ''}render has NaN or infinite "
                 f"values at {int(bad.sum())} of {bad.size} pixels (first at x={int(xs[0])}, "
                 f"y={y_top} from the top) with parameters {self.describe(theta)}")
+        if not noisy:
+            self._cached = (key, img)
         return img
 
     def gradient(self, theta, scales, stage: int, noise_seed: int, iteration: int,
@@ -423,6 +429,9 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
             if stale >= STALE_STAGES:
                 stopped = "converged"
                 break
+        else:
+            if steps < cfg.iters:
+                stopped = "schedule done"
     except KeyboardInterrupt:
         stopped = "interrupted"
     except NonFiniteError as exc:

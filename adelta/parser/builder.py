@@ -24,13 +24,14 @@ from lark import Token
 
 from adelta.diagnostics import AdeltaError, Span
 from adelta.parser import ast
+from adelta.parser.lexer import PRECISION_QUALIFIERS
 from adelta.parser.preprocess import int_literal_value
 
 # Qualifiers meaningful only on globals of a real GLSL program; a top-level
 # declaration using one becomes an ``ast.Unsupported``.
 STORAGE_QUALIFIERS = frozenset(("in", "out", "inout", "uniform", "varying", "attribute",
                                 "centroid", "flat", "smooth", "invariant"))
-PRECISIONS = frozenset(("lowp", "mediump", "highp"))
+PRECISIONS = PRECISION_QUALIFIERS
 
 
 # ------------------------------------------------------------------ helpers
@@ -41,7 +42,7 @@ class _Qualifiers:
     spans: list[Span]
     span: Span
 
-    def first(self, allowed: frozenset) -> Optional[int]:
+    def first_not_in(self, allowed: frozenset) -> Optional[int]:
         """Index of the first word not in ``allowed``."""
         for i, word in enumerate(self.words):
             if word not in allowed:
@@ -152,7 +153,7 @@ def _with_array(type_spec: ast.TypeSpec, suffix: Optional[_ArraySuffix]) -> ast.
 
 
 def _reject_qualifiers(quals: Optional[_Qualifiers], allowed: frozenset, where: str) -> None:
-    if quals is not None and (i := quals.first(allowed)) is not None:
+    if quals is not None and (i := quals.first_not_in(allowed)) is not None:
         raise AdeltaError(f"'{quals.words[i]}' is not allowed on {where}", quals.spans[i])
 
 
