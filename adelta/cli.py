@@ -71,6 +71,45 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rv-scale", type=float, default=None,
                    help="random-variable scale as a fraction of each range (default 0.05)")
     p.add_argument("--seed", type=int, default=0)
+
+    p = sub.add_parser("import", help="turn a Shadertoy shader's constants into parameters")
+    p.add_argument("file", help="Shadertoy GLSL (FILE.glsl)")
+    p.add_argument("--param", action="append", metavar="NAME[=LO:HI]",
+                   help="a global const or #define number to make a parameter (repeatable); "
+                        "without a range one is inferred and reported")
+    p.add_argument("--quiet", action="store_true", help="do not report inferred ranges")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.adsl")
+
+    p = sub.add_parser("fit", help="fit the parameters to a target image")
+    p.add_argument("file", help="the .adsl shader")
+    p.add_argument("target", help="the target image (PNG, JPEG, TIFF, EXR, .npy)")
+    p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="output directory (created)")
+    p.add_argument("--size", default=None, help="fitting size WIDTHxHEIGHT (default: the target's)")
+    p.add_argument("--iters", type=int, default=400,
+                   help="iterations per restart, all stages together (default 400)")
+    p.add_argument("--restarts", type=int, default=1, help="restarts, run in parallel (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of restarts, noise and spsa (default 0)")
+    p.add_argument("--method", choices=("adelta", "ad", "fd", "spsa"), default="adelta",
+                   help="gradient method (default adelta)")
+    p.add_argument("--no-random-vars", action="store_true",
+                   help="do not add optimised random variables to the Dirac parameters")
+    p.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
+                   help="stop after this many seconds of wall time")
+    p.add_argument("--init", default=None, metavar="P.json", help="starting parameters of restart 0")
+    p.add_argument("--backend", choices=("opencl", "numpy"), default=None,
+                   help="evaluation backend (default: opencl, or $ADELTA_BACKEND)")
+    p.add_argument("--freeze", default=None, metavar="NAME,...",
+                   help="parameters or components (center.x) held at their values")
+    p.add_argument("--time", type=float, default=0.0, help="value of iTime (default 0)")
+    p.add_argument("--step", type=float, default=None,
+                   help="fd/spsa step in range-normalised units (default fd 1e-3, spsa 1e-2)")
+    p.add_argument("--lr", type=float, default=0.01, help="Adam learning rate (default 0.01)")
+    p.add_argument("--loss", choices=("multiscale", "l2"), default="multiscale",
+                   help="optimised loss (default multiscale); the reported loss is always L2")
+    p.add_argument("--fp64", action="store_true", help="evaluate in double precision")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="worker processes for the restarts (default: one per core)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
     return top
 
 
@@ -248,7 +287,9 @@ def _write_grad(path, g):
         raise FileError(path, "gradient maps are written as .npy or .png")
 
 
-COMMANDS = {"compile": cmd_compile, "info": cmd_info, "render": cmd_render, "grad": cmd_grad}
+COMMANDS = {"compile": cmd_compile, "info": cmd_info, "render": cmd_render, "grad": cmd_grad,
+            "import": lambda args: __import__("adelta.glsl_import", fromlist=["cmd_import"]).cmd_import(args),
+            "fit": lambda args: __import__("adelta.fit.command", fromlist=["cmd_fit"]).cmd_fit(args)}
 
 
 if __name__ == "__main__":

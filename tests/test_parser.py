@@ -7,6 +7,7 @@ import time
 
 import lark
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from adelta.diagnostics import AdeltaError, FileError
 from adelta.parser import GRAMMAR_PATH, ast, parse, parse_file
@@ -398,6 +399,7 @@ def test_globals_consts_and_unsupported_declarations():
         out vec4 color;
         layout(location = 0) out vec4 c2;
         uniform Block { float x; } blk;
+        flat in vec3 n;
         precision mediump float;
         ;
     """)
@@ -406,7 +408,7 @@ def test_globals_consts_and_unsupported_declarations():
     assert not g.const and g.declarators[0].init is None
     assert h.type.precision == "highp"
     assert [u.what for u in rest] == ["uniform declarations", "in declarations", "out declarations",
-                                      "layout qualifiers", "uniform declarations"]
+                                      "layout qualifiers", "uniform declarations", "in declarations"]
     assert all(isinstance(u, ast.Unsupported) for u in rest)
 
 
@@ -851,6 +853,38 @@ def test_round_trip_of_expressions(src):
     unit = _parse("void f() {\n" + src + ";\n}")
     again = parse(to_source(unit))
     assert ast_equal(unit, again), to_source(unit)
+
+
+_leaves = st.one_of(
+    st.sampled_from("abcd").map(ast.Name),
+    st.sampled_from(["1.0", ".5", "2e3"]).map(lambda t: ast.FloatLit(float(t), t)),
+    st.sampled_from(["0", "7", "0x1F"]).map(lambda t: ast.IntLit(int(t, 0), t)),
+)
+
+
+def _compound(children):
+    return st.one_of(
+        st.builds(ast.Binary, st.sampled_from(sorted(BINARY_OPS)), children, children),
+        st.builds(ast.Unary, st.sampled_from(["-", "+", "!", "~"]), children),
+        st.builds(ast.IncDec, st.sampled_from(["++", "--"]), children, st.booleans()),
+        st.builds(ast.Assign, st.sampled_from(["=", "+=", "*=", "<<="]), children, children),
+        st.builds(ast.Ternary, children, children, children),
+        st.builds(ast.Comma, st.lists(children, min_size=2, max_size=3)),
+        st.builds(ast.Index, children, children),
+        st.builds(ast.Field, children, st.sampled_from(["x", "yz"])),
+        st.builds(lambda args: ast.Call(ast.TypeSpec("f"), args), st.lists(children, max_size=2)),
+    )
+
+
+# A few operators per precedence level, so that trees mixing levels are common.
+BINARY_OPS = {"||", "&&", "^", "==", "<", "<<", "+", "-", "*", "/"}
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.recursive(_leaves, _compound, max_leaves=12))
+def test_printed_expressions_parse_back_to_the_same_tree(expr):
+    text = to_source(expr)
+    assert ast_equal(_expr(text), expr), text
 
 
 def test_printer_keeps_else_with_its_if():

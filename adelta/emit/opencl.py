@@ -3,8 +3,9 @@
 PoCL on a CPU does not vectorise scalar code across work-items (see
 ``notes/stack.md``: scalar trig is ~8x slower than explicit ``float8``), so
 the emitted kernels vectorise by hand: each work-item computes ``VW``
-horizontally adjacent pixels (``VW`` = 8 by default, or 16) for a band of
-rows, looping over the rows.  Every IR value falls in one of three classes:
+horizontally adjacent pixels (``VW`` = 16 by default, or 8 or 4) for a band
+of rows, looping over the rows.  Every IR value falls in one of three
+classes:
 
 ``invariant``  reads no pixel coordinate (constants, params, uniforms,
                scales): computed once per work-item, before the row loop,
@@ -32,16 +33,20 @@ Gradient programs read forward values at neighbouring pixels through
 ``nb``.  Two strategies compute them:
 
 ``recompute``  evaluates the operand again at the neighbour's coordinates
-               (centre, x+-1, y+-1) inside the work-item: simple, general
-               (nested ``nb`` works), up to 5x the forward work;
-``shared``     (default) shares work: the y neighbours come from a rolling
-               window of three rows carried through the row loop (each row's
-               forward values are computed once, for the row below, the row
-               itself and the row above); the x neighbours come from the
-               segment's own lanes plus a 2-lane halo (``x0-1`` and
-               ``x0+VW``) spliced in with vector swizzles.  It needs every
-               ``nb`` operand to be free of ``nb`` and seeds, and falls back
-               to ``recompute`` otherwise.
+               (x+-1, y+-1) inside the work-item: simple and general (nested
+               ``nb`` works), up to 5x the forward work;
+``shared``     (default) computes each forward value once per pixel.  The y
+               neighbours come from a rolling window of three rows carried
+               through the row loop (each row's values are computed once and
+               used as the row above, the row itself and the row below).  The
+               x neighbours come from the same vector: the work-item's
+               segments overlap by one pixel on each side (lanes 0 and VW-1
+               are computed but not written), so x+-1 of an output lane is
+               the next or previous lane, a swizzle.  This costs 2 of VW
+               lanes; a separate 2-lane halo was measured 2x slower (PoCL
+               runs ``float2`` trig at the cost of a full vector).  It needs
+               every ``nb`` operand to be free of ``nb`` and seeds, and falls
+               back to ``recompute`` otherwise.
 """
 
 from __future__ import annotations
@@ -56,8 +61,7 @@ from adelta.ir.program import Program
 
 INVARIANT, ROW, LANE = 0, 1, 2
 CENTRE = (0, 0)
-HALO_WIDTH = 2            # lane 0: pixel x0 - 1, lane 1: pixel x0 + VW
-VECTOR_WIDTHS = (2, 4, 8, 16)
+VECTOR_WIDTHS = (4, 8, 16)
 STRATEGIES = ("shared", "recompute")
 _SWIZZLE = "0123456789abcdef"
 
@@ -73,7 +77,8 @@ class KernelSource:
     kind: str                       # 'forward' or 'gradient'
     reduce: bool
     fp64: bool
-    vector_width: int
+    vector_width: int               # lanes per work-item
+    pixels_per_item: int            # output pixels per work-item along x
     local_size: tuple[int, int]
     strategy: str                   # how nb values are computed
     n_params: int
@@ -123,36 +128,36 @@ def _shifted(site, direction: int):
     return (site[0] + step, site[1]) if axis == 0 else (site[0], site[1] + step)
 
 
+def operand_site(ins, site, splice_x: bool):
+    """The offset at which an instruction at ``site`` reads its operands:
+    shifted for ``nb``, except x neighbours spliced from the same vector."""
+    if ins.op is not Op.NB or (splice_x and NEIGHBOURS[ins.attr][0] == 0):
+        return site
+    return _shifted(site, ins.attr)
+
+
 def demanded_sites(program: Program, roots: list[int], classes: list[int],
                    splice_x: bool = False) -> list[set]:
-    """For every value, the pixel offsets at which the roots need it.
-    ``splice_x``: an x neighbour is spliced from the segment's own lanes
-    and a halo, so it also needs its operand at the unshifted offset."""
+    """For every value, the pixel offsets at which the roots need it."""
     need: list[set] = [set() for _ in program.instrs]
     for v in roots:
         need[v].add(place_of(classes[v], CENTRE))
     for k in range(len(program.instrs) - 1, -1, -1):
         ins = program.instrs[k]
         for site in need[k]:
+            target = operand_site(ins, site, splice_x)
             for a in ins.args:
-                if ins.op is not Op.NB:
-                    need[a].add(place_of(classes[a], site))
-                    continue
-                need[a].add(place_of(classes[a], _shifted(site, ins.attr)))
-                if splice_x and NEIGHBOURS[ins.attr][0] == 0:
-                    need[a].add(place_of(classes[a], site))
+                need[a].add(place_of(classes[a], target))
     return need
 
 
-def _sharing_possible(program: Program, need: list[set]) -> bool:
-    allowed = {None, CENTRE, (1, 0), (-1, 0), (0, 1), (0, -1)}
-    for k, ins in enumerate(program.instrs):
-        if not need[k] <= allowed:
+def sharing_possible(program: Program) -> bool:
+    """The shared strategy needs nb operands free of nb and seeds."""
+    tainted: list[bool] = []
+    for ins in program.instrs:
+        if ins.op is Op.NB and tainted[ins.args[0]]:
             return False
-        if ins.op is Op.NB and not need[k] <= {None, CENTRE}:
-            return False
-        if ins.op is Op.SEED and need[k] - {CENTRE}:
-            return False
+        tainted.append(ins.op in (Op.NB, Op.SEED) or any(tainted[a] for a in ins.args))
     return True
 
 
@@ -234,7 +239,7 @@ class OpenCLEmitter(CLikeEmitter):
     LEAF_OPS = frozenset(LEAVES)
     STRUCTURAL_OPS = frozenset({Op.NB})
 
-    def __init__(self, fp64: bool = False, vector_width: int = 8,
+    def __init__(self, fp64: bool = False, vector_width: int = 16,
                  local_size: tuple[int, int] = (8, 1), strategy: str = "shared"):
         super().__init__(fp64)
         if vector_width not in VECTOR_WIDTHS:
@@ -280,7 +285,7 @@ class OpenCLEmitter(CLikeEmitter):
 
 
 def emit_source(program: Program, kind: str | None = None, *, fp64: bool = False,
-                vector_width: int = 8, reduce: bool = False, strategy: str = "shared") -> str:
+                vector_width: int = 16, reduce: bool = False, strategy: str = "shared") -> str:
     """Readable OpenCL C for ``program`` (``adelta compile --emit opencl``)."""
     emitter = OpenCLEmitter(fp64=fp64, vector_width=vector_width, strategy=strategy)
     return emitter.emit(program, kind, reduce=reduce).text
@@ -288,14 +293,13 @@ def emit_source(program: Program, kind: str | None = None, *, fp64: bool = False
 
 # ---------------------------------------------------------------- helpers
 
-def _helper_source(widths, fp64: bool, vw: int) -> str:
-    """Helper functions with the reference semantics, per vector width."""
+def _helper_source(fp64: bool, vw: int, margin: int) -> str:
+    """Helper functions with the reference semantics, scalar and vector."""
     parts = ["#pragma OPENCL EXTENSION cl_khr_fp64 : enable"] if fp64 else []
     parts += ["#pragma OPENCL FP_CONTRACT OFF", NOISE_SOURCE.strip("\n")]
     real = "double" if fp64 else "float"
-    for w in sorted(widths):
-        parts.append(_scalar_helpers(real) if w == 1 else _vector_helpers(real, w, fp64))
-    parts.append(_memory_helpers(real, vw))
+    parts += [_scalar_helpers(real), _vector_helpers(real, vw, fp64),
+              _memory_helpers(real, vw, margin)]
     return "\n".join(parts) + "\n"
 
 
@@ -315,8 +319,7 @@ inline {real} adelta_fsign({real} x) {{          /* numpy: sign(-0) = +0, sign(n
 }}
 inline {real} adelta_fmin({real} a, {real} b) {{ return (a < b || isnan(a)) ? a : b; }}
 inline {real} adelta_fmax({real} a, {real} b) {{ return (a > b || isnan(a)) ? a : b; }}
-inline int adelta_ftoi({real} x) {{ return isnan(x) ? 0 : convert_int_sat_rtz(x); }}
-"""
+inline int adelta_ftoi({real} x) {{ return isnan(x) ? 0 : convert_int_sat_rtz(x); }}"""
 
 
 def _vector_helpers(real: str, w: int, fp64: bool) -> str:
@@ -353,32 +356,59 @@ inline float{w} adelta_noise{w}(uint seed, uint iteration, uint component, {i} p
     {u} h = adelta_pcg{w}(({u})(h0) ^ as_uint{w}(px));
     h = adelta_pcg{w}(h ^ (as_uint{w}(py) * 0x85EBCA6Bu));
     return convert_float{w}(h >> 8u) * (1.0f / 16777216.0f) - 0.5f;
-}}
-"""
+}}"""
 
 
-def _memory_helpers(real: str, w: int) -> str:
-    """Row-segment loads and stores that stop at the image's right edge."""
+def _chunks(first: int, count: int) -> list[tuple[int, int]]:
+    """(lane, size) pieces of power-of-two sizes covering lanes first.."""
+    out, lane = [], first
+    for size in (16, 8, 4, 2, 1):
+        while count >= size:
+            out.append((lane, size))
+            lane += size
+            count -= size
+    return out
+
+
+def _lanes(first: int, size: int) -> str:
+    return "s" + "".join(_SWIZZLE[first + j] for j in range(size))
+
+
+def _memory_helpers(real: str, w: int, margin: int) -> str:
+    """Loads and stores of a row segment's output lanes (lanes margin ..
+    w - 1 - margin), stopping at the image's right edge."""
+    n = w - 2 * margin
     out = []
     for elem in (real, "int", "uchar"):
+        full = "\n".join(f"        vstore{size}(v.{_lanes(lane, size)}, 0, p + {lane - margin});"
+                         if size > 1 else f"        p[{lane - margin}] = v.s{_SWIZZLE[lane]};"
+                         for lane, size in _chunks(margin, n))
         out.append(f"""
 inline void adelta_store_{elem}{w}({elem}{w} v, int lanes, __global {elem}* p) {{
-    if (lanes >= {w}) {{ vstore{w}(v, 0, p); return; }}
+    if (lanes >= {n}) {{
+{full}
+        return;
+    }}
     {elem} t[{w}];
     vstore{w}(v, 0, t);
-    for (int l = 0; l < lanes; ++l) p[l] = t[l];
+    for (int l = 0; l < lanes; ++l) p[l] = t[l + {margin}];
 }}""")
+    zero = "0.0" if real == "double" else "0.0f"
+    pieces = [zero] * margin + [f"vload{size}(0, p + {lane - margin})" if size > 1 else
+                                f"p[{lane - margin}]" for lane, size in _chunks(margin, n)]
+    pieces += [zero] * margin
     out.append(f"""
 inline {real}{w} adelta_load_{real}{w}(int lanes, __global const {real}* p) {{
-    if (lanes >= {w}) return vload{w}(0, p);
+    if (lanes >= {n}) return ({real}{w})({", ".join(pieces)});
     {real} t[{w}];
-    for (int l = 0; l < {w}; ++l) t[l] = l < lanes ? p[l] : 0;
+    for (int l = 0; l < {w}; ++l) t[l] = 0;
+    for (int l = 0; l < lanes; ++l) t[l + {margin}] = p[l];
     return vload{w}(0, t);
 }}
 inline {real} adelta_hsum{w}({real}{w} v) {{
 {_hsum_body(real, w)}
 }}""")
-    return "\n".join(out) + "\n"
+    return "\n".join(out)
 
 
 def _hsum_body(real: str, w: int) -> str:
@@ -386,16 +416,15 @@ def _hsum_body(real: str, w: int) -> str:
     while width > 1:
         width //= 2
         t = real if width == 1 else f"{real}{width}"
-        new = f"s{width}"
-        lines.append(f"    const {t} {new} = {name}.lo + {name}.hi;")
-        name = new
+        lines.append(f"    const {t} s{width} = {name}.lo + {name}.hi;")
+        name = f"s{width}"
     lines.append(f"    return {name};")
     return "\n".join(lines)
 
 
 def _splice(type_name: str, parts: list[tuple[str, list[int]]]) -> str:
     """A vector literal from lanes of named vectors, e.g.
-    ``(float8)(c.s1234, c.s567, h.s1)``."""
+    ``(float8)(v.s1234, v.s567, v.s7)``."""
     pieces = []
     for name, lanes in parts:
         for start in range(0, len(lanes), 4):
@@ -409,19 +438,17 @@ def _splice(type_name: str, parts: list[tuple[str, list[int]]]) -> str:
 @dataclass
 class _Place:
     """Where a block of values is computed: the pixel offset the values'
-    names refer to, the lane width and the pixel index expressions."""
+    names refer to and the pixel index expressions there."""
 
-    site: tuple[int, int]
-    width: int
+    site: tuple[int, int] | None
     px: str          # int vector: pixel x index of each lane
     py: str          # int: pixel y index of the row
-    label: str
 
 
 class _KernelWriter:
     """Writes one kernel; holds the analysis of the program it prints."""
 
-    def __init__(self, emitter: OpenCLEmitter, program: Program, kind: str, reduce: bool,
+    def __init__(self, emitter: "OpenCLEmitter", program: Program, kind: str, reduce: bool,
                  wanted: list[tuple[str, int]]):
         self.em = emitter
         self.program = program
@@ -433,20 +460,17 @@ class _KernelWriter:
         self.classes = value_classes(program)
         roots = [v for _, v in wanted]
         self.strategy = emitter.strategy
-        if self.strategy == "shared":
-            self.need = demanded_sites(program, roots, self.classes, splice_x=True)
-            if not _sharing_possible(program, self.need):
-                self.strategy = "recompute"
-        if self.strategy == "recompute":
-            self.need = demanded_sites(program, roots, self.classes)
+        if self.strategy == "shared" and not sharing_possible(program):
+            self.strategy = "recompute"
+        self.shared = self.strategy == "shared"
+        self.need = demanded_sites(program, roots, self.classes, splice_x=self.shared)
         self._check_seeds()
-        self.rolling = self._rolling_values() if self.strategy == "shared" else set()
-        self.halo = self._halo_values() if self.strategy == "shared" else set()
+        self.margin = 1 if self.shared and self._splices_x() else 0
+        self.rolling = {k for k, sites in enumerate(self.need) if sites & {(0, 1), (0, -1)}}
         self.carried_previous, self.carried_current = self._carried_values()
-        self.uniforms = sorted({ins.attr for k, ins in enumerate(program.instrs)
-                                if ins.op is Op.UNIFORM and self.need[k]})
-        self.seeds = sorted({ins.attr for k, ins in enumerate(program.instrs)
-                             if ins.op is Op.SEED and self.need[k]})
+        used = [ins for k, ins in enumerate(program.instrs) if self.need[k]]
+        self.uniforms = sorted({ins.attr for ins in used if ins.op is Op.UNIFORM})
+        self.seeds = sorted({ins.attr for ins in used if ins.op is Op.SEED})
         self.w = SourceWriter()
 
     # ------------------------------------------------------------ analysis
@@ -457,33 +481,41 @@ class _KernelWriter:
                 raise self.em.unsupported(self.program, k, "is read at a neighbouring pixel "
                                           "(nb of a seed-dependent value)")
 
-    def _rolling_values(self) -> set[int]:
-        """Values needed at the rows above or below: computed once per row
-        and carried through the row loop."""
-        return {k for k, sites in enumerate(self.need) if sites & {(0, 1), (0, -1)}}
+    def _splices_x(self) -> bool:
+        return any(ins.op is Op.NB and NEIGHBOURS[ins.attr][0] == 0 and self.need[k]
+                   and self.classes[ins.args[0]] == LANE
+                   for k, ins in enumerate(self.program.instrs))
+
+    def emitted(self) -> list[tuple[int, tuple | None]]:
+        """(value, offset) of every declaration, in emission order per block."""
+        out = [(k, None) for k, sites in enumerate(self.need) if None in sites]
+        for k, sites in enumerate(self.need):
+            if self.shared:
+                if k in self.rolling:
+                    out.append((k, (0, 1)))
+                elif CENTRE in sites:
+                    out.append((k, CENTRE))
+            else:
+                out.extend((k, s) for s in sorted(s for s in sites if s is not None))
+        return out
 
     def _carried_values(self) -> tuple[set[int], set[int]]:
-        """The rolling values read at row y - 1 (kept in ``p_``) and at row
-        y (kept in ``c_``); the rest are only read at row y + 1."""
-        rolling, instrs = self.rolling, self.program.instrs
+        """Rolling values read at row y - 1 (kept in ``p_``) and at row y
+        (kept in ``c_``); the others are only read at row y + 1."""
+        if not self.shared:
+            return set(), set()
         previous, current = set(), set()
-        for k, sites in enumerate(self.need):
-            ins = instrs[k]
-            if CENTRE in sites and k not in rolling:
-                for a in ins.args:
-                    if ins.op is Op.NB and NEIGHBOURS[ins.attr][0] == 1:
-                        (previous if NEIGHBOURS[ins.attr][1] < 0 else set()).add(a)
-                    else:
-                        current.add(a)
-            if k in self.halo:
-                current.update(a for a in ins.args if self.classes[a] == ROW)
+        for k, site in self.emitted():
+            if site != CENTRE:
+                continue
+            ins = self.program.instrs[k]
+            target = operand_site(ins, site, splice_x=True)
+            for a in ins.args:
+                place = place_of(self.classes[a], target)
+                (previous if place == (0, -1) else current if place == CENTRE else set()).add(a)
         current.update(v for _, v in self.wanted)
-        previous &= rolling
-        return previous, (current & rolling) | previous
-
-    def _halo_values(self) -> set[int]:
-        return {k for k, sites in enumerate(self.need)
-                if self.classes[k] == LANE and sites & {(1, 0), (-1, 0)}}
+        previous &= self.rolling
+        return previous, (current & self.rolling) | previous
 
     def _leaf_count(self, op: Op) -> int:
         attrs = [ins.attr for k, ins in enumerate(self.program.instrs)
@@ -496,29 +528,22 @@ class _KernelWriter:
         """The variable holding value ``k`` at pixel offset ``site``."""
         if site is None:
             return f"v{k}"
-        if self.strategy == "shared":
-            if site == (0, 1):
-                return f"n_v{k}"
-            if site == (0, -1):
-                return f"p_v{k}"
-            if site == CENTRE:
-                return f"c_v{k}" if k in self.rolling else f"v{k}"
-            return f"h_v{k}"
-        return f"v{k}{_site_suffix(site)}"
+        if not self.shared:
+            return f"v{k}{_site_suffix(site)}"
+        if site == (0, 1):
+            return f"n_v{k}"
+        if site == (0, -1):
+            return f"p_v{k}"
+        return f"c_v{k}" if k in self.rolling else f"v{k}"
 
-    def width_of(self, k: int, site) -> int:
-        if self.classes[k] != LANE:
-            return 1
-        if self.strategy == "shared" and site in ((1, 0), (-1, 0)):
-            return HALO_WIDTH
-        return self.vw
+    def width_of(self, k: int) -> int:
+        return self.vw if self.classes[k] == LANE else 1
 
     def ref(self, a: int, site, width: int) -> str:
         """Value ``a`` as seen from ``site``, broadcast to ``width`` lanes."""
         ins = self.program.instrs[a]
-        place = place_of(self.classes[a], site)
-        expr = self.em.literal(ins) if ins.op is Op.CONST else self.name(a, place)
-        if width > 1 and self.width_of(a, place) == 1:
+        expr = self.em.literal(ins) if ins.op is Op.CONST else self.name(a, place_of(self.classes[a], site))
+        if width > 1 and self.width_of(a) == 1:
             expr = f"({self.em.type_name(ins.type, width)})({expr})"
         return expr
 
@@ -529,10 +554,9 @@ class _KernelWriter:
         if ins.op is Op.CONST:
             return
         site = place_of(self.classes[k], place.site)
-        width = self.width_of(k, site)
+        width = self.width_of(k)
         expr = self.leaf_expr(k, place, width) if ins.op in LEAVES else self.op_expr(k, site, width)
-        type_name = self.em.type_name(ins.type, width)
-        text = self.em.declaration(type_name, self.name(k, site), expr)
+        text = self.em.declaration(self.em.type_name(ins.type, width), self.name(k, site), expr)
         note = self.program.names.get(k)
         if ins.op is Op.NB:
             note = f"nb {NEIGHBOUR_NAMES[ins.attr]} of v{ins.args[0]}"
@@ -540,22 +564,21 @@ class _KernelWriter:
 
     def op_expr(self, k: int, site, width: int) -> str:
         ins = self.program.instrs[k]
-        if ins.op is Op.NB:
-            return self.neighbour_expr(k, site, width)
-        args = [self.ref(a, site, width) for a in ins.args]
-        return self.em.spell(self.program, k, args, width)
+        target = operand_site(ins, site, self.shared)
+        args = [self.ref(a, target, width) for a in ins.args]
+        if ins.op is not Op.NB:
+            return self.em.spell(self.program, k, args, width)
+        if target == site and width > 1 and self.classes[ins.args[0]] == LANE:
+            return self.lane_shift(args[0], NEIGHBOURS[ins.attr][1], self.em.type_name(ins.type, width))
+        return args[0]
 
-    def neighbour_expr(self, k: int, site, width: int) -> str:
-        ins = self.program.instrs[k]
-        a = ins.args[0]
-        if self.strategy == "recompute" or self.classes[a] != LANE or NEIGHBOURS[ins.attr][0] == 1:
-            return self.ref(a, _shifted(site, ins.attr), width)
-        centre, halo = self.name(a, CENTRE), self.name(a, (1, 0))
-        type_name = self.em.type_name(ins.type, self.vw)
-        lanes = list(range(self.vw))
-        if NEIGHBOURS[ins.attr][1] > 0:     # x+1: lanes 1.. of the segment, then the right halo
-            return _splice(type_name, [(centre, lanes[1:]), (halo, [1])])
-        return _splice(type_name, [(halo, [0]), (centre, lanes[:-1])])
+    def lane_shift(self, vector: str, step: int, type_name: str) -> str:
+        """The x+1 (step 1) or x-1 (step -1) neighbour of every lane; the
+        edge lanes (never written) repeat their own value."""
+        last = self.vw - 1
+        if step > 0:
+            return _splice(type_name, [(vector, list(range(1, self.vw)) + [last])])
+        return _splice(type_name, [(vector, [0] + list(range(last)))])
 
     def leaf_expr(self, k: int, place: _Place, width: int) -> str:
         ins = self.program.instrs[k]
@@ -572,88 +595,84 @@ class _KernelWriter:
         if op is Op.COORD:
             return f"(({self.real})({place.py}) + {half})"
         if op is Op.NOISE:
-            n = "" if width == 1 else str(width)
-            noise = (f"adelta_noise{n}(seed, iteration, {int(ins.attr)}u, {place.px}, "
-                     f"(int{n})({place.py}))")
+            noise = (f"adelta_noise{width}(seed, iteration, {int(ins.attr)}u, {place.px}, "
+                     f"(int{width})({place.py}))")
             return f"convert_{real}({noise})" if self.em.fp64 else noise
         if op is Op.SEED:
             j = self.seeds.index(ins.attr)
             return f"adelta_load_{self.real}{self.vw}(lanes, seed{j} + {place.py} * W + x0)"
         raise self.em.unsupported(self.program, k, "is not a leaf the OpenCL backend knows")
 
-    # ------------------------------------------------------------ blocks
+    # ------------------------------------------------------------ rows
 
-    def emit_block(self, values, place: _Place) -> None:
-        for k in values:
-            self.emit_value(k, place)
+    def place(self, site) -> _Place:
+        if site is None:
+            return _Place(None, "px", "y")
+        if self.shared:       # shared values are named by site but computed at the next row
+            return _Place(site, "px", "y + 1" if site == (0, 1) else "y")
+        return _Place(site, _offset("px", site[0]), _offset("y", site[1]))
 
-    def invariant_values(self) -> list[int]:
-        return [k for k, sites in enumerate(self.need) if None in sites]
-
-    def centre_place(self) -> _Place:
-        return _Place(CENTRE, self.vw, "px", "y", "this row")
-
-    def emit_row_recompute(self) -> None:
-        """Every demanded (value, offset) computed where it is needed."""
-        places = {}
-        for k, sites in enumerate(self.need):
-            for site in sorted(s for s in sites if s is not None):
-                if site not in places:
-                    places[site] = _Place(site, self.vw, _offset("px", site[0]),
-                                          _offset("y", site[1]), _site_suffix(site))
-                self.emit_value(k, places[site])
-        self.emit_outputs()
-
-    def emit_rows_shared(self) -> None:
-        """Loop body of the shared strategy: the next row's rolling values,
-        then (once the window is full) the centre row, then rotation."""
-        nxt = _Place((0, 1), self.vw, "px", "y + 1", "next row")
-        self.w.line("// values at row y + 1, carried to rows y and y - 1 by the rotation below")
-        self.emit_block([k for k in range(len(self.program.instrs))
-                         if k in self.rolling and self.classes[k] != INVARIANT], nxt)
-        centre = self.centre_place()
-        halo = _Place((1, 0), HALO_WIDTH, "px_halo", "y", "halo")
-        with self.w.block("if (y >= y0) {"):
-            for k, sites in enumerate(self.need):
-                if CENTRE in sites and k not in self.rolling:
-                    self.emit_value(k, centre)
-                if k in self.halo:
-                    self.emit_value(k, halo)
+    def write_rows(self) -> None:
+        w = self.w
+        emitted = self.emitted()
+        invariants = [k for k, site in emitted if site is None]
+        if invariants:
+            w.line("// kernel-invariant values, computed once per work-item")
+            for k in invariants:
+                self.emit_value(k, self.place(None))
+        w.forget_source()
+        rows = [(k, site) for k, site in emitted if site is not None]
+        if self.shared and self.rolling:
+            self.write_rolling_rows(rows)
+            return
+        with w.block("for (int y = y0; y < y_end; ++y) {"):
+            for k, site in rows:
+                self.emit_value(k, self.place(site))
             self.emit_outputs()
-        for k in sorted(self.rolling):
-            if k in self.carried_previous:
-                self.w.line(f"p_v{k} = c_v{k};")
-            if k in self.carried_current:
-                self.w.line(f"c_v{k} = n_v{k};")
 
-    def carried_declarations(self) -> None:
+    def write_rolling_rows(self, rows) -> None:
+        """The shared strategy's row loop: each iteration computes the
+        rolling values of row y + 1, then (once the window holds rows y - 1,
+        y and y + 1) the rest of row y, then rotates the window."""
+        w = self.w
         for k in sorted(self.carried_current):
-            ins = self.program.instrs[k]
-            t = self.em.type_name(ins.type, self.width_of(k, CENTRE))
+            t = self.em.type_name(self.program.instrs[k].type, self.width_of(k))
             names = ([f"p_v{k}"] if k in self.carried_previous else []) + [f"c_v{k}"]
-            self.w.line(f"{t} " + ", ".join(f"{n} = ({t})(0)" for n in names) + ";")
-
-    def first_row_offset(self) -> int:
-        if not self.rolling:
-            return 0
-        return 2 if self.carried_previous else 1
+            w.line(f"{t} " + ", ".join(f"{n} = ({t})(0)" for n in names) + ";")
+        start = 2 if self.carried_previous else 1
+        with w.block(f"for (int y = y0 - {start}; y < y_end; ++y) {{"):
+            w.line("// row y + 1: values also needed at the rows above and below")
+            for k, site in rows:
+                if site == (0, 1):
+                    self.emit_value(k, self.place(site))
+            with w.block("if (y >= y0) {"):
+                for k, site in rows:
+                    if site == CENTRE:
+                        self.emit_value(k, self.place(site))
+                self.emit_outputs()
+            for k in sorted(self.rolling):
+                if k in self.carried_previous:
+                    w.line(f"p_v{k} = c_v{k};")
+                if k in self.carried_current:
+                    w.line(f"c_v{k} = n_v{k};")
 
     # ------------------------------------------------------------ outputs
 
     def emit_outputs(self) -> None:
-        self.w.line("// outputs")
+        w = self.w
+        w.line("// outputs")
         if not self.reduce:
-            self.w.line("const int pixel = y * W + x0;")
+            w.line("const int pixel = y * W + x0;")
         for j, (name, v) in enumerate(self.wanted):
             t = self.program.instrs[v].type
             value = self.ref(v, CENTRE, self.vw)
             if self.reduce:
-                self.w.line(f"acc{j} += select(({self.real}{self.vw})(0), "
-                            f"{self._as_real(value, t)}, lane_ok);  // {name}")
+                w.line(f"acc{j} += select(({self.real}{self.vw})(0), "
+                       f"{self._as_real(value, t)}, lane_ok);  // {name}")
                 continue
             elem, stored = {"f": (self.real, value), "i": ("int", value),
                             "b": ("uchar", f"convert_uchar{self.vw}({value} & 1)")}[t]
-            self.w.line(f"adelta_store_{elem}{self.vw}({stored}, lanes, out{j} + pixel);  // {name}")
+            w.line(f"adelta_store_{elem}{self.vw}({stored}, lanes, out{j} + pixel);  // {name}")
 
     def _as_real(self, value: str, ir_type: str) -> str:
         if ir_type == "f":
@@ -682,10 +701,10 @@ class _KernelWriter:
         return args
 
     def write(self) -> KernelSource:
-        widths = {1, self.vw} | ({HALO_WIDTH} if self.halo else set())
         self.w.lines_from(self._header())
-        self.w.lines_from(_helper_source(widths, self.em.fp64, self.vw))
+        self.w.lines_from(_helper_source(self.em.fp64, self.vw, self.margin))
         l0, l1 = self.em.local_size
+        self.w.line("")
         self.w.line(f"__kernel __attribute__((reqd_work_group_size({l0}, {l1}, 1)))")
         args = self.signature()
         self.w.line(f"void {self.kernel_name()}(")
@@ -693,11 +712,11 @@ class _KernelWriter:
             self.w.line(f"    {a}{',' if j + 1 < len(args) else ')'}")
         with self.w.block("{"):
             self.write_body()
-        n_params, n_scales = self._leaf_count(Op.PARAM), self._leaf_count(Op.SCALE)
         return KernelSource(
             text=self.w.text(), name=self.kernel_name(), kind=self.kind, reduce=self.reduce,
-            fp64=self.em.fp64, vector_width=self.vw, local_size=self.em.local_size,
-            strategy=self.strategy, n_params=n_params, n_scales=n_scales,
+            fp64=self.em.fp64, vector_width=self.vw, pixels_per_item=self.vw - 2 * self.margin,
+            local_size=self.em.local_size, strategy=self.strategy,
+            n_params=self._leaf_count(Op.PARAM), n_scales=self._leaf_count(Op.SCALE),
             uniforms=list(self.uniforms), seeds=list(self.seeds),
             outputs=[(n, self.program.instrs[v].type) for n, v in self.wanted],
             line_spans=dict(self.w.line_spans))
@@ -705,66 +724,42 @@ class _KernelWriter:
     def _header(self) -> str:
         sources = sorted({s.path for s in self.program.spans if s.line > 0})
         where = ", ".join(p.rsplit("/", 1)[-1] for p in sources) or "an IR program"
+        layout = (f"{self.vw - 2 * self.margin} pixels per work-item, lanes overlap by "
+                  f"{self.margin}" if self.margin else f"{self.vw} pixels per work-item")
         return (f"// Generated by adelta from {where}: {self.kind} kernel, "
-                f"{self.real}{self.vw} ({self.vw} pixels per work-item), "
-                f"{'sums per work-group' if self.reduce else 'planar outputs'}, "
-                f"nb strategy: {self.strategy}.")
+                f"{self.real}{self.vw} ({layout}), "
+                f"{'sums per work-group' if self.reduce else 'planar outputs'}"
+                + (f", nb strategy: {self.strategy}." if self.kind == "gradient" else "."))
 
     def write_body(self) -> None:
-        w, vw = self.w, self.vw
+        w, vw, m = self.w, self.vw, self.margin
         n_out = len(self.wanted)
+        stride = vw - 2 * m
         if self.reduce:
             l0, l1 = self.em.local_size
             w.line(f"__local {self.real} scratch[{l0 * l1 * max(1, n_out)}];")
-        w.line(f"const int x0 = (int)get_global_id(0) * {vw};")
+        w.line(f"const int x0 = (int)get_global_id(0) * {stride};   // first pixel written")
         w.line("const int y0 = (int)get_global_id(1) * rows_per_item;")
-        iota = ", ".join(str(i) for i in range(vw))
+        iota = ", ".join(str(i - m) for i in range(vw))
         w.line(f"const int{vw} px = x0 + (int{vw})({iota});")
-        if self.halo:
-            w.line(f"const int2 px_halo = (int2)(x0 - 1, x0 + {vw});")
-        w.line(f"const int lanes = min({vw}, W - x0);")
+        w.line(f"const int lanes = min({stride}, W - x0);")
         w.line("const int y_end = min(y0 + rows_per_item, H);")
-        if self.reduce:
-            mask = f"convert_long{vw}(px < W)" if self.em.fp64 else "(px < W)"
-            w.line(f"const {self.em.mask_type(vw)} lane_ok = {mask};")
-            for j in range(n_out):
-                w.line(f"{self.real}{vw} acc{j} = ({self.real}{vw})(0);")
-            with w.block("if (x0 < W && y0 < H) {"):
-                self.write_rows()
-            self.write_group_sum(n_out)
-        else:
+        if not self.reduce:
             w.line("if (x0 >= W || y0 >= H) return;")
             self.write_rows()
-
-    def write_rows(self) -> None:
-        w = self.w
-        invariants = self.invariant_values()
-        if invariants:
-            w.line("// kernel-invariant values, computed once per work-item")
-            self.emit_block(invariants, _Place(None, 1, "px", "y", "invariant"))
-        w.forget_source()
-        if self.strategy == "shared" and self.rolling:
-            self.carried_declarations()
-            start = self.first_row_offset()
-            with w.block(f"for (int y = y0 - {start}; y < y_end; ++y) {{"):
-                self.emit_rows_shared()
-        else:
-            with w.block("for (int y = y0; y < y_end; ++y) {"):
-                if self.strategy == "shared":
-                    centre, halo = self.centre_place(), _Place((1, 0), HALO_WIDTH, "px_halo", "y", "halo")
-                    for k, sites in enumerate(self.need):
-                        if CENTRE in sites:
-                            self.emit_value(k, centre)
-                        if k in self.halo:
-                            self.emit_value(k, halo)
-                    self.emit_outputs()
-                else:
-                    self.emit_row_recompute()
+            return
+        ok = f"(px >= x0) & (px < x0 + lanes)" if m else "px < x0 + lanes"
+        mask = f"convert_long{vw}({ok})" if self.em.fp64 else f"({ok})"
+        w.line(f"const {self.em.mask_type(vw)} lane_ok = {mask};")
+        for j in range(n_out):
+            w.line(f"{self.real}{vw} acc{j} = ({self.real}{vw})(0);")
+        with w.block("if (x0 < W && y0 < H) {"):
+            self.write_rows()
+        self.write_group_sum(n_out)
 
     def write_group_sum(self, n_out: int) -> None:
         w = self.w
         l0, l1 = self.em.local_size
-        local = l0 * l1
         w.line("// work-group sum of each output; the host adds the groups' sums")
         w.line("const int lid = (int)(get_local_id(1) * get_local_size(0) + get_local_id(0));")
         for j in range(n_out):
@@ -774,7 +769,7 @@ class _KernelWriter:
             w.line("const int group = (int)(get_group_id(1) * get_num_groups(0) + get_group_id(0));")
             with w.block(f"for (int j = 0; j < {n_out}; ++j) {{"):
                 w.line(f"{self.real} s = 0;")
-                w.line(f"for (int i = 0; i < {local}; ++i) s += scratch[i * {n_out} + j];")
+                w.line(f"for (int i = 0; i < {l0 * l1}; ++i) s += scratch[i * {n_out} + j];")
                 w.line(f"partial[group * {n_out} + j] = s;")
 
 

@@ -1,0 +1,15 @@
+"""Fitting shader parameters to a target image (spec section 3, ``adelta fit``).
+
+    >>> from adelta.fit import fit
+    >>> result = fit("corpus/disk.adsl", "targets/disk.png", "out/", backend="numpy")
+    >>> result.loss, result.params
+
+Modules: ``loss`` (single- and multi-scale L2 with exact adjoints),
+``optimize`` (Adam, the stage schedule, one restart), ``restarts``
+(starting points, the process pool), ``prune`` (``@prunable`` blocks),
+``command`` (``fit`` and the command line).
+"""
+
+from adelta.fit.command import FitResult, fit
+
+__all__ = ["FitResult", "fit"]

@@ -208,16 +208,22 @@ class PyramidLoss:
         """The transpose of ``terms``: term adjoints (for terms 0..len-1)
         to the adjoint of the input image."""
         nb = len(self.sigmas)
-        level_adj = [np.zeros(s) for s in self.level_shapes]
+        direct: dict[int, np.ndarray] = {}
+        coarse = None
         for t, g in enumerate(grads):
             if t < nb:
                 my, mx = self._blur[t]
-                level_adj[-1] += _apply_separable(my.T, mx.T, g)
+                part = _apply_separable(my.T, mx.T, g)
+                coarse = part if coarse is None else coarse + part
             else:
-                level_adj[self.levels - 1 - (t - nb)] += g
-        acc = level_adj[-1]
+                direct[self.levels - 1 - (t - nb)] = g
+        acc = coarse if coarse is not None else np.zeros(self.level_shapes[-1])
+        if self.levels - 1 in direct:
+            acc = acc + direct[self.levels - 1]
         for lev in range(self.levels - 2, -1, -1):
-            acc = level_adj[lev] + pool2_adjoint(acc, self.level_shapes[lev])
+            acc = pool2_adjoint(acc, self.level_shapes[lev])
+            if lev in direct:
+                acc += direct[lev]
         return acc
 
     def _check_stage(self, stage: int) -> int:
@@ -231,7 +237,7 @@ class PyramidLoss:
         total = 0.0
         for r, t in zip(self.terms(render, stage), self._target_terms):
             d = r - t
-            total += float(np.mean(d * d))
+            total += float(np.vdot(d, d)) / d.size
         return total
 
     def value_and_grad(self, render, stage: int) -> tuple[float, np.ndarray]:
@@ -240,8 +246,9 @@ class PyramidLoss:
         grads = []
         for r, t in zip(self.terms(render, stage), self._target_terms):
             d = r - t
-            total += float(np.mean(d * d))
-            grads.append((2.0 / d.size) * d)
+            total += float(np.vdot(d, d)) / d.size
+            d *= 2.0 / d.size
+            grads.append(d)
         return total, self.terms_adjoint(grads)
 
 

@@ -28,9 +28,10 @@ from adelta.parser.lexer import PRECISION_QUALIFIERS
 from adelta.parser.preprocess import int_literal_value
 
 # Qualifiers meaningful only on globals of a real GLSL program; a top-level
-# declaration using one becomes an ``ast.Unsupported``.
-STORAGE_QUALIFIERS = frozenset(("in", "out", "inout", "uniform", "varying", "attribute",
-                                "centroid", "flat", "smooth", "invariant"))
+# declaration using one becomes an ``ast.Unsupported`` named after the
+# first of them in this order (`flat in vec3 n;` is an "in declaration").
+STORAGE_QUALIFIERS = ("uniform", "in", "out", "inout", "varying", "attribute",
+                      "centroid", "flat", "smooth", "invariant")
 PRECISIONS = PRECISION_QUALIFIERS
 
 
@@ -159,10 +160,10 @@ def _reject_qualifiers(quals: Optional[_Qualifiers], allowed: frozenset, where: 
 
 def _unsupported(quals: _Qualifiers, span: Span) -> Optional[ast.Unsupported]:
     """The Unsupported node for a global using storage or layout qualifiers."""
-    for word in quals.words:
-        if word == "layout":
-            return ast.Unsupported("layout qualifiers", span=span)
-        if word in STORAGE_QUALIFIERS:
+    if "layout" in quals.words:
+        return ast.Unsupported("layout qualifiers", span=span)
+    for word in STORAGE_QUALIFIERS:
+        if word in quals.words:
             return ast.Unsupported(f"{word} declarations", span=span)
     return None
 

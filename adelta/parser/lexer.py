@@ -77,6 +77,7 @@ class AdslLexer(Lexer):
     __future_interface__ = 2  # lex(lexer_state, parser_state) with our input as lexer_state.text
 
     def __init__(self, lexer_conf):
+        # spelling -> terminal name, for every quoted string in the grammar
         self.fixed = {t.pattern.value: t.name for t in lexer_conf.terminals
                       if isinstance(t.pattern, PatternStr)}
         self._dot, self._struct = self.fixed["."], self.fixed["struct"]
@@ -85,72 +86,77 @@ class AdslLexer(Lexer):
         return self.tokens(lexer_state.text)
 
     def tokens(self, pp_tokens: list[PPToken]) -> Iterator[SpannedToken]:
-        fixed = self.fixed
         struct_names: set[str] = set()
         depth = 0  # of braces and parentheses, for the top-level-only `param`
         previous = ""  # terminal name of the last token
         i, n = 0, len(pp_tokens)
         while i < n:
             tok = pp_tokens[i]
-            kind, text = tok.kind, tok.text
-            i += 1
-            if kind == IDENT:
-                if previous == self._dot:
-                    type_ = "IDENT"
-                elif text in fixed:
-                    type_ = fixed[text]
-                elif text in BASIC_TYPES:
-                    type_ = "BASIC_TYPE"
-                elif text in PRECISION_QUALIFIERS:
-                    type_ = "PRECISION_QUALIFIER"
-                elif text in ("true", "false"):
-                    type_ = "BOOLCONST"
-                elif text in struct_names:
-                    type_ = "TYPE_NAME"
-                elif text == "param" and depth == 0 and i < n and self._starts_type(pp_tokens[i], struct_names):
-                    type_ = "PARAM"
-                else:
-                    type_ = "IDENT"
-                if previous == self._struct:
-                    struct_names.add(text)
-            elif kind == NUMBER:
-                if is_float_literal(text):
-                    type_ = "FLOATCONST"
-                elif int_literal_value(text) is not None:
-                    type_ = "INTCONST"
-                else:
-                    raise AdeltaError(f"invalid number '{text}'", tok.span)
-            elif kind == PUNCT and text == "@":
-                name = pp_tokens[i] if i < n else None
-                if name is None or name.kind != IDENT or name.space_before:
+            following = pp_tokens[i + 1] if i + 1 < n else None
+            if tok.is_punct("@"):
+                if following is None or following.kind != IDENT or following.space_before:
                     raise AdeltaError("expected an annotation name after '@'", tok.span)
-                i += 1
-                span = Span(tok.span.source, tok.span.line, tok.span.col, name.span.end_line, name.span.end_col)
-                yield make_token("ANNOT", name, i - 2, span=span)
+                yield make_token("ANNOT", following, i, span=_join(tok.span, following.span))
+                i += 2
                 if i < n and pp_tokens[i].is_punct("(") and not pp_tokens[i].space_before:
                     yield make_token("ANNOT_LPAR", pp_tokens[i], i)
                     depth += 1
                     i += 1
                 previous = "ANNOT"
                 continue
-            elif kind == PUNCT and text in fixed:
-                type_ = fixed[text]
-                if text in "({":
-                    depth += 1
-                elif text in ")}":
-                    depth -= 1
-            elif kind == STRING:
-                type_ = "STRINGCONST"
-            elif kind == PUNCT and text in COMPOUND_ASSIGN_OPS:
-                type_ = "COMPOUND_ASSIGN"
-            elif kind == OTHER and text[0] in "0123456789.":
-                raise AdeltaError(f"invalid number '{text}'", tok.span)
+            if tok.kind == IDENT:
+                type_ = self._identifier_type(tok.text, previous, following, struct_names, depth)
+                if previous == self._struct:
+                    struct_names.add(tok.text)
             else:
-                raise AdeltaError(f"unexpected character '{text}'", tok.span)
+                type_ = self._other_type(tok)
+                if tok.text in ("(", "{"):
+                    depth += 1
+                elif tok.text in (")", "}"):
+                    depth -= 1
             previous = type_
-            yield make_token(type_, tok, i - 1)
+            yield make_token(type_, tok, i)
+            i += 1
 
-    @staticmethod
-    def _starts_type(tok: PPToken, struct_names: set[str]) -> bool:
-        return tok.kind == IDENT and (tok.text in BASIC_TYPES or tok.text in PRECISION_QUALIFIERS
-                                      or tok.text in struct_names)
+    def _identifier_type(self, text: str, previous: str, following: PPToken | None,
+                         struct_names: set[str], depth: int) -> str:
+        if previous == self._dot:
+            return "IDENT"  # a field or swizzle name, whatever its spelling
+        if text in self.fixed:
+            return self.fixed[text]
+        if text in BASIC_TYPES:
+            return "BASIC_TYPE"
+        if text in PRECISION_QUALIFIERS:
+            return "PRECISION_QUALIFIER"
+        if text in ("true", "false"):
+            return "BOOLCONST"
+        if text in struct_names:
+            return "TYPE_NAME"
+        if text == "param" and depth == 0 and following is not None and following.kind == IDENT \
+                and (following.text in BASIC_TYPES or following.text in PRECISION_QUALIFIERS
+                     or following.text in struct_names):
+            return "PARAM"
+        return "IDENT"
+
+    def _other_type(self, tok: PPToken) -> str:
+        """The terminal of a number, string or punctuator; errors for the rest."""
+        kind, text = tok.kind, tok.text
+        if kind == NUMBER:
+            if is_float_literal(text):
+                return "FLOATCONST"
+            if int_literal_value(text) is not None:
+                return "INTCONST"
+            raise AdeltaError(f"invalid number '{text}'", tok.span)
+        if kind == STRING:
+            return "STRINGCONST"
+        if kind == PUNCT and text in self.fixed:
+            return self.fixed[text]
+        if kind == PUNCT and text in COMPOUND_ASSIGN_OPS:
+            return "COMPOUND_ASSIGN"
+        if kind == OTHER and text[0] in "0123456789.":
+            raise AdeltaError(f"invalid number '{text}'", tok.span)
+        raise AdeltaError(f"unexpected character '{text}'", tok.span)
+
+
+def _join(first: Span, last: Span) -> Span:
+    return Span(first.source, first.line, first.col, last.end_line, last.end_col)

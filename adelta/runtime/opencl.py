@@ -136,7 +136,7 @@ class _ProgramEntry:
 class OpenCLRuntime:
     """Builds and runs adelta kernels on one PoCL device."""
 
-    def __init__(self, platform_name: str = PLATFORM_NAME, vector_width: int = 8,
+    def __init__(self, platform_name: str = PLATFORM_NAME, vector_width: int = 16,
                  strategy: str = "shared", local_size: tuple[int, int] = (8, 1),
                  rows_per_item: int = 16):
         configure_pocl_cache()
@@ -235,7 +235,7 @@ class OpenCLRuntime:
         source = compiled.source
         if width <= 0 or height <= 0 or not source.outputs:
             return self._empty_result(source, width, height, dtype, reduce)
-        launch = self._launch_shape(width, height)
+        launch = self._launch_shape(width, height, source.pixels_per_item)
         args = self._arguments(source, width, height, inputs, dtype, launch)
         kernel = compiled.kernel
         kernel.set_args(*args)
@@ -244,9 +244,9 @@ class OpenCLRuntime:
             return self._read_sums(source, launch, dtype)
         return self._read_images(source, width, height, dtype)
 
-    def _launch_shape(self, width: int, height: int) -> "_Launch":
-        vw, (l0, l1) = self.vector_width, self.local_size
-        segments = -(-width // vw)
+    def _launch_shape(self, width: int, height: int, pixels_per_item: int) -> "_Launch":
+        l0, l1 = self.local_size
+        segments = -(-width // pixels_per_item)
         rows = max(1, self.rows_per_item)
         min_items = 16 * l0 * l1
         while rows > 1 and segments * -(-height // rows) < min_items:

@@ -609,6 +609,11 @@ class Elaborator:
             raise err(s.span, f"{type(s).__name__} statements are not supported")
         method(s)
 
+    def stmt_StructDecl(self, s: A.StructDecl):
+        if not self.check and s.name in self.structs:
+            return  # declared when the function was first checked
+        self.declare_struct(s)
+
     def stmt_Block(self, s: A.Block):
         self.block(s)
 

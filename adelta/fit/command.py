@@ -1,0 +1,679 @@
+"""``adelta fit`` and its Python form ``adelta.fit.fit``.
+
+    >>> from adelta.fit import fit
+    >>> result = fit("corpus/disk.adsl", "targets/disk.png", "out/", iters=400, restarts=4)
+    >>> result.loss, result.params          # best L2, parameter-file dict
+
+``fit`` validates everything before any work (an ``AdeltaError`` naming
+the option or file otherwise), runs the restarts (``restarts.py``) with
+the optimiser of ``optimize.py``, prunes ``@prunable`` blocks
+(``prune.py``) and writes OUTDIR (spec section 3), each file atomically:
+
+``params.json``       the best parameters (parameter-file format)
+``fitted.adsl``       the source with each parameter's initial value replaced
+                      by the best value, everything else byte-identical
+``fitted.glsl``       Shadertoy GLSL of the pruned shader with the values
+``render.png``        the best parameters rendered at the fitting size
+``loss.csv``          ``restart,iteration,seconds,loss``: full-resolution L2
+                      without noise; iteration 0 is the starting point,
+                      iteration i the point after i gradient steps; seconds
+                      since the restart began
+``convergence.png``   best-so-far L2 against seconds, log y, a thin line per
+                      restart and the median across restarts in bold
+``summary.json``      loss, seconds, restarts, method, ciede2000 {mean, p95},
+                      iterations, size, best_restart, pruned, and more
+
+Ctrl-C (or SIGTERM for the command) stops the restarts after their current
+iteration; the outputs are still written from the best parameters so far
+and the command exits 130 (``FitResult.interrupted`` in Python).  A NaN or
+infinity in a render or gradient stops that restart; the outputs are still
+written from the best finite parameters, and then ``NonFiniteError`` (exit
+2) is raised with the restart, iteration and parameter values
+(``error.result`` holds the ``FitResult``).
+
+The same seed and inputs give byte-identical ``params.json`` (a time
+budget or an interruption of course changes where restarts stop).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import re
+import signal
+import sys
+import threading
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from adelta.diagnostics import AdeltaError, FileError
+from adelta.fit.loss import LOSSES, l2
+from adelta.fit.optimize import DEFAULT_LR, METHODS, FitConfig, NonFiniteError, RestartResult
+from adelta.fit.restarts import Progress, best_result, initial_vectors, run_restarts
+
+OUTPUT_FILES = ("params.json", "fitted.adsl", "fitted.glsl", "render.png", "loss.csv",
+                "convergence.png", "summary.json")
+DEFAULT_ITERS = 400
+
+
+@dataclass
+class FitResult:
+    params: dict                 # the best parameters, parameter-file shape
+    vector: np.ndarray           # the same, flat (shader.layout order)
+    loss: float                  # their full-resolution L2 (no noise)
+    seconds: float               # wall time of the whole fit
+    method: str
+    size: tuple[int, int]
+    best_restart: int
+    restarts: list[RestartResult]
+    pruned: list[str] = field(default_factory=list)
+    interrupted: bool = False
+    errors: list[str] = field(default_factory=list)
+    render: np.ndarray | None = None   # HxWx3 float32, top row first
+    summary: dict = field(default_factory=dict)
+    outdir: str | None = None
+
+
+# ------------------------------------------------------------------ validation
+
+def _check_positive_int(name, value, minimum=1):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise AdeltaError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _check_positive_float(name, value):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise AdeltaError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise AdeltaError(f"{name} must be a positive number, got {value!r}")
+    return v
+
+
+def _parse_size(size):
+    from adelta.api import parse_size
+    if size is None:
+        return None
+    if isinstance(size, str):
+        return parse_size(size)
+    try:
+        w, h = (int(v) for v in size)
+    except (TypeError, ValueError):
+        raise AdeltaError(f"bad size {size!r}: expected (width, height) or 'WxH'") from None
+    return parse_size(f"{w}x{h}")
+
+
+def freeze_components(layout, freeze) -> tuple[int, ...]:
+    """Component indices for ``--freeze`` names: whole parameters (``fill``)
+    or components (``center.x``, ``r[3]``)."""
+    if freeze is None:
+        return ()
+    names = freeze.split(",") if isinstance(freeze, str) else list(freeze)
+    out: set[int] = set()
+    for raw in names:
+        name = str(raw).strip()
+        if not name:
+            continue
+        if name in layout.by_name:
+            off = layout.offsets[name]
+            out.update(range(off, off + layout.by_name[name].size))
+            continue
+        try:
+            out.add(layout.component(name))
+        except KeyError as exc:
+            raise AdeltaError(f"--freeze: {exc.args[0]}") from None
+    return tuple(sorted(out))
+
+
+def _resolve_outdir(outdir, inputs: list) -> Path:
+    out = Path(outdir)
+    resolved = out.resolve()
+    for given in inputs:
+        if given is None:
+            continue
+        g = Path(given).resolve()
+        if resolved == g or (out.exists() and g.exists() and os.path.samefile(out, g)):
+            raise FileError(str(outdir), f"refusing to use the input file {given} as the output directory")
+    if out.exists() and not out.is_dir():
+        raise FileError(str(outdir), "the output directory exists and is not a directory")
+    for name in OUTPUT_FILES:
+        target = resolved / name
+        for given in inputs:
+            if given is not None and Path(given).exists() and target.exists() \
+                    and os.path.samefile(target, given):
+                raise FileError(str(out / name), f"refusing to overwrite the input file {given}")
+    return out
+
+
+def _make_outdir(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise FileError(str(out), f"cannot create the output directory: {exc.strerror or exc}") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise FileError(str(out), "the output directory is not writable")
+
+
+# ------------------------------------------------------------------ progress
+
+class ProgressPrinter:
+    """Progress on a stream: a one-line bar on a terminal, plain lines every
+    ~10% (or 5 s) otherwise."""
+
+    def __init__(self, stream, restarts: int, iters: int, time_budget: float | None, quiet: bool,
+                 callback=None):
+        self.stream = stream
+        self.quiet = quiet
+        self.callback = callback
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self.restarts = restarts
+        self.iters = iters
+        self.budget = time_budget
+        self.t0 = _time.monotonic()
+        self.done: dict[int, int] = {}
+        self.finished: set[int] = set()
+        self.best = math.inf
+        self.last_draw = 0.0
+        self.next_tenth = 1
+        self.last_line = self.t0
+        self.width = 0
+
+    def fraction(self) -> float:
+        total = self.restarts * self.iters
+        done = sum(self.iters if k in self.finished else min(v, self.iters) for k, v in self.done.items())
+        frac = done / total if total else 1.0
+        if self.budget:
+            frac = max(frac, (_time.monotonic() - self.t0) / self.budget)
+        return min(1.0, frac)
+
+    def __call__(self, msg: Progress) -> None:
+        self.done[msg.restart] = msg.iteration
+        if msg.done:
+            self.finished.add(msg.restart)
+        if math.isfinite(msg.best):
+            self.best = min(self.best, msg.best)
+        if self.callback is not None:
+            self.callback(msg)
+        if self.quiet:
+            return
+        now = _time.monotonic()
+        frac = self.fraction()
+        elapsed = now - self.t0
+        if self.tty:
+            if now - self.last_draw < 0.1 and frac < 1.0:
+                return
+            self.last_draw = now
+            n = 24
+            filled = int(round(frac * n))
+            text = (f"fit [{'#' * filled}{'-' * (n - filled)}] {frac * 100:3.0f}%  "
+                    f"restarts {len(self.finished)}/{self.restarts}  best L2 {self.best:.3e}  {elapsed:.1f} s")
+            pad = max(0, self.width - len(text))
+            self.width = len(text)
+            self.stream.write("\r" + text + " " * pad)
+            self.stream.flush()
+        else:
+            if frac * 10 >= self.next_tenth or now - self.last_line >= 5.0:
+                while self.next_tenth <= frac * 10:
+                    self.next_tenth += 1
+                self.last_line = now
+                self.stream.write(f"adelta fit: {frac * 100:.0f}% ({len(self.finished)}/{self.restarts} "
+                                  f"restarts done), best L2 {self.best:.4e}, {elapsed:.1f} s\n")
+                self.stream.flush()
+
+    def close(self, text: str | None = None) -> None:
+        if self.quiet:
+            return
+        if self.tty and self.width:
+            self.stream.write("\r" + " " * self.width + "\r")
+        if text:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+
+# ------------------------------------------------------------------ fitted.adsl
+
+_TOKEN = re.compile(r"""
+    (?P<comment>//[^\n]*|/\*.*?\*/)
+  | (?P<ident>[A-Za-z_][A-Za-z_0-9]*)
+  | (?P<number>(?:\d+\.\d*|\.\d+|\d+)(?:[eE][+-]?\d+)?[fFuU]?)
+  | (?P<space>\s+)
+  | (?P<other>.)
+""", re.VERBOSE | re.DOTALL)
+
+
+def glsl_float(v: float) -> str:
+    """A GLSL float literal that reads back as exactly ``v``."""
+    text = repr(float(v))
+    if not math.isfinite(float(v)):
+        raise ValueError(f"cannot write a non-finite value ({text}) into a shader")
+    if "." not in text and "e" not in text and "E" not in text:
+        text += ".0"
+    return text
+
+
+def _constructor_text(p, values) -> str:
+    vals = [glsl_float(v) for v in values]
+    if p.ncomp == 1:
+        elems = vals
+    else:
+        elems = [f"{p.base}({', '.join(vals[i:i + p.ncomp])})" for i in range(0, len(vals), p.ncomp)]
+    if p.array_len is None:
+        return elems[0]
+    return f"{p.base}[{p.array_len}]({', '.join(elems)})"
+
+
+def _literal_positions(text: str) -> list[tuple[int, int]] | None:
+    """(start, end) of each numeric literal of a constructor-of-literals
+    initialiser (a leading unary minus included), or None when the text is
+    anything else (an expression)."""
+    toks = [(m.lastgroup, m.start(), m.end(), m.group()) for m in _TOKEN.finditer(text)]
+    sig = [t for t in toks if t[0] not in ("comment", "space")]
+    out = []
+    for i, (kind, start, end, value) in enumerate(sig):
+        if kind != "number":
+            continue
+        prev = sig[i - 1][3] if i > 0 else None
+        nxt = sig[i + 1][3] if i + 1 < len(sig) else None
+        if prev == "[" and nxt == "]":
+            continue  # an array size
+        begin = start
+        if prev in ("-", "+"):
+            before = sig[i - 2][3] if i > 1 else None
+            if before not in (None, "(", ","):
+                return None
+            begin = sig[i - 1][1]
+        elif prev not in (None, "(", ","):
+            return None
+        if nxt not in (None, ",", ")"):
+            return None
+        out.append((begin, end))
+    return out
+
+
+def fitted_source(shader, vec) -> str:
+    """The shader's source with each parameter's initial value replaced by
+    its value in ``vec``: literal by literal where the initialiser is a
+    constructor of one literal per component (comments and layout kept),
+    else the whole initialiser by a constructor.  Checked by re-parsing."""
+    from adelta.api import Shader
+    text = shader.source.text
+    vec = np.asarray(vec, dtype=np.float64)
+    starts = [0]
+    for line in text.splitlines(keepends=True):
+        starts.append(starts[-1] + len(line))
+
+    def offset(line, col):
+        return starts[line - 1] + col - 1
+
+    def build(whole: set[str]) -> str:
+        pieces = []
+        pos = 0
+        for p in sorted(shader.params, key=lambda q: (q.init_span.line, q.init_span.col)):
+            sp = p.init_span
+            a, b = offset(sp.line, sp.col), offset(sp.end_line, sp.end_col)
+            off = shader.layout.offsets[p.name]
+            values = vec[off:off + p.size]
+            init = text[a:b]
+            lits = None if p.name in whole else _literal_positions(init)
+            if lits is not None and len(lits) == p.size:
+                new, last = [], 0
+                for (s, e), v in zip(lits, values):
+                    new.append(init[last:s])
+                    new.append(glsl_float(v))
+                    last = e
+                new.append(init[last:])
+                replacement = "".join(new)
+            else:
+                replacement = _constructor_text(p, values)
+            pieces.append(text[pos:a])
+            pieces.append(replacement)
+            pos = b
+        pieces.append(text[pos:])
+        return "".join(pieces)
+
+    def mismatched(candidate: str) -> set[str]:
+        check = Shader.from_source(candidate, shader.source.path)
+        got = check.layout.init_vector()
+        bad = set()
+        for p in shader.params:
+            off = shader.layout.offsets[p.name]
+            if p.name not in check.layout.by_name or \
+                    not np.array_equal(got[off:off + p.size], vec[off:off + p.size]):
+                bad.add(p.name)
+        return bad
+
+    whole: set[str] = set()
+    out = build(whole)
+    bad = mismatched(out)
+    if bad:
+        whole |= bad
+        out = build(whole)
+        bad = mismatched(out)
+        if bad:
+            raise AdeltaError(f"internal error: could not write the fitted values of {', '.join(sorted(bad))} "
+                              "into the source")
+    return out
+
+
+# ------------------------------------------------------------------ outputs
+
+def export_fitted_glsl(shader, vec, pruned=()) -> str:
+    """Shadertoy GLSL of ``shader`` with the values ``vec``, without the
+    ``@prunable`` blocks labelled in ``pruned``."""
+    from adelta.emit.glsl import export_glsl
+    return export_glsl(shader, vec, pruned=tuple(pruned))
+
+
+def ciede2000(render, target) -> dict:
+    """Mean and 95th percentile of CIEDE2000 between two sRGB images
+    (display values clipped to [0, 1]; sRGB -> XYZ -> L*a*b*, D65)."""
+    import warnings
+    import matplotlib  # noqa: F401  (before colour: see notes/stack.md)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*related API features are not available.*")
+        import colour
+    a = np.clip(np.asarray(render, dtype=np.float64), 0.0, 1.0).reshape(-1, 3)
+    b = np.clip(np.asarray(target, dtype=np.float64), 0.0, 1.0).reshape(-1, 3)
+    lab_a = colour.XYZ_to_Lab(colour.sRGB_to_XYZ(a))
+    lab_b = colour.XYZ_to_Lab(colour.sRGB_to_XYZ(b))
+    de = np.asarray(colour.delta_E(lab_a, lab_b, method="CIE 2000"), dtype=np.float64)
+    return {"mean": float(np.mean(de)), "p95": float(np.percentile(de, 95))}
+
+
+def _loss_csv(results: list[RestartResult]) -> str:
+    lines = ["restart,iteration,seconds,loss"]
+    for r in results:
+        for it, s, loss in zip(r.log_iteration, r.log_seconds, r.log_loss):
+            lines.append(f"{r.restart},{int(it)},{float(s):.6f},{float(loss)!r}")
+    return "\n".join(lines) + "\n"
+
+
+def _running_min(values: np.ndarray) -> np.ndarray:
+    return np.minimum.accumulate(values) if values.size else values
+
+
+def _convergence_png(path: Path, results: list[RestartResult], title: str) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from adelta.io.atomic import atomic_path
+    fig = Figure(figsize=(6.4, 4.0), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    curves = []
+    for r in results:
+        if r.log_loss.size == 0:
+            continue
+        t = r.log_seconds
+        y = _running_min(r.log_loss)
+        ok = np.isfinite(y) & (y > 0)
+        if ok.any():
+            ax.step(t[ok], y[ok], where="post", linewidth=0.7, alpha=0.5)
+            curves.append((t, y))
+    if curves:
+        t_end = max(float(t[-1]) for t, _ in curves)
+        grid = np.linspace(0.0, t_end, 200) if t_end > 0 else np.array([0.0])
+        stack = []
+        for t, y in curves:
+            idx = np.searchsorted(t, grid, side="right") - 1
+            stack.append(np.where(idx >= 0, y[np.clip(idx, 0, None)], np.nan))
+        with np.errstate(all="ignore"), contextlib.suppress(Exception):
+            import warnings
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                med = np.nanmedian(np.array(stack), axis=0)
+            ok = np.isfinite(med) & (med > 0)
+            if ok.any():
+                ax.plot(grid[ok], med[ok], color="black", linewidth=2.2, label="median")
+                ax.legend(loc="upper right")
+        if any(np.any(y > 0) for _, y in curves):
+            ax.set_yscale("log")
+    ax.set_xlabel("seconds")
+    ax.set_ylabel("L2 (best so far)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", linewidth=0.3, alpha=0.5)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", metadata={"Software": None})
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """Hold SIGINT/SIGTERM while the outputs are written; yields a list that
+    records any that arrived."""
+    got: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield got
+        return
+    old = {}
+
+    def handler(signum, frame):
+        got.append(signum)
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        old[s] = signal.signal(s, handler)
+    try:
+        yield got
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _write_outputs(out: Path, shader, pruned, vec, render_img, results, summary) -> None:
+    from adelta.io.atomic import atomic_write_text
+    from adelta.io.images import write_image
+    from adelta.io.paramfile import save_params
+    save_params(out / "params.json", shader.layout, vec)
+    write_image(out / "render.png", render_img)
+    atomic_write_text(out / "fitted.adsl", fitted_source(shader, vec))
+    atomic_write_text(out / "loss.csv", _loss_csv(results))
+    _convergence_png(out / "convergence.png", results,
+                     f"{Path(shader.source.path).name}: {summary['method']}, {len(results)} restart(s)")
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    atomic_write_text(out / "fitted.glsl", export_fitted_glsl(shader, vec, pruned))
+
+
+def _finite_or_none(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+# ------------------------------------------------------------------ fit
+
+def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAULT_ITERS,
+        restarts: int = 1, seed: int = 0, method: str = "adelta", random_vars: bool = True,
+        time_budget: float | None = None, init=None, backend: str | None = None, freeze=None,
+        time: float = 0.0, step: float | None = None, lr: float = DEFAULT_LR, loss: str = "multiscale",
+        fp64: bool = False, quiet: bool = False, jobs: int | None = None, prune: bool = True,
+        callback=None, stream=None) -> FitResult:
+    """Fit the parameters of ``shader_path`` to ``target_path`` (an image
+    file, or an HxWx3 array, top row first) and write OUTDIR (``None``:
+    write nothing).  The keyword options are the command's (``adelta fit
+    -h``); ``init`` may also be a dict or a flat vector, ``freeze`` a list
+    of names, ``size`` a (width, height) pair.  ``jobs`` caps the worker
+    processes (default: one per core, at most one per restart).
+    ``callback(progress)`` receives ``adelta.fit.restarts.Progress``
+    messages in this process; raising KeyboardInterrupt from it stops the
+    fit like Ctrl-C.  ``stream`` is where progress goes (stderr)."""
+    from adelta.api import Shader, default_backend
+    from adelta.io.images import read_image
+    t_start = _time.monotonic()
+    stream = sys.stderr if stream is None else stream
+
+    # ---- options
+    iters = _check_positive_int("--iters", iters)
+    restarts = _check_positive_int("--restarts", restarts)
+    seed = _check_positive_int("--seed", seed, minimum=0)
+    if jobs is not None:
+        jobs = _check_positive_int("--jobs", jobs)
+    if method not in METHODS:
+        raise AdeltaError(f"--method: unknown method '{method}' (choose {', '.join(METHODS)})")
+    if loss not in LOSSES:
+        raise AdeltaError(f"--loss: unknown loss '{loss}' (choose {', '.join(LOSSES)})")
+    lr = _check_positive_float("--lr", lr)
+    if step is not None:
+        step = _check_positive_float("--step", step)
+    if time_budget is not None:
+        time_budget = _check_positive_float("--time-budget", time_budget)
+    try:
+        time = float(time)
+    except (TypeError, ValueError):
+        raise AdeltaError(f"--time must be a number, got {time!r}") from None
+    if not math.isfinite(time):
+        raise AdeltaError(f"--time must be finite, got {time!r}")
+    size = _parse_size(size)
+    backend = backend or default_backend()
+    if backend not in ("numpy", "opencl"):
+        raise AdeltaError(f"--backend: unknown backend '{backend}' (choose opencl or numpy)")
+
+    # ---- inputs
+    shader_path = str(shader_path)
+    if os.path.isdir(shader_path):
+        raise FileError(shader_path, "is a directory, not a shader file")
+    if not os.path.exists(shader_path):
+        raise FileError(shader_path, "no such file")
+    target_file = None
+    if isinstance(target_path, np.ndarray):
+        target = np.asarray(target_path, dtype=np.float32)
+        if target.ndim != 3 or target.shape[2] != 3:
+            raise AdeltaError(f"the target array must be HxWx3, got shape {target.shape}")
+        if size is not None and size != (target.shape[1], target.shape[0]):
+            raise AdeltaError(f"the target array is {target.shape[1]}x{target.shape[0]}, not the "
+                              f"requested size {size[0]}x{size[1]}")
+    else:
+        target_file = str(target_path)
+        target = read_image(target_file, size=size)
+    size = (target.shape[1], target.shape[0])
+    init_file = init if isinstance(init, (str, os.PathLike)) else None
+    out = None
+    if outdir is not None:
+        out = _resolve_outdir(outdir, [shader_path, target_file, init_file])
+    shader = Shader.load(shader_path)
+    frozen = freeze_components(shader.layout, freeze)
+    if init is None:
+        base = shader.layout.init_vector()
+    elif init_file is not None:
+        from adelta.io.paramfile import load_params
+        base, warnings = load_params(init_file, shader.layout)
+        for w in warnings:
+            stream.write(f"{init_file}: warning: {w}\n")
+    else:
+        base = shader.values(init)
+    if out is not None:
+        _make_outdir(out)
+
+    deadline = None if time_budget is None else t_start + time_budget
+    config = FitConfig(shader_path=shader_path, size=size, iters=iters, method=method,
+                       random_vars=bool(random_vars), lr=lr, loss=loss, step=step, backend=backend,
+                       time=time, fp64=bool(fp64), frozen=frozen, seed=seed, deadline=deadline)
+    inits = initial_vectors(shader.layout, base, restarts, seed, frozen)
+    printer = ProgressPrinter(stream, restarts, iters, time_budget, quiet, callback)
+    if not quiet:
+        stream.write(f"adelta fit: {Path(shader_path).name} to {size[0]}x{size[1]}, method {method}, "
+                     f"{restarts} restart(s) of {iters} iterations, backend {backend}\n")
+        stream.flush()
+    try:
+        results, interrupted = run_restarts(config, target, inits, jobs=jobs, on_progress=printer,
+                                            shader=shader)
+    finally:
+        printer.close()
+    best = best_result(results)
+    errors = [f"restart {r.restart}: {r.error}" for r in results if r.error]
+    if best is None:
+        if errors:
+            raise NonFiniteError(errors[0])
+        raise AdeltaError("the fit was interrupted before any parameters were evaluated")
+
+    vec = best.theta
+    pruned_labels: list[str] = []
+    pruned_loss = None
+    if prune and shader.prunable:
+        from adelta.fit.prune import prune_blocks
+        try:
+            pr = prune_blocks(shader, vec, target, size, backend=backend, time=time, fp64=fp64)
+            pruned_labels, pruned_loss = pr.pruned, pr.loss
+        except KeyboardInterrupt:
+            interrupted = True
+    render_img = shader.render(size, vec, backend=backend, time=time, fp64=fp64)
+    final_loss = l2(render_img, target)
+    seconds = _time.monotonic() - t_start
+    summary = {
+        "loss": _finite_or_none(best.loss),
+        "seconds": seconds,
+        "restarts": restarts,
+        "method": method,
+        "ciede2000": ciede2000(render_img, target),
+        "iterations": int(sum(r.iterations for r in results)),
+        "size": [size[0], size[1]],
+        "best_restart": best.restart,
+        "pruned": list(pruned_labels),
+        "pruned_loss": None if pruned_loss is None else _finite_or_none(pruned_loss),
+        "render_loss": _finite_or_none(final_loss),
+        "loss_kind": loss,
+        "random_vars": bool(random_vars),
+        "backend": backend,
+        "seed": seed,
+        "iters": iters,
+        "lr": lr,
+        "step": config.fd_step if method in ("fd", "spsa") else None,
+        "frozen": [shader.layout.component_names[i] for i in frozen],
+        "interrupted": bool(interrupted),
+        "scales": {shader.layout.component_names[i]: float(best.scales[i])
+                   for i in range(shader.layout.size) if best.scales[i] != 0.0},
+        "per_restart": [{"restart": r.restart, "loss": _finite_or_none(r.loss),
+                         "init_loss": _finite_or_none(r.init_loss), "iterations": r.iterations,
+                         "stages": r.stages, "seconds": r.seconds, "stopped": r.stopped}
+                        for r in results],
+        "errors": errors,
+    }
+    result = FitResult(params=shader.layout.values_dict(vec), vector=np.array(vec), loss=float(best.loss),
+                       seconds=seconds, method=method, size=size, best_restart=best.restart,
+                       restarts=results, pruned=pruned_labels, interrupted=interrupted, errors=errors,
+                       render=render_img, summary=summary, outdir=None if out is None else str(out))
+    if out is not None:
+        with _signals_deferred() as got:
+            _write_outputs(out, shader, pruned_labels, vec, render_img, results, summary)
+        if got:
+            result.interrupted = True
+    if not quiet:
+        where = f"; wrote {out}" if out is not None else ""
+        stop = " (interrupted)" if result.interrupted else ""
+        stream.write(f"adelta fit: best L2 {best.loss:.4e} (restart {best.restart}) in {seconds:.1f} s"
+                     f"{stop}{where}\n")
+        stream.flush()
+    if errors:
+        err = NonFiniteError("; ".join(errors))
+        err.result = result
+        raise err
+    return result
+
+
+# ------------------------------------------------------------------ the command
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def cmd_fit(args) -> int:
+    """``adelta fit FILE TARGET -o OUTDIR [options]``: 0, or 130 when
+    interrupted (Ctrl-C / SIGTERM) after writing the outputs."""
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        result = fit(args.file, args.target, args.output, size=args.size, iters=args.iters,
+                     restarts=args.restarts, seed=args.seed, method=args.method,
+                     random_vars=not args.no_random_vars, time_budget=args.time_budget, init=args.init,
+                     backend=args.backend, freeze=args.freeze, time=args.time, step=args.step, lr=args.lr,
+                     loss=args.loss, fp64=args.fp64, quiet=args.quiet, jobs=args.jobs)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    return 130 if result.interrupted else 0
+

@@ -1,0 +1,229 @@
+"""Restarts: where each starts, and running them on the machine's cores.
+
+Restart 0 starts from the given vector (the file's initial values or
+``--init``).  Restart k >= 1 draws every bounded, free component uniformly
+in its range from ``numpy.random.default_rng([seed, k, ...])``; unbounded
+and frozen components keep the given value.  Each restart also has its own
+noise seed and SPSA generator (``optimize.restart_seeds``), so a restart's
+path depends only on (seed, k, inputs), never on which process ran it or
+when: the same seed and inputs give the same results, collected and sorted
+by restart index.
+
+With one restart, or ``jobs=1``, restarts run in this process, one after
+the other.  Otherwise they run in a ``ProcessPoolExecutor`` (spawn
+context); each worker loads the shader and builds its programs itself on
+its first task.  Workers ignore SIGINT: a Ctrl-C reaches the parent, which
+sets a shared stop event; every running restart stops after its current
+iteration and returns its best so far, restarts not yet started are
+cancelled, and the caller gets the finished results with
+``interrupted=True``.  Workers send throttled progress messages (at most
+about four a second each, plus the first and last) through a queue.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import os
+import queue as _queue
+import signal
+import time as _time
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+
+import numpy as np
+
+from adelta.fit.optimize import Control, FitConfig, Problem, RestartResult, optimise_restart
+
+REPORT_INTERVAL_S = 0.25
+
+
+@dataclass(frozen=True)
+class Progress:
+    """One progress message: a restart's latest logged iteration."""
+
+    restart: int
+    iteration: int
+    seconds: float
+    loss: float
+    best: float
+    done: bool = False
+
+
+def initial_vectors(layout, base: np.ndarray, restarts: int, seed: int,
+                    frozen=()) -> list[np.ndarray]:
+    """The starting vector of each restart (see the module docstring)."""
+    base = np.asarray(base, dtype=np.float64)
+    lo, hi = layout.lo_hi()
+    bounded = np.isfinite(lo) & np.isfinite(hi)
+    free = np.ones(layout.size, dtype=bool)
+    free[list(frozen)] = False
+    mask = bounded & free
+    out = [base.copy()]
+    for k in range(1, restarts):
+        u = np.random.default_rng([int(seed), k, 0x494E4954]).random(layout.size)
+        v = base.copy()
+        v[mask] = lo[mask] + u[mask] * (hi[mask] - lo[mask])
+        out.append(v)
+    return out
+
+
+def available_cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+# ------------------------------------------------------------------ in-process
+
+class _LocalControl(Control):
+    def __init__(self, on_progress):
+        self.on_progress = on_progress
+        self.stop = False
+
+    def should_stop(self) -> bool:
+        return self.stop
+
+    def report(self, restart, iteration, seconds, loss, best, done=False):
+        if self.on_progress is not None:
+            self.on_progress(Progress(restart, iteration, seconds, loss, best, done))
+
+
+def _run_local(config, target, inits, on_progress, shader):
+    control = _LocalControl(on_progress)
+    results: list[RestartResult] = []
+    interrupted = False
+    try:
+        problem = Problem(config, target, shader)
+        for k, x0 in enumerate(inits):
+            result = optimise_restart(problem, k, x0, control)
+            results.append(result)
+            if result.stopped == "interrupted":
+                interrupted = True
+                break
+            if config.deadline is not None and _time.monotonic() >= config.deadline:
+                break
+    except KeyboardInterrupt:
+        interrupted = True
+    return results, interrupted
+
+
+# ------------------------------------------------------------------ process pool
+
+_WORKER: dict = {}  # this worker process's state, set by _init_worker
+
+
+class _WorkerControl(Control):
+    def __init__(self, stop, messages):
+        self.stop = stop
+        self.messages = messages
+        self.last = 0.0
+
+    def should_stop(self) -> bool:
+        return self.stop.is_set()
+
+    def report(self, restart, iteration, seconds, loss, best, done=False):
+        now = _time.monotonic()
+        if done or iteration == 0 or now - self.last >= REPORT_INTERVAL_S:
+            self.last = now
+            try:
+                self.messages.put_nowait(Progress(restart, iteration, seconds, loss, best, done))
+            except (_queue.Full, OSError, ValueError):
+                pass
+
+
+def _init_worker(config, target, stop, messages):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _WORKER.clear()
+    _WORKER.update(config=config, target=target, control=_WorkerControl(stop, messages), problem=None)
+
+
+def _run_one(restart: int, x0: np.ndarray) -> RestartResult:
+    if _WORKER["problem"] is None:
+        _WORKER["problem"] = Problem(_WORKER["config"], _WORKER["target"])
+    return optimise_restart(_WORKER["problem"], restart, x0, _WORKER["control"])
+
+
+def _drain(messages, on_progress, timeout: float) -> None:
+    try:
+        msg = messages.get(timeout=timeout)
+    except _queue.Empty:
+        return
+    while True:
+        if on_progress is not None:
+            on_progress(msg)
+        try:
+            msg = messages.get_nowait()
+        except _queue.Empty:
+            return
+
+
+def _run_pool(config, target, inits, jobs, on_progress):
+    ctx = mp.get_context("spawn")
+    stop = ctx.Event()
+    messages = ctx.Queue()
+    interrupted = False
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
+                             initargs=(config, target, stop, messages)) as pool:
+        futures = [pool.submit(_run_one, k, x0) for k, x0 in enumerate(inits)]
+        try:
+            while not all(f.done() for f in futures):
+                _drain(messages, on_progress, 0.1)
+                if config.deadline is not None and _time.monotonic() >= config.deadline:
+                    for f in futures:
+                        f.cancel()  # not started yet: nothing to run for
+        except KeyboardInterrupt:
+            interrupted = True
+            stop.set()
+            for f in futures:
+                f.cancel()
+            try:
+                while not all(f.done() for f in futures):
+                    _drain(messages, None, 0.1)
+            except KeyboardInterrupt:  # a second Ctrl-C: stop waiting
+                for p in list(getattr(pool, "_processes", {}).values()):
+                    p.terminate()
+        try:
+            _drain(messages, on_progress if not interrupted else None, 0.0)
+        except KeyboardInterrupt:
+            interrupted = True
+        results = []
+        for f in futures:
+            if f.cancelled() or not f.done():
+                continue
+            try:
+                results.append(f.result())
+            except BrokenProcessPool:
+                interrupted = True
+    messages.close()
+    return results, interrupted
+
+
+# ------------------------------------------------------------------ entry point
+
+def run_restarts(config: FitConfig, target: np.ndarray, inits: list[np.ndarray], jobs: int | None = None,
+                 on_progress=None, shader=None) -> tuple[list[RestartResult], bool]:
+    """Run every restart; returns (results sorted by restart index,
+    interrupted).  ``target`` is HxWx3, top row first.  ``on_progress``
+    is called in this process with ``Progress`` messages (every iteration
+    in-process, throttled from workers); raising KeyboardInterrupt from it
+    stops the fit like Ctrl-C.  ``shader`` (in-process only) reuses an
+    already loaded shader."""
+    n = len(inits)
+    jobs = min(n, available_cores()) if jobs is None else max(1, min(int(jobs), n))
+    if jobs <= 1:
+        results, interrupted = _run_local(config, target, inits, on_progress, shader)
+    else:
+        results, interrupted = _run_pool(config, target, inits, jobs, on_progress)
+    results.sort(key=lambda r: r.restart)
+    return results, interrupted
+
+
+def best_result(results: list[RestartResult]) -> RestartResult | None:
+    """The restart with the lowest finite loss (the lowest index on a tie)."""
+    finite = [r for r in results if math.isfinite(r.loss)]
+    if not finite:
+        return None
+    return min(finite, key=lambda r: (r.loss, r.restart))

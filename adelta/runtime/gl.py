@@ -1,0 +1,305 @@
+"""Rendering the exported GLSL through OpenGL (``render --backend gl``).
+
+``render_gl(shader_or_glsl, size, vec, time)`` renders what a user would
+paste into Shadertoy: the Shadertoy GLSL from ``adelta.emit.glsl`` (or any
+Shadertoy GLSL string) wrapped for desktop OpenGL:
+
+    #version 330
+    uniform vec3 iResolution; uniform float iTime; ... (all Shadertoy uniforms)
+    <the exported GLSL>
+    out vec4 adelta_FragColor;
+    void main() { mainImage(adelta_FragColor, gl_FragCoord.xy); }
+
+drawn as one full-screen triangle into a float32 RGBA framebuffer on a
+headless moderngl context (EGL: Mesa llvmpipe on a machine without a GPU,
+created once per process and reused), read back, flipped to top row first,
+alpha dropped: an HxWx3 float32 array like ``Shader.render``.
+
+Strictness.  Desktop GLSL 3.30 accepts implicit int-to-float conversions that
+GLSL ES 3.00 (Shadertoy, WebGL2) rejects.  Mesa's desktop GL 4.5 context
+also compiles ``#version 300 es`` shaders (ARB_ES3_compatibility), with the
+ES rules, so every program is also compiled once as
+
+    #version 300 es
+    precision highp float; precision highp int;
+    <the same uniforms, GLSL and main>
+
+(``strict=True``, the default; ``check_strict(glsl)`` does only this).  A
+failure there is an ``AdeltaError`` saying the code is not strict GLSL ES.
+
+Errors.  A GL compiler error is an ``AdeltaError`` located at the ``.adsl``
+line the failing GLSL line came from (through the export's line map), with
+the GL info log in its notes.  A machine without EGL/libGL gets a plain
+``AdeltaError`` naming the packages to install.
+
+Compiled programs are cached by GLSL text and framebuffers by size, so a
+repeated render (``--repeat``, benchmarks) costs one draw and one readback.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import OrderedDict
+
+import numpy as np
+
+from adelta.diagnostics import AdeltaError, Diagnostic, SourceFile, Span
+
+__all__ = ["render_gl", "check_strict", "gl_context", "wrap_desktop", "wrap_es", "GLRenderer",
+           "INSTALL_HINT"]
+
+INSTALL_HINT = "apt-get install libegl1 libgl1"
+
+UNIFORM_DECLS = """uniform vec3 iResolution;
+uniform float iTime;
+uniform float iTimeDelta;
+uniform float iFrameRate;
+uniform int iFrame;
+uniform float iChannelTime[4];
+uniform vec3 iChannelResolution[4];
+uniform vec4 iMouse;
+uniform vec4 iDate;
+uniform float iSampleRate;
+"""
+
+MAIN = """
+out vec4 adelta_FragColor;
+void main() { mainImage(adelta_FragColor, gl_FragCoord.xy); }
+"""
+
+DESKTOP_PROLOGUE = "#version 330\n" + UNIFORM_DECLS
+ES_PROLOGUE = "#version 300 es\nprecision highp float;\nprecision highp int;\n" + UNIFORM_DECLS
+
+VERTEX_DESKTOP = """#version 330
+in vec2 in_pos;
+void main() { gl_Position = vec4(in_pos, 0.0, 1.0); }
+"""
+VERTEX_ES = """#version 300 es
+in vec2 in_pos;
+void main() { gl_Position = vec4(in_pos, 0.0, 1.0); }
+"""
+
+
+def wrap_desktop(glsl: str) -> str:
+    return DESKTOP_PROLOGUE + glsl + ("" if glsl.endswith("\n") else "\n") + MAIN
+
+
+def wrap_es(glsl: str) -> str:
+    return ES_PROLOGUE + glsl + ("" if glsl.endswith("\n") else "\n") + MAIN
+
+
+# ------------------------------------------------------------------ context
+
+_CTX = None
+
+
+def gl_context():
+    """The process's headless moderngl context (EGL), created on first use."""
+    global _CTX
+    if _CTX is not None:
+        return _CTX
+    try:
+        import moderngl
+    except ImportError as e:
+        raise AdeltaError(f"the gl backend needs moderngl ({e}): pip install moderngl; "
+                          f"and Mesa's EGL and GL: {INSTALL_HINT}") from None
+    try:
+        _CTX = moderngl.create_context(standalone=True, backend="egl")
+    except Exception as e:  # moderngl/glcontext raise plain Exceptions
+        raise AdeltaError(f"cannot create a headless OpenGL context through EGL ({e}); "
+                          f"install Mesa's EGL and GL: {INSTALL_HINT}") from None
+    return _CTX
+
+
+# ------------------------------------------------------------------ errors
+
+_LOG_LINE = re.compile(r"^\s*(\d+):(\d+)\((\d+)\):\s*(error|warning):\s*(.*)$")
+# NVIDIA style "0(12) : error C0000: ..."
+_LOG_LINE_NV = re.compile(r"^\s*(\d+)\((\d+)\)\s*:\s*(error|warning)\s*\w*:\s*(.*)$")
+
+
+def _first_error(log: str):
+    for line in log.splitlines():
+        m = _LOG_LINE.match(line)
+        if m and m.group(4) == "error":
+            return int(m.group(2)), int(m.group(3)), m.group(5)
+        m = _LOG_LINE_NV.match(line)
+        if m and m.group(3) == "error":
+            return int(m.group(2)), 0, m.group(4)
+    return None
+
+
+def _compile_error(exc: Exception, glsl: str, prologue: str, export, what: str) -> AdeltaError:
+    log = str(exc)
+    cleaned = "\n".join(line for line in log.splitlines()
+                        if line.strip() and not set(line.strip()) <= {"="}
+                        and line.strip() not in ("GLSL Compiler failed", "fragment_shader", "vertex_shader"))
+    first = _first_error(log)
+    skip = prologue.count("\n")
+    notes = []
+    if first is None:
+        span = Span(export.source if export is not None else SourceFile("<glsl>", glsl), 0, 0)
+        return AdeltaError(Diagnostic(span, f"{what}: {cleaned or log}"))
+    gl_line, gl_col, message = first
+    out_line = gl_line - skip
+    glsl_lines = glsl.splitlines()
+    out_text = glsl_lines[out_line - 1] if 1 <= out_line <= len(glsl_lines) else ""
+    if export is not None:
+        src_line = export.source_line(out_line)
+        source = export.source
+        notes.append(f"line {out_line} of the exported GLSL: {out_text.strip()}")
+    else:
+        src_line = out_line if 1 <= out_line <= len(glsl_lines) else None
+        source = SourceFile("<glsl>", glsl)
+    # Mesa's columns are not reliable enough to underline a token: point at
+    # the start of the statement on that line.
+    col = 1
+    if src_line is not None:
+        text = source.line_text(src_line)
+        col = len(text) - len(text.lstrip()) + 1 if text.strip() else 1
+    notes.append("GL info log (lines of the wrapped shader; the GLSL starts at line "
+                 f"{skip + 1}):\n" + "\n".join("    " + ln for ln in cleaned.splitlines()))
+    span = Span(source, src_line, col) if src_line else Span(source, 0, 0)
+    return AdeltaError(Diagnostic(span, f"{what}: {message}", notes=notes))
+
+
+# ------------------------------------------------------------------ renderer
+
+class GLRenderer:
+    """Programs and framebuffers on the shared context."""
+
+    def __init__(self):
+        self.ctx = gl_context()
+        self.programs: OrderedDict[str, tuple] = OrderedDict()
+        self.fbos: dict[tuple[int, int], object] = {}
+        self.strict_ok: set[str] = set()
+        self.vbo = self.ctx.buffer(np.array([-1.0, -1.0, 3.0, -1.0, -1.0, 3.0], dtype="f4").tobytes())
+
+    def check_strict(self, glsl: str, export=None):
+        if glsl in self.strict_ok:
+            return
+        try:
+            prog = self.ctx.program(vertex_shader=VERTEX_ES, fragment_shader=wrap_es(glsl))
+        except Exception as e:
+            raise _compile_error(e, glsl, ES_PROLOGUE, export,
+                                 "not strict GLSL ES 3.00 (Shadertoy would reject it)") from None
+        prog.release()
+        self.strict_ok.add(glsl)
+
+    def program(self, glsl: str, export=None, strict: bool = True):
+        hit = self.programs.get(glsl)
+        if hit is not None:
+            self.programs.move_to_end(glsl)
+            return hit
+        try:
+            prog = self.ctx.program(vertex_shader=VERTEX_DESKTOP, fragment_shader=wrap_desktop(glsl))
+        except Exception as e:
+            raise _compile_error(e, glsl, DESKTOP_PROLOGUE, export, "GLSL compile error") from None
+        if strict:
+            self.check_strict(glsl, export)
+        vao = self.ctx.vertex_array(prog, [(self.vbo, "2f", "in_pos")])
+        self.programs[glsl] = (prog, vao)
+        while len(self.programs) > 32:
+            _, (old_prog, old_vao) = self.programs.popitem(last=False)
+            old_vao.release()
+            old_prog.release()
+        return prog, vao
+
+    def fbo(self, w: int, h: int):
+        fbo = self.fbos.get((w, h))
+        if fbo is None:
+            tex = self.ctx.texture((w, h), 4, dtype="f4")
+            fbo = self.ctx.framebuffer(color_attachments=[tex])
+            self.fbos[(w, h)] = fbo
+            if len(self.fbos) > 8:
+                k = next(iter(self.fbos))
+                old = self.fbos.pop(k)
+                for att in old.color_attachments:
+                    att.release()
+                old.release()
+        return fbo
+
+    def render(self, prog, vao, size, uniforms: dict, params: dict | None = None) -> np.ndarray:
+        w, h = size
+        for name, value in uniforms.items():
+            if name in prog:
+                prog[name].value = value
+        if params:
+            for name, flat in params.items():
+                if name not in prog:
+                    continue
+                u = prog[name]
+                data = np.asarray(flat, dtype="f4")
+                n = u.array_length * u.dimension
+                u.write(data[:n].tobytes())
+        fbo = self.fbo(w, h)
+        fbo.use()
+        self.ctx.viewport = (0, 0, w, h)
+        vao.render(vertices=3)
+        raw = fbo.read(components=4, dtype="f4")
+        img = np.frombuffer(raw, dtype=np.float32).reshape(h, w, 4)
+        return np.ascontiguousarray(img[::-1, :, :3])
+
+
+_RENDERER: GLRenderer | None = None
+_EXPORTS: OrderedDict = OrderedDict()
+
+
+def renderer() -> GLRenderer:
+    global _RENDERER
+    if _RENDERER is None:
+        _RENDERER = GLRenderer()
+    return _RENDERER
+
+
+def _export_for(shader, vec, uniforms: bool, pruned):
+    from adelta.emit.glsl import build_export
+    values = np.asarray(shader.values(vec), dtype=np.float64)
+    key = (id(shader), values.tobytes() if not uniforms else b"", uniforms, tuple(sorted(pruned)))
+    hit = _EXPORTS.get(key)
+    if hit is not None and hit[0] is shader:
+        return hit[1], values
+    export = build_export(shader, values, uniforms=uniforms, pruned=pruned)
+    _EXPORTS[key] = (shader, export)
+    while len(_EXPORTS) > 64:
+        _EXPORTS.popitem(last=False)
+    return export, values
+
+
+def render_gl(shader_or_glsl, size, vec=None, time: float = 0.0, *, uniforms: bool = False,
+              strict: bool = True, pruned=()) -> np.ndarray:
+    """Render a Shader's GLSL export (or a Shadertoy GLSL string) at
+    ``size = (width, height)``: HxWx3 float32, top row first.
+
+    ``vec``: parameter values (flat vector, dict or None) for a Shader.
+    ``uniforms=True`` exports the parameters as uniforms and sets them (one
+    program for all values).  ``strict``: also compile as GLSL ES 3.00.
+    ``pruned``: @prunable labels to drop from the export."""
+    w, h = int(size[0]), int(size[1])
+    if w <= 0 or h <= 0:
+        raise AdeltaError(f"bad size {w}x{h}")
+    r = renderer()
+    params = None
+    if isinstance(shader_or_glsl, str):
+        export = None
+        glsl = shader_or_glsl
+    else:
+        shader = shader_or_glsl
+        export, values = _export_for(shader, vec, uniforms, pruned)
+        glsl = export.text
+        if uniforms:
+            params = {p.name: values[shader.layout.offsets[p.name]:shader.layout.offsets[p.name] + p.size]
+                      for p in shader.params}
+    prog, vao = r.program(glsl, export, strict)
+    from adelta.api import Shader
+    base = Shader.uniforms(w, h, time)
+    unif = {"iResolution": (base["iResolution.x"], base["iResolution.y"], base["iResolution.z"]),
+            "iTime": base["iTime"], "iTimeDelta": base["iTimeDelta"], "iFrameRate": base["iFrameRate"],
+            "iFrame": int(base["iFrame"]), "iMouse": (0.0, 0.0, 0.0, 0.0), "iDate": (0.0, 0.0, 0.0, 0.0),
+            "iSampleRate": 0.0}
+    return r.render(prog, vao, (w, h), unif, params)
+
+
+def check_strict(glsl: str, export=None) -> None:
+    """Raise AdeltaError unless ``glsl`` (Shadertoy GLSL) compiles as GLSL ES 3.00."""
+    renderer().check_strict(glsl, export)
