@@ -36,7 +36,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from adelta.diagnostics import AdeltaError, Diagnostic, FileError, SourceFile, Span
+from adelta.diagnostics import AdeltaError, FileError, SourceFile, Span
 
 __all__ = ["import_glsl", "ImportResult", "parse_param_spec", "infer_range", "cmd_import"]
 

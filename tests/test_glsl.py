@@ -9,7 +9,6 @@ the same context.
 
 from __future__ import annotations
 
-import math
 import re
 import subprocess
 import sys
@@ -121,17 +120,22 @@ def test_gl_matches_numpy(path, size):
 def test_gl_matches_numpy_plain_shadertoy(size):
     # The plain Shadertoy shader's blob radii come from a sin-based hash
     # (fract(sin(x) * 43758.5453)) of loop-constant arguments.  adelta's IR
-    # folds those constants in float64 while the GPU computes them in float32,
-    # so the radii differ by ~1e-4 and the soft blob edges by a few percent of
-    # a colour: about 1-4% of the pixels, all on blob rims.  Everything else
-    # agrees to float rounding.
+    # folds those constants in float64 (adelta.ir.ops) while the GPU computes
+    # them in float32; the hash amplifies the difference (x 43758), the radii
+    # differ by ~1e-4 and pixels on the blob rims change colour (1-4% of the
+    # pixels here).  With the hash's argument made a run-time value (so that
+    # nothing is folded) GL and numpy agree on every pixel.
     shader = Shader.load(str(PLAIN))
-    ref = shader.render(size)
-    img = render_gl(shader, size)
-    frac = mismatch_fraction(ref, img)
-    print(f"shadertoy_plain {size[0]}x{size[1]}: {100 * frac:.3f}% pixels differ by more than 2/255")
+    frac = mismatch_fraction(shader.render(size), render_gl(shader, size))
+    print(f"shadertoy_plain {size[0]}x{size[1]}: {100 * frac:.3f}% pixels differ by more than 2/255 "
+          f"(constant folding in float64)")
     assert frac <= 0.05
-    assert float(np.mean(np.abs(ref - img))) < 2e-3
+    text = PLAIN.read_text().replace("hash(vec2(fi, 1.0))", "hash(vec2(fi, 1.0 + min(iTime, 0.0)))")
+    assert text != PLAIN.read_text()
+    unfolded = Shader.from_source(text, "unfolded.glsl")
+    frac = mismatch_fraction(unfolded.render(size), render_gl(unfolded, size))
+    print(f"shadertoy_plain, hash not folded: {100 * frac:.3f}%")
+    assert frac <= MAX_EDGE_FRACTION
 
 
 def test_render_time_uniform():
@@ -215,7 +219,7 @@ void mainImage(out vec4 fragColor, in vec2 fragCoord) {
     float r = twice(radius) / 2 + pow(uv.x, 2) * 0.0 + SQ(1) - 1 + SCALE(0.5) - 1.0;
     float d = length(uv - vec2(0.5)) - half_(r * 2);
     int n = 2;
-    float g = n * 0.1;                            // int variable times float
+    float g = n * 0.1 + uv.x * -2 * 0.0;          // int variable times float, negative int
     vec3 col = d < 0.0 ? fill * f : vec3(s + g > 0.0 ? 1 : 0);
     fragColor = vec4(col, 1);
 }
@@ -239,7 +243,7 @@ def test_implicit_conversions_are_written_out(tmp_path):
     assert "float f = 1.0;" in code
     assert "float(SQ(1))" in code
     assert "pow(uv.x, 2.0)" in code
-    assert "float(n) * 0.1" in code
+    assert "float(n) * 0.1 + uv.x * -2.0 * 0.0" in code
     assert "const vec3 fill = vec3(1.0, 0.5, 0.0);" in code
     for size in SIZES:
         assert mismatch_fraction(shader.render(size), render_gl(shader, size)) <= MAX_EDGE_FRACTION
@@ -590,3 +594,61 @@ def test_export_replaces_a_previous_header_and_version(tmp_path):
     out = export_glsl(Shader.load(str(path)))
     assert out.count(HEADER_MARK) == 1 and "old.adsl" not in out and "#version" not in out
     assert body(out) == "// mine\nvoid mainImage(out vec4 c, in vec2 p) { c = vec4(1.0); }\n"
+
+
+IDIOMS = """// Shadertoy idioms: macros taking int arguments, #if HW_PERFORMANCE, structs,
+// int loop counters in conditions, float loops, int % and mainImage(out vec4 O, vec2 U)
+#define R iResolution
+#define S(a, b, t) smoothstep(a, b, t)
+#define T (iTime * 2)
+#if HW_PERFORMANCE == 0
+#define STEPS 4
+#else
+#define STEPS 8
+#endif
+const float EPS = 1e-3;
+float gScale = 1.0;   // a mutable global
+
+struct Ray { vec3 o; vec3 d; };
+
+mat2 rot(float a) { float c = cos(a), s = sin(a); return mat2(c, s, -s, c); }
+
+float sdf(vec3 p) {
+    p.xz *= rot(0.3);
+    return length(p) - 1;
+}
+
+void mainImage(out vec4 O, vec2 U) {
+    vec2 uv = (2. * U - R.xy) / R.y;
+    uv *= mat2(vec4(1, 0, 0, 1));
+    Ray ray = Ray(vec3(0, 0, -3), normalize(vec3(uv, 1)));
+    float t = 0.;
+    int hits = 0;
+    for (int i = 0; i++ < STEPS * 4;) {
+        float d = sdf(ray.o + ray.d * t);
+        if (d < EPS) { hits++; break; }
+        t += d * gScale;
+    }
+    float k = 0.;
+    for (float i = 0.; i < 1.; i += .25) k += i;
+    int m = 7 % 3;
+    float a = atan(uv.y, uv.x) + T * 0.0;
+    O = vec4(S(0., 1., t / 5), hits, m * 0.5 + k * 0.1 + a * 0.0, 1);
+    O.rgb = O.rgb * 1;
+}
+"""
+
+
+def test_shadertoy_idioms_export_strictly(tmp_path):
+    path = write(tmp_path, "idioms.glsl", IDIOMS)
+    shader = Shader.load(str(path))
+    out = export_glsl(shader)
+    check_strict(out)
+    code = body(out)
+    assert "#define T (iTime * 2.0)" in code             # int literal in a macro body
+    assert "S(0., 1., t / 5.0)" in code                  # int literal in a macro argument
+    assert "return length(p) - 1.0;" in code
+    assert "float(m) * 0.5" in code
+    assert "#if HW_PERFORMANCE == 0" in code
+    for size in SIZES:
+        assert mismatch_fraction(shader.render(size), render_gl(shader, size)) <= MAX_EDGE_FRACTION

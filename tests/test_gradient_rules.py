@@ -115,7 +115,7 @@ def test_select_dirac_term_matches_jump_times_edge_speed():
     g = gradient_program(b.program, [Wrt(Op.PARAM, 0)], "adelta")
     seeds = {c: np.ones((H, W)) for c in "rgb"}
     d = evaluate(g, W, H, EvalInputs(np.array([3.37]), seeds=seeds), dtype=np.float64)["d0"]
-    np.testing.assert_allclose(d.sum(axis=1), -(0.8 - 0.2) * 3.0, rtol=1e-9)
+    np.testing.assert_allclose(d.sum(axis=1), -(0.8 - 0.2) * 3.0, rtol=1e-6)
 
 
 def test_two_discontinuities_in_one_kernel_are_nullified():

@@ -349,6 +349,7 @@ class _Exporter:
         # Walk the statements: parents, annotations, pruning, names in kept code.
         self.names: set[str] = set()
         self.killed_nodes: set[int] = set()
+        self.all_nodes: list[A.Node] = []
         for d in shader.unit.decls:
             self.walk(d, None, None, killed=False)
 
@@ -399,6 +400,7 @@ class _Exporter:
     # -------------------------------------------------------------- AST walk
 
     def walk(self, node, parent, func, killed):
+        self.all_nodes.append(node)
         if parent is not None:
             self.parents[id(node)] = parent
         if killed:
@@ -585,6 +587,11 @@ class _Exporter:
         if isinstance(node, A.IntLit) and written == node.text and isinstance(t, ScalarType):
             self.add(s, e, _int_as_float(node))
             return
+        if isinstance(node, A.Unary) and node.op in ("-", "+") and isinstance(node.operand, A.IntLit) \
+                and isinstance(t, ScalarType) and self.src(node.operand.span) == node.operand.text:
+            os_, oe = self.tx.span(node.operand.span)  # -2 -> -2.0
+            self.add(os_, oe, _int_as_float(node.operand))
+            return
         target = t.glsl()
         if macro is None or isinstance(t, ArrayType):
             self.wrap(s, e, target, node)
@@ -599,11 +606,11 @@ class _Exporter:
                 self.wrap(s, e, target, node)
             return
         if isinstance(node, A.IntLit):
-            self.macro_body_ints.setdefault(macro.name, set()).add(node.text)
+            self.macro_inner_ints.setdefault((s, e, node.text), []).append(node)
         # other inner nodes of a macro expansion: nothing we can do in place
 
     macro_candidates: dict
-    macro_body_ints: dict
+    macro_inner_ints: dict
 
     def wrap(self, s, e, target, node):
         self.add(s, s, f"{target}(", order=1)
@@ -623,7 +630,31 @@ class _Exporter:
             else:
                 for s, e, node, target in uses:
                     self.wrap(s, e, target, node)
-        for name, lits in self.macro_body_ints.items():
+        # Int literals inside a macro expansion: they come from the use's
+        # arguments or from the macro's body.  All IntLit nodes of one use
+        # with this spelling converted and the spelling only in the
+        # arguments: rewrite it there; otherwise rewrite it in the body.
+        same_use: dict[tuple, int] = {}
+        for node in self.all_nodes:
+            if isinstance(node, A.IntLit):
+                key = (*self.tx.span(node.span), node.text)
+                if key in self.macro_inner_ints:
+                    same_use[key] = same_use.get(key, 0) + 1
+        body_ints: dict[str, set[str]] = {}
+        for (s, e, lit), nodes in self.macro_inner_ints.items():
+            macro = self.is_macro_use(s, e)
+            use = text[s:e]
+            open_paren = use.find("(")
+            in_args = [t for t in _INT_TOKEN.finditer(use, open_paren + 1, len(use) - 1)
+                       if t.group() == lit] if macro.function_like and open_paren > 0 else []
+            body = text[macro.body_start:macro.body_end]
+            in_body = [t for t in _INT_TOKEN.finditer(body) if t.group() == lit]
+            if in_args and not in_body and len(nodes) == same_use.get((s, e, lit), 0):
+                for t in in_args:
+                    self.add(s + t.start(), s + t.end(), f"{_int_text_value(t.group(1))}.0")
+            elif in_body:
+                body_ints.setdefault(macro.name, set()).add(lit)
+        for name, lits in body_ints.items():
             m = self.macros[name]
             body = text[m.body_start:m.body_end]
             for tok in _INT_TOKEN.finditer(body):
@@ -720,5 +751,5 @@ class _Exporter:
 def build_export(shader, vec=None, uniforms: bool = False, pruned=()) -> GlslExport:
     ex = _Exporter(shader, vec, uniforms, pruned)
     ex.macro_candidates = {}
-    ex.macro_body_ints = {}
+    ex.macro_inner_ints = {}
     return ex.run()

@@ -196,6 +196,22 @@ def _wrapping(symbol: str) -> str:
     return "as_int{n}(as_uint{n}({0}) " + symbol + " as_uint{n}({1}))"
 
 
+def _guarded_trig(name: str):
+    """PoCL 3.0's float vector sin/cos/tan: see ``_pocl_workarounds``."""
+    def spell(em: "OpenCLEmitter", args, ctx: SpellContext) -> str:
+        if ctx.width > 1 and not em.fp64:
+            return f"adelta_{name}{ctx.width}({args[0]})"
+        return f"{name}({args[0]})"
+    return spell
+
+
+def _guarded_pow(em: "OpenCLEmitter", args, ctx: SpellContext) -> str:
+    """PoCL 3.0's double8/double16 pow: see ``_pocl_workarounds``."""
+    if ctx.width >= 8 and em.fp64:
+        return f"adelta_pow{ctx.width}({args[0]}, {args[1]})"
+    return f"pow({args[0]}, {args[1]})"
+
+
 class OpenCLEmitter(CLikeEmitter):
     """OpenCL C kernels (``emit``) for forward and gradient programs."""
 
@@ -214,6 +230,10 @@ class OpenCLEmitter(CLikeEmitter):
         Op.ABS: {"f": "fabs({0})", "i": "as_int{n}(abs({0}))"},
         Op.MIN: {"f": "adelta_fmin{n}({0}, {1})", "i": "min({0}, {1})"},
         Op.MAX: {"f": "adelta_fmax{n}({0}, {1})", "i": "max({0}, {1})"},
+        Op.SIN: _guarded_trig("sin"),
+        Op.COS: _guarded_trig("cos"),
+        Op.TAN: _guarded_trig("tan"),
+        Op.POW: _guarded_pow,
         Op.ROUND: "copysign(floor(fabs({0}) + {half}), {0})",
         Op.SIGN: {"f": "adelta_fsign{n}({0})", "i": "adelta_isign{n}({0})"},
         Op.FTOI: "adelta_ftoi{n}({0})",
@@ -299,7 +319,7 @@ def _helper_source(fp64: bool, vw: int, margin: int) -> str:
     parts += ["#pragma OPENCL FP_CONTRACT OFF", NOISE_SOURCE.strip("\n")]
     real = "double" if fp64 else "float"
     parts += [_scalar_helpers(real), _vector_helpers(real, vw, fp64),
-              _memory_helpers(real, vw, margin)]
+              _pocl_workarounds(real, vw, fp64), _memory_helpers(real, vw, margin)]
     return "\n".join(parts) + "\n"
 
 
@@ -357,6 +377,49 @@ inline float{w} adelta_noise{w}(uint seed, uint iteration, uint component, {i} p
     h = adelta_pcg{w}(h ^ (as_uint{w}(py) * 0x85EBCA6Bu));
     return convert_float{w}(h >> 8u) * (1.0f / 16777216.0f) - 0.5f;
 }}"""
+
+
+def _pocl_workarounds(real: str, w: int, fp64: bool) -> str:
+    """Vector builtins of PoCL 3.0 (pocl-binary-distribution, LLVM 14) that
+    return wrong values, measured on this project's CPU (AVX-512):
+
+    * float2..float16 sin/cos/tan: when one lane holds |x| >= 2**23 or an
+      infinity, the *other* lanes come out wrong (sin(0.001f) = 0.008f).
+      Such vectors are evaluated lane by lane (the scalar builtins are
+      right); the check costs one compare per call.
+    * double8/double16 pow: about 1 lane in 25 is wrong in vectors that mix
+      ordinary and special values (pow(1e5, 7) = 0.15).  double4 is right,
+      so wide vectors are split into double4 pieces.
+    """
+    f = f"{real}{w}"
+    out = []
+    if not fp64:
+        for name in ("sin", "cos", "tan"):
+            out.append(f"""
+inline {f} adelta_{name}{w}({f} x) {{
+    if (!any(fabs(x) >= 0x1p23f)) return {name}(x);
+    {real} t[{w}];
+    vstore{w}(x, 0, t);
+    for (int l = 0; l < {w}; ++l) t[l] = {name}(t[l]);
+    return vload{w}(0, t);
+}}""")
+    elif w >= 8:
+        quarters = [f"x.{_half_path(q, w)}" for q in range(w // 4)]
+        pieces = ", ".join(f"pow({q}, {q.replace('x.', 'y.', 1)})" for q in quarters)
+        out.append(f"""
+inline {f} adelta_pow{w}({f} x, {f} y) {{
+    return ({f})({pieces});
+}}""")
+    return "\n".join(out)
+
+
+def _half_path(quarter: int, w: int) -> str:
+    """The swizzle path (``lo.hi``...) to 4-lane piece ``quarter`` of a vector."""
+    parts, size = [], w
+    while size > 4:
+        size //= 2
+        parts.append("hi" if (quarter * 4) % (2 * size) >= size else "lo")
+    return ".".join(parts)
 
 
 def _chunks(first: int, count: int) -> list[tuple[int, int]]:

@@ -152,7 +152,13 @@ class Builder:
         return self._add(Instr(op, tuple(args), type_, attr))
 
     def _fold(self, op: Op, args, type_) -> int:
-        dtype = {"f": np.float64, "i": np.int32, "b": np.bool_}
+        # Floats fold in single precision, as the GPU (and Shadertoy) computes
+        # them: a hash like fract(sin(k) * 43758.5453) of constant k must give
+        # the value the exported GLSL gives.
+        # Negation and abs commute with rounding and fold exactly, so that a
+        # literal like -0.80243875120 keeps every digit.
+        exact = op in (Op.NEG, Op.ABS)
+        dtype = {"f": np.float64 if exact else np.float32, "i": np.int32, "b": np.bool_}
         vals = [np.asarray(self.const_value(a), dtype=dtype[self.type_of(a)]) for a in args]
         out = OPS[op].numpy(*vals)
         value = np.asarray(out).item()

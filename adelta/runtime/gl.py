@@ -5,6 +5,7 @@ paste into Shadertoy: the Shadertoy GLSL from ``adelta.emit.glsl`` (or any
 Shadertoy GLSL string) wrapped for desktop OpenGL:
 
     #version 330
+    #define HW_PERFORMANCE 1   (Shadertoy's predefined macro, 1 as on a desktop)
     uniform vec3 iResolution; uniform float iTime; ... (all Shadertoy uniforms)
     <the exported GLSL>
     out vec4 adelta_FragColor;
@@ -50,7 +51,8 @@ __all__ = ["render_gl", "check_strict", "gl_context", "wrap_desktop", "wrap_es",
 
 INSTALL_HINT = "apt-get install libegl1 libgl1"
 
-UNIFORM_DECLS = """uniform vec3 iResolution;
+UNIFORM_DECLS = """#define HW_PERFORMANCE 1
+uniform vec3 iResolution;
 uniform float iTime;
 uniform float iTimeDelta;
 uniform float iFrameRate;
