@@ -281,6 +281,31 @@ def test_round_follows_the_reference_formula(runtime):
     assert list(out["r"][0]) == [1.0, 8388610.0, 3.0, -3.0, -1.0, 1.0, 1.0]
 
 
+@pytest.mark.parametrize("op", [Op.SIN, Op.COS, Op.TAN], ids=lambda op: op.value)
+def test_pocl_vector_trig_with_a_huge_lane(runtime, runtime8, op):
+    """PoCL 3.0 regression: one lane >= 2**23 (or inf) used to corrupt the
+    other lanes of float vector sin/cos/tan (sin(0.001f) = 0.008f)."""
+    b = Builder()
+    b.output("y", b.op(op, b.leaf(Op.SEED, "x")))
+    x = np.full((3, 37), 0.001)
+    x[0, 5], x[1, 20], x[2, 33] = 1e8, np.inf, 2.0**23
+    for rt in (runtime, runtime8):
+        both(rt, b.program, 37, 3, EvalInputs(np.zeros(0), seeds={"x": x}))
+
+
+def test_pocl_fp64_vector_pow(runtime, runtime8):
+    """PoCL 3.0 regression: double8/double16 pow used to return wrong values
+    (pow(1e5, 7) = 0.15) in vectors mixing ordinary and special values."""
+    rng = np.random.default_rng(5)
+    pool = np.array([0.0, -0.0, 0.5, -2.5, 2.5, 1e5, 7.0, 100.0, 1e30, -1e30, np.inf, -np.inf,
+                     np.nan, 31.0, 2.0, -3.7, 0.1, 1e-3, -1.0])
+    b = Builder()
+    b.output("p", b.op(Op.POW, b.leaf(Op.SEED, "x"), b.leaf(Op.SEED, "y")))
+    seeds = {name: rng.choice(pool, (32, 64)) for name in "xy"}
+    for rt in (runtime, runtime8):
+        both(rt, b.program, 64, 32, EvalInputs(np.zeros(0), seeds=seeds), np.float64)
+
+
 # ---------------------------------------------------------------- hand-built programs
 
 def disk_program() -> Program:
@@ -532,7 +557,7 @@ def test_platform_is_pocl(runtime):
 
 # ---------------------------------------------------------------- random programs
 
-NICE_FLOATS = [0.5, -1.25, 3.0, 0.1, 7.0, -0.0, 2.0, 1e-3, 1e4, -3.5]
+NICE_FLOATS = [0.5, -1.25, 3.0, 0.1, 7.0, -0.0, 0.0, 2.0, 1e-3, 1e4, -3.5, np.inf, np.nan]
 NICE_INTS = [0, 1, -1, 3, -5, 7, 31, 1000, -65536]
 
 
@@ -566,9 +591,11 @@ def random_programs(draw, ops, nb: bool):
     b = Builder()
     x, y = b.leaf(Op.COORD, 0), b.leaf(Op.COORD, 1)
     params = [b.leaf(Op.PARAM, i) for i in range(3)]
+    consts = draw(st.lists(st.sampled_from(NICE_FLOATS), min_size=1, max_size=3))
     pools = {"f": [x, y, *params, b.leaf(Op.NOISE, 0), b.leaf(Op.UNIFORM, "iTime"),
-                   b.f(draw(st.sampled_from(NICE_FLOATS)))],
-             "i": [b.op(Op.FTOI, b.mul(x, params[0])), b.i(draw(st.sampled_from(NICE_INTS)))],
+                   *(b.f(c) for c in consts)],
+             "i": [b.op(Op.FTOI, b.mul(x, params[0])), b.op(Op.FTOI, y),
+                   b.i(draw(st.sampled_from(NICE_INTS)))],
              "b": [b.op(Op.LT, x, b.mul(y, params[1]))]}
     nb_free = set().union(*pools.values())
     for _ in range(draw(st.integers(3, 14))):
@@ -595,7 +622,7 @@ def random_programs(draw, ops, nb: bool):
 
 
 def random_inputs(draw) -> EvalInputs:
-    params = draw(st.lists(st.sampled_from([0.5, -2.0, 3.25, 0.01, 1.0, -0.75, 10.0]),
+    params = draw(st.lists(st.sampled_from([0.5, -2.0, 3.25, 0.01, 1.0, -0.75, 10.0, 0.0]),
                            min_size=3, max_size=3))
     return EvalInputs(np.array(params), uniforms={"iTime": draw(st.sampled_from([0.0, 2.5]))},
                       seed=draw(st.integers(0, 2**32 - 1)), iteration=draw(st.integers(0, 99)))

@@ -31,6 +31,13 @@ written from the best finite parameters, and then ``NonFiniteError`` (exit
 2) is raised with the restart, iteration and parameter values
 (``error.result`` holds the ``FitResult``).
 
+``--time-budget`` counts wall time from the start of ``fit`` (loading and
+compiling included); restarts stop at their next iteration after it, and a
+restart that starts later only evaluates its starting point.  Pruning
+(``@prunable`` blocks) affects ``fitted.glsl`` only: ``fitted.adsl`` keeps
+every block, and ``render.png`` and ``loss`` are the unpruned shader's (the
+pruned one is within 1%, ``summary["pruned_loss"]``).
+
 The same seed and inputs give byte-identical ``params.json`` (a time
 budget or an interruption of course changes where restarts stop).
 """
@@ -304,10 +311,11 @@ def fitted_source(shader, vec) -> str:
     else the whole initialiser by a constructor.  Checked by re-parsing."""
     from adelta.api import Shader
     text = shader.source.text
+    bom = ""
+    if text.startswith("\ufeff"):  # the parser's columns do not count a byte-order mark
+        bom, text = "\ufeff", text[1:]
     vec = np.asarray(vec, dtype=np.float64)
-    starts = [0]
-    for line in text.splitlines(keepends=True):
-        starts.append(starts[-1] + len(line))
+    starts = [0] + [i + 1 for i, ch in enumerate(text) if ch == "\n"]
 
     def offset(line, col):
         return starts[line - 1] + col - 1
@@ -359,7 +367,7 @@ def fitted_source(shader, vec) -> str:
         if bad:
             raise AdeltaError(f"internal error: could not write the fitted values of {', '.join(sorted(bad))} "
                               "into the source")
-    return out
+    return bom + out
 
 
 # ------------------------------------------------------------------ outputs
@@ -584,7 +592,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
     finally:
         printer.close()
     best = best_result(results)
-    errors = [f"restart {r.restart}: {r.error}" for r in results if r.error]
+    errors = [r.error for r in results if r.error]
     if best is None:
         if errors:
             raise NonFiniteError(errors[0])

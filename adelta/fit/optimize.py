@@ -236,12 +236,23 @@ class Problem:
         s = scales[self.rv] / self.width_norm[self.rv]
         return np.concatenate([x, s])
 
-    def from_vars(self, z: np.ndarray, theta_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def from_vars(self, z: np.ndarray, theta_base: np.ndarray, scales_base: np.ndarray | None = None,
+                  z_base: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Parameters and scales at Adam variables ``z``.  Relative to a
+        base point (``z_base`` = ``to_vars(theta_base, scales_base)``) when
+        given, so that a variable that did not move gives back its value
+        bit for bit (no round trip through the normalisation)."""
         theta = np.array(theta_base, dtype=np.float64)
         nf = self.free.size
-        theta[self.free] = self.lo[self.free] + z[:nf] * self.width_norm[self.free]
         scales = np.zeros(self.layout.size)
-        scales[self.rv] = z[nf:] * self.width_norm[self.rv]
+        if z_base is None:
+            theta[self.free] = self.lo[self.free] + z[:nf] * self.width_norm[self.free]
+            scales[self.rv] = z[nf:] * self.width_norm[self.rv]
+        else:
+            dz = np.asarray(z) - z_base
+            theta[self.free] += dz[:nf] * self.width_norm[self.free]
+            scales[self.rv] = scales_base[self.rv] + dz[nf:] * self.width_norm[self.rv]
+            scales[self.rv] = np.maximum(scales[self.rv], 0.0)
         return theta, scales
 
     def clamp_vars(self, z: np.ndarray) -> np.ndarray:
@@ -312,7 +323,7 @@ class Problem:
         h = self.config.fd_step
 
         def loss_at(zz):
-            th, sc = self.from_vars(zz, theta)
+            th, sc = self.from_vars(zz, theta, scales, z)
             return self.loss.value(self.render(th, sc if self.random_vars else None, noise_seed,
                                                iteration, ctx), stage)
 
@@ -390,18 +401,19 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                 break
             stages_run += 1
             best_at_start = state["loss"]
-            theta_base = state["theta"]
-            z = problem.to_vars(state["theta"], state["scales"])
+            theta_base, scales_base = state["theta"], state["scales"]
+            z_base = problem.to_vars(theta_base, scales_base)
+            z = z_base
             stage_best = problem.loss.value(state["image"], stage)
             wait = patience(budget)
             since = 0
             adam.reset()
             for _ in range(min(budget, cfg.iters - steps)):
-                theta, scales = problem.from_vars(z, theta_base)
+                theta, scales = problem.from_vars(z, theta_base, scales_base, z_base)
                 g = problem.gradient(theta, scales, stage, noise_seed, steps, rng, (restart, steps))
                 z = problem.clamp_vars(adam.step(z, g))
                 steps += 1
-                theta, scales = problem.from_vars(z, theta_base)
+                theta, scales = problem.from_vars(z, theta_base, scales_base, z_base)
                 img = problem.render(theta, ctx=(restart, steps))
                 loss = problem.l2.value(img)
                 log(steps, loss)
@@ -438,7 +450,10 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
         stopped = "non-finite"
         error = exc.message
     seconds = _time.perf_counter() - t0
-    control.report(restart, steps, seconds, log_l[-1] if log_l else math.inf, state["loss"], done=True)
+    try:
+        control.report(restart, steps, seconds, log_l[-1] if log_l else math.inf, state["loss"], done=True)
+    except KeyboardInterrupt:
+        stopped = "interrupted"
     return RestartResult(restart=restart, theta=state["theta"], scales=state["scales"], loss=state["loss"],
                          init_loss=init_loss, iterations=steps, seconds=seconds,
                          log_iteration=np.array(log_it, dtype=np.int64), log_seconds=np.array(log_s),

@@ -16,7 +16,9 @@ its first task.  Workers ignore SIGINT: a Ctrl-C reaches the parent, which
 sets a shared stop event; every running restart stops after its current
 iteration and returns its best so far, restarts not yet started are
 cancelled, and the caller gets the finished results with
-``interrupted=True``.  Workers send throttled progress messages (at most
+``interrupted=True``.  A time budget (``FitConfig.deadline``) is checked by
+each restart: a restart that starts after it only evaluates its starting
+point, so every restart has a result.  Workers send throttled progress messages (at most
 about four a second each, plus the first and last) through a queue.
 """
 
@@ -103,8 +105,6 @@ def _run_local(config, target, inits, on_progress, shader):
             if result.stopped == "interrupted":
                 interrupted = True
                 break
-            if config.deadline is not None and _time.monotonic() >= config.deadline:
-                break
     except KeyboardInterrupt:
         interrupted = True
     return results, interrupted
@@ -171,9 +171,6 @@ def _run_pool(config, target, inits, jobs, on_progress):
         try:
             while not all(f.done() for f in futures):
                 _drain(messages, on_progress, 0.1)
-                if config.deadline is not None and _time.monotonic() >= config.deadline:
-                    for f in futures:
-                        f.cancel()  # not started yet: nothing to run for
         except KeyboardInterrupt:
             interrupted = True
             stop.set()

@@ -1,0 +1,433 @@
+"""Tests for adelta.fit: the losses and their adjoints, Adam, the schedule,
+restarts, pruning, the outputs of ``adelta fit`` and its command line.
+
+Everything runs on the numpy backend at small sizes (16..64 pixels) so the
+whole file stays well under a minute on a loaded two-core machine.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from adelta.api import Shader
+from adelta.cli import main
+from adelta.diagnostics import AdeltaError
+from adelta.fit import FitResult, fit
+from adelta.fit.command import OUTPUT_FILES, fitted_source, freeze_components
+from adelta.fit.loss import L2Loss, PyramidLoss, blur_matrix, gaussian_taps, l2, make_loss
+from adelta.fit.optimize import Adam, NonFiniteError, stage_schedule
+from adelta.fit.prune import prune_blocks
+from adelta.fit.restarts import initial_vectors
+from adelta.io.images import read_image
+from adelta.io.paramfile import load_params
+
+ROOT = Path(__file__).resolve().parent.parent
+DISK = str(ROOT / "corpus" / "disk.adsl")
+RINGS = str(ROOT / "corpus" / "olympic_rings.adsl")
+TRUE_DISK = json.loads((ROOT / "targets" / "disk.params.json").read_text())
+POOR_START = {"center": [0.45, 0.55], "radius": 0.12}
+
+
+@pytest.fixture(scope="module")
+def disk():
+    return Shader.load(DISK)
+
+
+def disk_target(shader, size=(64, 64)):
+    return shader.render(size, TRUE_DISK, backend="numpy")
+
+
+# ------------------------------------------------------------------ losses
+
+def test_l2_loss_is_the_spec_l2_with_its_gradient():
+    rng = np.random.default_rng(1)
+    t, r, v = rng.random((7, 5, 3)), rng.random((7, 5, 3)), rng.standard_normal((7, 5, 3))
+    loss = L2Loss(t)
+    value, grad = loss.value_and_grad(r)
+    assert value == pytest.approx(np.mean((r - t) ** 2), rel=1e-12)
+    assert value == pytest.approx(l2(r, t), rel=1e-12)
+    h = 1e-6
+    fd = (loss.value(r + h * v) - loss.value(r - h * v)) / (2 * h)
+    assert np.sum(grad * v) == pytest.approx(fd, rel=1e-6)
+
+
+@pytest.mark.parametrize("shape", [(64, 64), (37, 23), (33, 64), (5, 3), (1, 1), (17, 100)])
+def test_pyramid_adjoint_dot_product_and_finite_differences(shape):
+    rng = np.random.default_rng(sum(shape))
+    h, w = shape
+    loss = PyramidLoss(rng.random((h, w, 3)))
+    x = rng.random((h, w, 3))
+    v = rng.standard_normal((h, w, 3))
+    for stage in range(loss.n_stages):
+        # <A v, g> = <v, A^T g> for the linear pyramid operator A.
+        av = loss.terms(v, stage)
+        gs = [rng.standard_normal(a.shape) for a in av]
+        lhs = sum(float(np.sum(a * g)) for a, g in zip(av, gs))
+        rhs = float(np.sum(v * loss.terms_adjoint(gs)))
+        assert rhs == pytest.approx(lhs, rel=1e-10, abs=1e-12)
+        # and the loss's gradient against central differences
+        value, grad = loss.value_and_grad(x, stage)
+        assert value == pytest.approx(loss.value(x, stage), rel=1e-12)
+        eps = 1e-6
+        fd = (loss.value(x + eps * v, stage) - loss.value(x - eps * v, stage)) / (2 * eps)
+        assert float(np.sum(grad * v)) == pytest.approx(fd, rel=1e-6, abs=1e-10)
+
+
+def test_pyramid_structure():
+    rng = np.random.default_rng(2)
+    t = rng.random((64, 48, 3))
+    loss = PyramidLoss(t)
+    assert loss.n_stages == 9
+    assert loss.level_shapes == [(64, 48, 3), (32, 24, 3), (16, 12, 3), (8, 6, 3), (4, 3, 3)]
+    assert [len(loss.terms(t, s)) for s in range(9)] == list(range(1, 10))
+    # stage 0 is the coarsest level blurred at sigma 5; the last term full resolution
+    assert loss.term_name(0) == "level 4 blurred sigma 5"
+    assert loss.term_name(8) == "level 0"
+    assert np.array_equal(loss.terms(t)[8], t)
+    # kernels: 2*ceil(sigma)+1 taps, normalised; rows of the blur sum to 1 (edges too)
+    assert [len(gaussian_taps(s)) for s in (5, 2, 1, 0.5)] == [11, 5, 3, 3]
+    assert gaussian_taps(2).sum() == pytest.approx(1.0)
+    assert np.allclose(blur_matrix(4, 5.0).sum(axis=1), 1.0)
+    # a constant image stays constant through the blurs; equal images: zero loss
+    const = np.full((64, 48, 3), 0.3)
+    assert all(np.allclose(term, 0.3) for term in loss.terms(const))
+    assert loss.value(t, 8) == 0.0
+    # each stage adds a nonnegative term
+    r = rng.random((64, 48, 3))
+    values = [loss.value(r, s) for s in range(9)]
+    assert all(b >= a for a, b in zip(values, values[1:]))
+    assert isinstance(make_loss("l2", t), L2Loss)
+    with pytest.raises(ValueError):
+        make_loss("l1", t)
+
+
+# ------------------------------------------------------------------ Adam, schedule
+
+def test_adam_minimises_a_quadratic():
+    a = np.array([1.0, 10.0, 0.1])
+    c = np.array([0.3, -0.2, 0.7])
+    x = np.zeros(3)
+    adam = Adam(3, lr=0.01)
+    for _ in range(2000):
+        x = adam.step(x, 2 * a * (x - c))
+    assert np.allclose(x, c, atol=2e-3)
+    # the first step moves each coordinate by lr, whatever the gradient scale
+    adam = Adam(2, lr=0.01)
+    assert np.allclose(adam.step(np.zeros(2), np.array([1e-3, -1e3])), [-0.01, 0.01])
+
+
+def test_stage_schedule():
+    sched = stage_schedule(2000, 9)
+    assert len(sched) == 45
+    assert [s for s, _ in sched[:10]] == [0, 1, 2, 3, 4, 5, 6, 7, 8, 0]
+    assert sum(b for _, b in sched) == 2000
+    assert {b for _, b in sched} <= {44, 45}
+    assert sum(b for _, b in stage_schedule(400, 9)) == 400
+    assert all(b >= 1 for _, b in stage_schedule(20, 9))
+    assert stage_schedule(300, 1) == [(0, 300)]
+
+
+def test_initial_vectors(disk):
+    layout = disk.layout
+    base = layout.init_vector()
+    frozen = freeze_components(layout, "center.y,fill")
+    vs = initial_vectors(layout, base, 4, seed=7, frozen=frozen)
+    assert np.array_equal(vs[0], base)
+    lo, hi = layout.lo_hi()
+    idx = layout.index_of
+    for v in vs[1:]:
+        assert lo[idx["radius"]] <= v[idx["radius"]] <= hi[idx["radius"]]
+        assert v[idx["center.y"]] == base[idx["center.y"]]          # frozen
+        assert np.array_equal(v[3:6], base[3:6])                   # fill frozen
+        assert np.array_equal(v[6:9], base[6:9])                   # back unbounded
+    assert not np.array_equal(vs[1], vs[2])
+    again = initial_vectors(layout, base, 4, seed=7, frozen=frozen)
+    assert all(np.array_equal(a, b) for a, b in zip(vs, again))
+    other = initial_vectors(layout, base, 4, seed=8, frozen=frozen)
+    assert not np.array_equal(vs[1], other[1])
+
+
+def test_freeze_names(disk):
+    assert freeze_components(disk.layout, "center, radius") == (0, 1, 2)
+    assert freeze_components(disk.layout, ["back.z"]) == (8,)
+    with pytest.raises(AdeltaError, match="--freeze: unknown parameter 'bogus'"):
+        freeze_components(disk.layout, "bogus")
+
+
+# ------------------------------------------------------------------ fitting
+
+def test_disk_fit_recovers_centre_and_radius_and_writes_every_file(disk, tmp_path):
+    target = disk_target(disk)
+    out = tmp_path / "out"
+    result = fit(DISK, target, out, init=POOR_START, iters=400, backend="numpy", quiet=True)
+    assert isinstance(result, FitResult)
+    assert result.loss < 2e-3
+    assert np.allclose(result.params["center"], TRUE_DISK["center"], atol=0.01)
+    assert result.params["radius"] == pytest.approx(TRUE_DISK["radius"], abs=0.01)
+    assert 0 < result.summary["iterations"] <= 400
+    assert result.restarts[0].init_loss > 0.05
+
+    # exactly the spec's files
+    assert sorted(os.listdir(out)) == sorted(OUTPUT_FILES)
+    vec, warnings = load_params(out / "params.json", disk.layout)
+    assert np.array_equal(vec, result.vector)
+    assert not warnings
+    # fitted.adsl: the source with new initial values, rendering exactly the fit
+    fitted = Shader.load(str(out / "fitted.adsl"))
+    assert np.array_equal(fitted.layout.init_vector(), vec)
+    assert np.array_equal(fitted.render((64, 64), backend="numpy"), disk.render((64, 64), vec))
+    src_lines = Path(DISK).read_text().splitlines()
+    fit_lines = (out / "fitted.adsl").read_text().splitlines()
+    assert len(src_lines) == len(fit_lines)
+    changed = [i for i, (a, b) in enumerate(zip(src_lines, fit_lines)) if a != b]
+    assert all(fit_lines[i].startswith("param ") for i in changed)
+    assert "// no range: unbounded" in (out / "fitted.adsl").read_text()
+    # render.png: the fit at the fitting size (8-bit)
+    png = read_image(out / "render.png")
+    assert png.shape == (64, 64, 3)
+    assert np.abs(png - np.clip(result.render, 0, 1)).max() <= 0.5 / 255 + 1e-6
+    # loss.csv
+    with open(out / "loss.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["restart", "iteration", "seconds", "loss"]
+    body = [(int(r), int(i), float(s), float(v)) for r, i, s, v in rows[1:]]
+    assert body[0][:2] == (0, 0) and body[0][3] == pytest.approx(result.restarts[0].init_loss)
+    assert [b[1] for b in body] == list(range(len(body)))
+    assert min(b[3] for b in body) == pytest.approx(result.loss)
+    assert all(b[2] >= a[2] for a, b in zip(body, body[1:]))
+    # convergence.png is an image
+    assert read_image(out / "convergence.png").shape[2] == 3
+    # summary.json
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("loss", "seconds", "restarts", "method", "ciede2000", "iterations", "size",
+                "best_restart", "pruned"):
+        assert key in summary
+    assert summary["loss"] == pytest.approx(result.loss)
+    assert summary["method"] == "adelta" and summary["restarts"] == 1
+    assert summary["size"] == [64, 64] and summary["best_restart"] == 0 and summary["pruned"] == []
+    assert 0 <= summary["ciede2000"]["mean"] < 5 and summary["ciede2000"]["p95"] >= 0
+    # random-variable scales were optimised and stayed >= 0
+    assert summary["random_vars"] and all(v >= 0 for v in summary["scales"].values())
+    # fitted.glsl: Shadertoy GLSL with the values
+    glsl = (out / "fitted.glsl").read_text()
+    assert "void mainImage" in glsl and "param " not in glsl
+    assert repr(result.params["radius"]) in glsl
+
+
+def test_plain_ad_does_not_move_dirac_parameters_adelta_does(disk):
+    target = disk_target(disk, (32, 32))
+    start = disk.values(POOR_START)
+    ad = fit(DISK, target, None, init=POOR_START, iters=40, method="ad", loss="l2", backend="numpy",
+             quiet=True)
+    assert ad.params["radius"] == start[2]
+    assert ad.params["center"] == list(start[:2])
+    assert ad.params["fill"] != list(start[3:6])   # colours do have an AD gradient
+    ours = fit(DISK, target, None, init=POOR_START, iters=40, method="adelta", loss="l2",
+               backend="numpy", quiet=True)
+    assert ours.params["radius"] > start[2] + 0.02
+    assert ours.loss < ad.loss
+
+
+@pytest.mark.parametrize("method", ["fd", "spsa"])
+def test_zeroth_order_methods_reduce_the_loss(disk, method):
+    target = disk_target(disk, (24, 24))
+    r = fit(DISK, target, None, init=POOR_START, iters=30, method=method, loss="l2",
+            random_vars=False, backend="numpy", quiet=True)
+    assert r.loss < 0.7 * r.restarts[0].init_loss
+    assert r.summary["step"] == (1e-3 if method == "fd" else 1e-2)
+
+
+def test_freeze_holds_parameters(disk):
+    target = disk_target(disk, (24, 24))
+    r = fit(DISK, target, None, init=POOR_START, iters=30, freeze="fill,center.x", loss="l2",
+            backend="numpy", quiet=True)
+    init = disk.values(POOR_START)
+    assert r.params["fill"] == list(init[3:6])
+    assert r.params["center"][0] == init[0]
+    assert r.params["center"][1] != init[1]
+    assert "center.x" not in r.summary["scales"]
+
+
+def test_same_seed_same_params_json_in_process_and_in_a_pool(disk, tmp_path):
+    target = disk_target(disk, (24, 24))
+    opts = dict(iters=50, restarts=3, seed=5, backend="numpy", quiet=True)
+    a = fit(DISK, target, tmp_path / "a", jobs=1, **opts)
+    b = fit(DISK, target, tmp_path / "b", jobs=2, **opts)
+    assert (tmp_path / "a" / "params.json").read_bytes() == (tmp_path / "b" / "params.json").read_bytes()
+    assert [r.restart for r in b.restarts] == [0, 1, 2]
+    assert [r.loss for r in a.restarts] == [r.loss for r in b.restarts]
+    with open(tmp_path / "b" / "loss.csv") as fh:
+        restarts_in_csv = [line.split(",")[0] for line in fh.readlines()[1:]]
+    assert restarts_in_csv == sorted(restarts_in_csv, key=int)
+    c = fit(DISK, target, None, seed=6, jobs=1, **{k: v for k, v in opts.items() if k != "seed"})
+    assert [r.loss for r in c.restarts][1:] != [r.loss for r in a.restarts][1:]
+
+
+def test_interrupt_from_a_callback_still_writes_the_best_so_far(disk, tmp_path):
+    target = disk_target(disk, (32, 32))
+    seen = []
+
+    def callback(progress):
+        seen.append(progress.iteration)
+        if progress.iteration == 15:
+            raise KeyboardInterrupt
+
+    out = tmp_path / "out"
+    r = fit(DISK, target, out, init=POOR_START, iters=400, loss="l2", backend="numpy", quiet=True,
+            callback=callback)
+    assert r.interrupted and r.restarts[0].stopped == "interrupted"
+    assert r.restarts[0].iterations == 15
+    assert sorted(os.listdir(out)) == sorted(OUTPUT_FILES)
+    vec, _ = load_params(out / "params.json", disk.layout)
+    assert np.array_equal(vec, r.vector)
+    assert l2(disk.render((32, 32), vec), target) == pytest.approx(r.loss, rel=1e-6)
+    assert json.loads((out / "summary.json").read_text())["interrupted"] is True
+
+
+def test_time_budget_stops_the_fit(disk, tmp_path):
+    target = disk_target(disk, (32, 32))
+    t0 = time.monotonic()
+    r = fit(DISK, target, tmp_path / "out", iters=10**6, loss="l2", time_budget=0.5, backend="numpy",
+            quiet=True)
+    assert time.monotonic() - t0 < 10
+    assert r.restarts[0].stopped == "time budget" and not r.interrupted
+    assert (tmp_path / "out" / "params.json").exists()
+
+
+def test_non_finite_render_is_reported_with_the_parameters(tmp_path):
+    shader = tmp_path / "nan.adsl"
+    shader.write_text("param float a = 0.35 in [0.0, 1.0];\n"
+                      "void mainImage(out vec4 fragColor, in vec2 fragCoord) {\n"
+                      "    fragColor = vec4(vec3(sqrt(a - 0.3)), 1.0);\n}\n")
+    with pytest.raises(NonFiniteError, match=r"restart 0, iteration \d+: the render has NaN.* a = 0\.2") as exc:
+        fit(str(shader), np.zeros((8, 8, 3), np.float32), tmp_path / "out", iters=100, loss="l2",
+            backend="numpy", quiet=True)
+    best = exc.value.result
+    assert np.isfinite(best.loss) and best.params["a"] >= 0.3
+    vec, _ = load_params(tmp_path / "out" / "params.json", Shader.load(str(shader)).layout)
+    assert vec[0] == best.params["a"]
+
+
+# ------------------------------------------------------------------ pruning, fitted.adsl
+
+PRUNABLE = """\
+param vec2  center = vec2(0.5, 0.5) in [0.0, 1.0];
+param float radius = 0.25 in [0.02, 0.6];
+param vec2  far    = vec2(3.0, 3.0) in [0.0, 1.0];  // pushed out of the image
+void mainImage(out vec4 fragColor, in vec2 fragCoord) {
+    vec2 uv = fragCoord / iResolution.y;
+    vec3 col = vec3(1.0);
+    @prunable(main_disk) {
+        if (length(uv - center) < radius) col = vec3(0.2, 0.4, 0.8);
+    }
+    @prunable(offscreen) {
+        if (length(uv - far) < 0.1) col = vec3(0.0);
+    }
+    fragColor = vec4(col, 1.0);
+}
+"""
+
+
+def test_pruning_drops_only_blocks_that_do_not_matter(tmp_path):
+    path = tmp_path / "pr.adsl"
+    path.write_text(PRUNABLE)
+    shader = Shader.load(str(path))
+    vec = shader.layout.init_vector()
+    target = shader.render((24, 24), vec)
+    pr = prune_blocks(shader, vec, target, (24, 24))
+    assert pr.pruned == ["offscreen"]
+    assert pr.loss == pr.base_loss == 0.0
+    r = fit(str(path), target, tmp_path / "out", iters=3, backend="numpy", quiet=True)
+    assert r.pruned == ["offscreen"]
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["pruned"] == ["offscreen"]
+    glsl = (tmp_path / "out" / "fitted.glsl").read_text()
+    assert "far" not in glsl.split("void mainImage")[1]
+    assert "center" in glsl.split("void mainImage")[1]
+    # the fitted source keeps every block (pruning is for the export)
+    assert "@prunable(offscreen)" in (tmp_path / "out" / "fitted.adsl").read_text()
+
+
+def test_fitted_source_replaces_literals_in_place(tmp_path):
+    shader = Shader.load(RINGS)
+    vec = shader.layout.init_vector() + np.linspace(-0.01, 0.01, shader.layout.size)
+    text = fitted_source(shader, vec)
+    again = Shader.from_source(text, RINGS)
+    assert np.array_equal(again.layout.init_vector(), vec)
+    for comment in ("// blue", "// yellow (252, 177, 49)", "// red"):
+        assert comment in text
+    assert text.count("\n") == shader.source.text.count("\n")
+    # outside the parameter declarations nothing changes
+    body = shader.source.text.split("const int N_RINGS")[1]
+    assert text.split("const int N_RINGS")[1] == body
+    # splats and expressions become full constructors
+    src = ("param vec3 c = vec3(1.0);  // splat\nparam float k = 2.0 * 0.25 in [0.0, 1.0];\n"
+           "void mainImage(out vec4 o, in vec2 f) { o = vec4(c * k, 1.0); }\n")
+    s = Shader.from_source(src, str(tmp_path / "s.adsl"))
+    out = fitted_source(s, np.array([0.1, 0.2, 0.3, 0.75]))
+    assert out.splitlines()[0] == "param vec3 c = vec3(0.1, 0.2, 0.3);  // splat"
+    assert out.splitlines()[1] == "param float k = 0.75 in [0.0, 1.0];"
+    # a byte-order mark and CRLF line ends are kept, and do not shift the columns
+    bom = tmp_path / "bom.adsl"
+    bom.write_bytes(b"\xef\xbb\xbfparam float r = 0.25 in [0.0, 1.0];\r\nparam vec2 c = vec2(0.5, 0.5);\r\n"
+                    b"void mainImage(out vec4 o, in vec2 f) { o = vec4(r, c, 1.0); }\r\n")
+    out = fitted_source(Shader.load(str(bom)), np.array([0.3, 0.1, 0.2]))
+    assert out == ("\ufeffparam float r = 0.3 in [0.0, 1.0];\r\nparam vec2 c = vec2(0.1, 0.2);\r\n"
+                   "void mainImage(out vec4 o, in vec2 f) { o = vec4(r, c, 1.0); }\r\n")
+
+
+# ------------------------------------------------------------------ command line
+
+def run_cli(argv, capsys):
+    rc = main(argv)
+    return rc, capsys.readouterr().err
+
+
+def test_cli_user_errors_exit_2_with_a_clear_message(tmp_path, capsys):
+    target = str(ROOT / "targets" / "disk.png")
+    out = str(tmp_path / "out")
+    rc, err = run_cli(["fit", DISK, str(tmp_path / "missing.png"), "-o", out, "--backend", "numpy"], capsys)
+    assert rc == 2 and "missing.png" in err and "no such file" in err
+    rc, err = run_cli(["fit", DISK, target, "-o", out, "--size", "64by64", "--backend", "numpy"], capsys)
+    assert rc == 2 and "bad size '64by64'" in err
+    rc, err = run_cli(["fit", DISK, target, "-o", out, "--freeze", "radius,nope", "--backend", "numpy"],
+                      capsys)
+    assert rc == 2 and "--freeze: unknown parameter 'nope'" in err
+    rc, err = run_cli(["fit", DISK, target, "-o", DISK, "--backend", "numpy"], capsys)
+    assert rc == 2 and "refusing" in err
+    rc, err = run_cli(["fit", DISK, target, "-o", out, "--iters", "0", "--backend", "numpy"], capsys)
+    assert rc == 2 and "--iters" in err
+    assert "Traceback" not in err
+    assert not os.path.exists(out)  # nothing created before the options were checked
+
+
+def test_cli_fit_runs_and_sigint_leaves_the_outputs(tmp_path):
+    out = tmp_path / "out"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "adelta.cli", "fit", DISK, str(ROOT / "targets" / "disk.png"),
+                             "-o", str(out), "--size", "32x32", "--iters", "1000000", "--loss", "l2",
+                             "--backend", "numpy"],
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    try:
+        first = proc.stderr.readline()      # printed as the restarts start
+        assert first.startswith("adelta fit: disk.adsl to 32x32")
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert sorted(os.listdir(out)) == sorted(OUTPUT_FILES)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True and summary["iterations"] > 0
+    assert "(interrupted)" in err
