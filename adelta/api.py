@@ -110,6 +110,7 @@ class Shader:
     def from_source(cls, text: str, path: str = "<string>", pruned=frozenset()) -> "Shader":
         from adelta.parser import parse
         from adelta.sema.lower import elaborate
+        text = text[1:] if text.startswith("\ufeff") else text  # a UTF-8 byte-order mark
         unit = parse(text, path)
         return cls(SourceFile(path, text), unit, elaborate(unit, pruned))
 
@@ -119,6 +120,7 @@ class Shader:
         from adelta.sema.lower import elaborate
         unit = parse_file(path)
         text = _read_text(path)
+        text = text[1:] if text.startswith("\ufeff") else text  # spans do not count a byte-order mark
         return cls(SourceFile(str(path), text), unit, elaborate(unit, pruned))
 
     @cached_property
@@ -196,7 +198,9 @@ class Shader:
         key = ("forward", True)
         prog = self._grad_cache.get(key)
         if prog is None:
-            prog = add_random_variables(self.program, self.dirac_components)
+            # never on parameters a ray-marching primitive depends on (paper D.4)
+            marched = set(self.program.meta.get("raymarch_params", ()))
+            prog = add_random_variables(self.program, [i for i in self.dirac_components if i not in marched])
             self._grad_cache[key] = prog
         return prog
 
@@ -204,7 +208,10 @@ class Shader:
         lo, hi = self.layout.lo_hi()
         width = np.where(np.isnan(hi - lo), 1.0, hi - lo)
         scales = np.zeros(self.layout.size)
+        marched = set(self.program.meta.get("raymarch_params", ()))
         for i in self.dirac_components:
+            if i in marched:
+                continue
             scales[i] = rv_scale * width[i]
         return scales
 

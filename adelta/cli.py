@@ -110,6 +110,53 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=None,
                    help="worker processes for the restarts (default: one per core)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+
+    p = sub.add_parser("metric", help="the paper's gradient error metric (section 7.3)")
+    p.add_argument("file", help="the .adsl shader")
+    p.add_argument("--size", required=True, help="image size WIDTHxHEIGHT")
+    p.add_argument("--params", metavar="P.json", help="parameters the line goes through (default: the file's)")
+    p.add_argument("--method", choices=("adelta", "ad", "fd", "spsa"), default="adelta")
+    p.add_argument("--step", default=None,
+                   help="fd/spsa step in range-normalised units; a comma list (1e-1,1e-2,1e-3,1e-4,1e-5) "
+                        "reports the best (FD*, SPSA*) (default fd 1e-3, spsa 1e-2)")
+    p.add_argument("--samples-rhs", type=int, default=100000,
+                   help="box-filter samples of the line's ends (paper default 100000: slow)")
+    p.add_argument("--samples-lhs", type=int, default=10000,
+                   help="midpoint-rule points along the line (paper default 10000: slow)")
+    p.add_argument("--half-length", type=float, default=2e-3,
+                   help="half length of the line, range-normalised (default 2e-3; paper: 3e-3 for olympic rings)")
+    p.add_argument("--lhs-filter", choices=("axis", "box"), default="axis",
+                   help="ours: jitter only the axis orthogonal to the gradient's own (axis, default) or both (box)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--backend", choices=("opencl", "numpy"), default=None,
+                   help="evaluation backend (default: opencl, or $ADELTA_BACKEND)")
+    p.add_argument("--fp64", action="store_true", help="evaluate in double precision")
+    p.add_argument("--time", type=float, default=0.0, help="value of iTime (default 0)")
+    p.add_argument("--json", action="store_true", help="print a JSON object")
+
+    p = sub.add_parser("bench", help="restarts per method: success times (Table 4) and convergence (Figure 8)")
+    p.add_argument("file", help="the .adsl shader")
+    p.add_argument("target", help="the target image")
+    p.add_argument("-o", "--output", required=True, metavar="OUTDIR")
+    p.add_argument("--size", default=None, help="fitting size WIDTHxHEIGHT (default: the target's)")
+    p.add_argument("--restarts", type=int, default=4, help="restarts per variant (default 4; paper 100)")
+    p.add_argument("--iters", type=int, default=300, help="iterations per restart (default 300; paper 2000)")
+    p.add_argument("--spsa-iters", type=int, default=None, help="SPSA iterations per restart (default --iters)")
+    p.add_argument("--variants", default="ours,ours_norv,fd,fd_norv,spsa,spsa_norv",
+                   help="comma list of ours, ours_norv, fd, fd_norv, spsa, spsa_norv, ad; fd/spsa take @STEP "
+                        "for one step (default: all but ad)")
+    p.add_argument("--fd-steps", default="1e-1,1e-2,1e-3,1e-4,1e-5", help="FD* steps (range-normalised)")
+    p.add_argument("--spsa-steps", default="1e-1,1e-2,1e-3,1e-4,1e-5", help="SPSA* steps (range-normalised)")
+    p.add_argument("--time-budget", type=float, default=None, metavar="S", help="wall seconds per restart")
+    p.add_argument("--include-init", action="store_true",
+                   help="the first restart starts from the file's values (default: all drawn from the ranges)")
+    p.add_argument("--backend", choices=("opencl", "numpy"), default=None)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--jobs", type=int, default=None, help="local worker processes (default: one per core)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS", help="run the restarts on this Dask scheduler")
+    p.add_argument("--resamples", type=int, default=10000, help="expected-time resampling trials")
+    p.add_argument("--loss", choices=("multiscale", "l2"), default="multiscale")
+    p.add_argument("--quiet", action="store_true")
     return top
 
 
@@ -289,7 +336,9 @@ def _write_grad(path, g):
 
 COMMANDS = {"compile": cmd_compile, "info": cmd_info, "render": cmd_render, "grad": cmd_grad,
             "import": lambda args: __import__("adelta.glsl_import", fromlist=["cmd_import"]).cmd_import(args),
-            "fit": lambda args: __import__("adelta.fit.command", fromlist=["cmd_fit"]).cmd_fit(args)}
+            "fit": lambda args: __import__("adelta.fit.command", fromlist=["cmd_fit"]).cmd_fit(args),
+            "metric": lambda args: __import__("adelta.evaluate.metric", fromlist=["cmd_metric"]).cmd_metric(args),
+            "bench": lambda args: __import__("adelta.evaluate.bench", fromlist=["cmd_bench"]).cmd_bench(args)}
 
 
 if __name__ == "__main__":

@@ -127,14 +127,15 @@ def _inputs(size: int, with_seeds: bool) -> EvalInputs:
                                              "iResolution.y": float(size)}, seeds=seeds)
 
 
-def median_ms(fn, runs: int) -> float:
+def timed_ms(fn, runs: int) -> tuple[float, float]:
+    """(median, min) wall time of ``fn`` in ms, after one warm-up call."""
     fn()                                           # build / warm up
     times = []
     for _ in range(runs):
         t = time.perf_counter()
         fn()
         times.append((time.perf_counter() - t) * 1e3)
-    return statistics.median(times)
+    return statistics.median(times), min(times)
 
 
 def cpu_model() -> str:
@@ -148,30 +149,29 @@ def cpu_model() -> str:
     return platform.processor() or "unknown CPU"
 
 
-def rows(size: int, runs: int, sweep: bool) -> list[tuple[str, float]]:
+def rows(size: int, runs: int, sweep: bool) -> list[tuple[str, tuple[float, float]]]:
     fwd, grad = star_forward(), star_gradient()
     fwd_in, grad_in = _inputs(size, False), _inputs(size, True)
     table = [
-        ("numpy forward (float32)", median_ms(lambda: evaluate(fwd, size, size, fwd_in), runs)),
-        ("numpy gradient (float32)", median_ms(lambda: evaluate(grad, size, size, grad_in), max(3, runs // 5))),
+        ("numpy forward (float32)", timed_ms(lambda: evaluate(fwd, size, size, fwd_in), runs)),
+        ("numpy gradient (float32)", timed_ms(lambda: evaluate(grad, size, size, grad_in), max(3, runs // 5))),
     ]
     configs = [("", {})]
     if sweep:
-        configs += [(" [float16]", {"vector_width": 16}),
+        configs += [(" [float8]", {"vector_width": 8}),
                     (" [recompute]", {"strategy": "recompute"}),
-                    (" [float16, recompute]", {"vector_width": 16, "strategy": "recompute"}),
-                    (" [float4]", {"vector_width": 4})]
+                    (" [float8, recompute]", {"vector_width": 8, "strategy": "recompute"})]
     for label, options in configs:
         rt = OpenCLRuntime(**options)
         table += [
             (f"OpenCL forward, 3 planes read back{label}",
-             median_ms(lambda: rt.evaluate(fwd, size, size, fwd_in), runs)),
+             timed_ms(lambda: rt.evaluate(fwd, size, size, fwd_in), runs)),
             (f"OpenCL forward, sums only{label}",
-             median_ms(lambda: rt.evaluate(fwd, size, size, fwd_in, reduce=True), runs)),
+             timed_ms(lambda: rt.evaluate(fwd, size, size, fwd_in, reduce=True), runs)),
             (f"OpenCL gradient, 10 maps read back{label}",
-             median_ms(lambda: rt.evaluate(grad, size, size, grad_in), runs)),
+             timed_ms(lambda: rt.evaluate(grad, size, size, grad_in), runs)),
             (f"OpenCL gradient, sums only (fitting){label}",
-             median_ms(lambda: rt.evaluate(grad, size, size, grad_in, reduce=True), runs)),
+             timed_ms(lambda: rt.evaluate(grad, size, size, grad_in, reduce=True), runs)),
         ]
     return table
 
@@ -183,15 +183,14 @@ def main(argv=None) -> None:
     parser.add_argument("--sweep", action="store_true")
     args = parser.parse_args(argv)
     table = rows(args.size, args.runs, args.sweep)
-    print(f"# star shader, {args.size}x{args.size}, median of {args.runs} runs, "
+    print(f"# star shader, {args.size}x{args.size}, {args.runs} runs each, "
           f"{datetime.date.today().isoformat()}, {cpu_model()}")
     width = max(len(name) for name, _ in table)
-    base = table[0][1]
-    print(f"| {'what':<{width}} | ms | vs numpy forward |")
-    print(f"|{'-' * (width + 2)}|---:|---:|")
-    for name, ms in table:
-        print(f"| {name:<{width}} | {ms:.2f} | {base / ms:.1f}x |")
-
+    base = table[0][1][0]
+    print(f"| {'what':<{width}} | median ms | min ms | vs numpy forward |")
+    print(f"|{'-' * (width + 2)}|---:|---:|---:|")
+    for name, (median, fastest) in table:
+        print(f"| {name:<{width}} | {median:.2f} | {fastest:.2f} | {base / median:.1f}x |")
 
 if __name__ == "__main__":
     main()

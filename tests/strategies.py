@@ -116,7 +116,7 @@ class _Scope:
 
 def _lit(x: float) -> str:
     """A float literal in one of GLSL's spellings."""
-    s = f"{x:.4f}".rstrip("0")
+    s = f"{x:.6f}".rstrip("0")
     if s.endswith("."):
         s += "0"
     if s in ("-0.0", "0.0") and x == 0:
@@ -159,9 +159,21 @@ class _Gen:
             options += ["var"] * 4
         if wider:
             options += ["swz"] * 2
+        params = [v for v in scope.all() if v.name.startswith("p") and v.name[1:].isdigit()]
+        if params:
+            options += ["param"] * 3
         if self.in_main:
             options += ["coord"]
         kind = self.choice(options)
+        if kind == "param":
+            v = self.choice(params)
+            if v.type == t:
+                return v.name, v.bound
+            if NCOMP[v.type] == 1:
+                return (v.name, v.bound) if t == "float" else (f"{t}({v.name})", v.bound)
+            letters = "xyz"[:NCOMP[v.type]]
+            sw = "".join(self.draw(st.sampled_from(letters)) for _ in range(NCOMP[t]))
+            return f"{v.name}.{sw}", v.bound
         if kind == "var":
             v = self.choice(sorted(same, key=lambda v: v.name))
             return v.name, v.bound
@@ -372,7 +384,18 @@ class _Gen:
         return f"{f.name}({', '.join(args)})"
 
     def cond(self, scope: _Scope, depth: int) -> str:
-        kind = self.choice(["cmp", "cmp", "cmp", "len", "and", "or", "not"])
+        kinds = ["cmp", "cmp", "cmp", "len", "and", "or", "not"]
+        if self.in_main:
+            kinds += ["shape", "shape", "half"]
+        kind = self.choice(kinds)
+        if kind == "shape":   # a disk around a (usually parameter-dependent) centre
+            c, _ = self.expr("vec2", scope, depth)
+            r, _ = self.expr("float", scope, depth)
+            return f"(length(uv - {c}) < {r})"
+        if kind == "half":    # a half plane
+            a, _ = self.expr("vec2", scope, depth)
+            n, _ = self.expr("vec2", scope, depth)
+            return f"(dot(uv - {a}, {n}) > 0.0)"
         if kind == "cmp" or depth <= 0:
             a, _ = self.expr("float", scope, depth)
             b, _ = self.expr("float", scope, depth)
@@ -597,6 +620,9 @@ class _Gen:
         # every local of mainImage flows into the colour, so that no
         # statement is dead code
         body.append(f"vec3 col = {col};")
+        if self.flip(10):   # a shape drawn over the background, as the corpus shaders do
+            fill, _ = self.expr("vec3", main, 1)
+            body.append(f"col = {self.cond(main, 2)} ? {fill} : col;")
         for v in sorted(main.vars.values(), key=lambda v: v.name):
             if v.name == "uv" and not self.flip(4):
                 continue

@@ -43,7 +43,7 @@ EXACT_OPS = frozenset({
     Op.EQ, Op.NE, Op.AND, Op.OR, Op.XOR, Op.NOT, Op.SELECT, Op.ITOF, Op.BTOF, Op.BTOI,
     Op.IMOD, Op.BITAND, Op.BITOR, Op.BITXOR, Op.BITNOT, Op.SHL, Op.SHR})
 COMPUTED_OPS = [op for op in OPS if op not in LEAVES and op is not Op.NB]
-HYPOTHESIS_EXAMPLES = int(os.environ.get("ADELTA_HYPOTHESIS_EXAMPLES", "20"))
+HYPOTHESIS_EXAMPLES = int(os.environ.get("ADELTA_HYPOTHESIS_EXAMPLES", "30"))
 
 
 @pytest.fixture(scope="module")
@@ -54,6 +54,11 @@ def runtime() -> OpenCLRuntime:
 @pytest.fixture(scope="module")
 def runtime8() -> OpenCLRuntime:
     return OpenCLRuntime(vector_width=8)
+
+
+@pytest.fixture(scope="module")
+def runtime4() -> OpenCLRuntime:
+    return OpenCLRuntime(vector_width=4, local_size=(2, 2), rows_per_item=3)
 
 
 @pytest.fixture(scope="module")
@@ -327,8 +332,8 @@ DISK_PARAMS = np.array([18.2, 2.9, 9.5, 0.9, 0.1])
 
 @pytest.mark.parametrize("size", [(37, 5), (64, 64), (5, 3), (1, 1), (16, 2), (14, 7)])
 @pytest.mark.parametrize("dtype", [np.float32, np.float64], ids=["fp32", "fp64"])
-def test_disk_matches_numpy_bit_for_bit(runtime, runtime8, size, dtype):
-    for rt in (runtime, runtime8):
+def test_disk_matches_numpy_bit_for_bit(runtime, runtime8, runtime4, size, dtype):
+    for rt in (runtime, runtime8, runtime4):
         expected, actual = both(rt, disk_program(), *size, EvalInputs(DISK_PARAMS), dtype,
                                 exact=True)
     assert actual["grey"].dtype == np.dtype(dtype)
@@ -439,19 +444,19 @@ def gradient_inputs(width: int, height: int, seed: int = 0) -> EvalInputs:
 
 @pytest.mark.parametrize("size", [(37, 5), (64, 40), (13, 1), (1, 6), (14, 3), (15, 17)])
 @pytest.mark.parametrize("dtype", [np.float32, np.float64], ids=["fp32", "fp64"])
-def test_gradient_program_per_pixel(runtime, runtime8, recompute_runtime, size, dtype):
+def test_gradient_program_per_pixel(runtime, runtime8, runtime4, recompute_runtime, size, dtype):
     inputs = gradient_inputs(*size)
-    for rt in (runtime, runtime8, recompute_runtime):
+    for rt in (runtime, runtime8, runtime4, recompute_runtime):
         both(rt, gradient_program(), *size, inputs, dtype)
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64], ids=["fp32", "fp64"])
-def test_gradient_program_sums(runtime, recompute_runtime, dtype):
+def test_gradient_program_sums(runtime, runtime4, recompute_runtime, dtype):
     width, height = 37, 21
     inputs = gradient_inputs(width, height, seed=3)
     expected = evaluate(gradient_program(), width, height, inputs, dtype=dtype)
     rtol = 1e-5 if dtype == np.float32 else 1e-11
-    for rt in (runtime, recompute_runtime):
+    for rt in (runtime, runtime4, recompute_runtime):
         sums = rt.evaluate(gradient_program(), width, height, inputs, dtype=dtype, reduce=True)
         for name, image in expected.items():
             image = image.astype(np.float64)

@@ -575,7 +575,10 @@ class _KernelWriter:
             target = operand_site(ins, site, splice_x=True)
             for a in ins.args:
                 place = place_of(self.classes[a], target)
-                (previous if place == (0, -1) else current if place == CENTRE else set()).add(a)
+                if place == (0, -1):
+                    previous.add(a)
+                elif place == CENTRE:
+                    current.add(a)
         current.update(v for _, v in self.wanted)
         previous &= self.rolling
         return previous, (current & self.rolling) | previous
@@ -605,7 +608,10 @@ class _KernelWriter:
     def ref(self, a: int, site, width: int) -> str:
         """Value ``a`` as seen from ``site``, broadcast to ``width`` lanes."""
         ins = self.program.instrs[a]
-        expr = self.em.literal(ins) if ins.op is Op.CONST else self.name(a, place_of(self.classes[a], site))
+        if ins.op is Op.CONST:
+            expr = self.em.literal(ins)
+        else:
+            expr = self.name(a, place_of(self.classes[a], site))
         if width > 1 and self.width_of(a) == 1:
             expr = f"({self.em.type_name(ins.type, width)})({expr})"
         return expr

@@ -144,7 +144,9 @@ class Builder:
         type_ = info.result(types) if args else "f"
         if op in COMMUTATIVE and len(args) == 2 and args[0] > args[1]:
             args = (args[1], args[0])
-        simplified = self._simplify(op, args, type_)
+        # An attribute marks an instruction that must survive as written
+        # (a stop-gradient or a tag): no algebraic simplification.
+        simplified = self._simplify(op, args, type_) if attr is None else None
         if simplified is not None:
             return simplified
         if args and all(_is_const(self.program.instrs[a]) for a in args) and info.numpy is not None:
@@ -293,6 +295,23 @@ class Builder:
 
     def output(self, name: str, v: int):
         self.program.outputs.append((name, v))
+
+
+STOPGRAD = ("stopgrad",)  # attr of an ``add x, 0`` whose value passes and gradient stops
+
+
+def stop_gradient(b: "Builder", v: int) -> int:
+    """``v`` unchanged in value; the gradient transform does not propagate
+    through it (used by the ray-marching primitive's implicit gradients)."""
+    if b.instr(v).op is Op.CONST:
+        return v
+    return b._add(Instr(Op.ADD, (v, b.f(0.0)), "f", STOPGRAD))
+
+
+def tag(b: "Builder", v: int, label) -> int:
+    """A distinct copy of ``v`` (``add v, 0`` with a unique attribute), so
+    that derivatives with respect to it can be taken."""
+    return b._add(Instr(Op.ADD, (v, b.f(0.0)), "f", ("tag", label)))
 
 
 def const_attr_value(ins: Instr):

@@ -52,6 +52,10 @@ READABLE_TERMINALS = {
 }
 
 
+# Struct types adelta predefines (the ray-marching primitive's result).
+PREDEFINED_STRUCTS = ("RaymarchHit",)
+
+
 class SpannedToken(Token):
     """A Lark token that also knows its ``Span`` (in the original file) and
     its ``index`` in the preprocessor's token list (for error messages)."""
@@ -86,7 +90,7 @@ class AdslLexer(Lexer):
         return self.tokens(lexer_state.text)
 
     def tokens(self, pp_tokens: list[PPToken]) -> Iterator[SpannedToken]:
-        struct_names: set[str] = set()
+        struct_names: set[str] = set(PREDEFINED_STRUCTS)
         depth = 0  # of braces and parentheses, for the top-level-only `param`
         previous = ""  # terminal name of the last token
         i, n = 0, len(pp_tokens)
@@ -122,6 +126,8 @@ class AdslLexer(Lexer):
                          struct_names: set[str], depth: int) -> str:
         if previous == self._dot:
             return "IDENT"  # a field or swizzle name, whatever its spelling
+        if previous == self._struct:
+            return "IDENT"  # a struct being declared (it may redefine a predefined one)
         if text in self.fixed:
             return self.fixed[text]
         if text in BASIC_TYPES:

@@ -43,7 +43,9 @@ from adelta.ir.program import Program
 
 PLATFORM_NAME = "Portable Computing Language"
 TOOLCHAIN_PACKAGES = "apt-get install binutils libc6-dev libgcc-12-dev"
-BUILD_OPTIONS = ("-cl-fp32-correctly-rounded-divide-sqrt",)
+# Correctly rounded fp32 division and sqrt, as numpy; no warnings about
+# generated code (self-comparisons and the like are the program's own).
+BUILD_OPTIONS = ("-cl-fp32-correctly-rounded-divide-sqrt", "-w")
 _BUILD_MESSAGE = re.compile(r"(?:error|warning)?:?\s*[^\s:]*:(\d+):(\d+):\s*(?:error:\s*)?(.*)")
 
 

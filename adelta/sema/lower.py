@@ -123,6 +123,7 @@ class Elaborator:
         self.builtins = B.BUILTINS
         self.conversions: dict[int, tuple[object, Type]] = {}
         self.expr_types: dict[int, Type] = {}
+        self.raymarch_roots: list[int] = []  # SDF values at the marched points
 
     def record_conversion(self, v: Val, t: Type):
         if v.node is not None:
@@ -131,6 +132,9 @@ class Elaborator:
     # ================================================================ driver
 
     def run(self) -> Elaborated:
+        from adelta.sema.raymarch import HIT_TYPE
+        if not any(isinstance(d, A.StructDecl) and d.name == HIT_TYPE.name for d in self.unit.decls):
+            self.structs[HIT_TYPE.name] = HIT_TYPE
         T = self.b.b(True)
         self.global_frame = Frame("<global>", VOID, T, [], self.b.b(False), [self.globals], [], T)
         self.frames = [self.global_frame]
@@ -405,8 +409,16 @@ class Elaborator:
         for name, c in zip("rgb", out_color.comps[:3]):
             b.output(name, c)
         from adelta.ir.passes import eliminate_dead_code
+        marched = set()
+        if self.raymarch_roots:
+            from adelta.sema.continuity import analyse
+            pdep = analyse(b.program).pdep
+            for root in self.raymarch_roots:
+                marched.update(i for i in range(pdep[root].bit_length()) if pdep[root] >> i & 1)
         program = eliminate_dead_code(b.program)
+        program.meta.pop("remap", None)
         program.meta["param_count"] = self.param_offset
+        program.meta["raymarch_params"] = sorted(marched)
         return program
 
     # ================================================================ frames and predicates
@@ -1103,6 +1115,9 @@ class Elaborator:
             return B.construct(self, t, args, e.span)
         if name in self.functions:
             return self.call_user(name, e)
+        if name == "raymarch":
+            from adelta.sema.raymarch import lower_raymarch
+            return lower_raymarch(self, e)
         if name in self.builtins:
             args = [self.expr(a) for a in e.args]
             lvals = None

@@ -29,11 +29,12 @@ from dataclasses import dataclass
 
 from adelta.ir.ops import Op, OPS
 from adelta.ir.passes import eliminate_dead_code
-from adelta.ir.program import Builder, Instr, Program
+from adelta.ir.program import Builder, Instr, Program, STOPGRAD
 from adelta.sema.continuity import Continuity, analyse
 from adelta.transform.rules import GRAD_RULES, MissingGradientRule
 
 NO_FLIP = 1e8  # sentinel |Δc| of a kernel that sampled no discontinuity
+LINEAR_OPS = frozenset({Op.ADD, Op.SUB, Op.NEG, Op.ITOF, Op.BTOF, Op.BTOI, Op.SELECT})
 METHODS = ("adelta", "ad")
 
 
@@ -60,6 +61,14 @@ class KernelContext:
         self.adelta = adelta
         self.flip_count = b.f(0.0)
         self.min_delta = b.f(NO_FLIP)
+        self.wrt_leaves: dict[int, Wrt] = {}
+        self.direct: dict[Wrt, int] = {}
+
+    def add_direct(self, w: "Wrt", contribution: int):
+        """A contribution straight to a requested leaf's gradient (rules
+        that differentiate a re-evaluated subprogram use it)."""
+        prev = self.direct.get(w)
+        self.direct[w] = contribution if prev is None else self.b.add(prev, contribution)
 
     def ins(self, k: int) -> Instr:
         return self.b.program.instrs[k]
@@ -97,12 +106,13 @@ def reverse_pass(b: Builder, forward: Program, info: Continuity, seeds: dict[int
         for k, ins in enumerate(forward.instrs):
             if ins.op is w.op and ins.attr == w.index:
                 leaves[k] = w
+    ctx.wrt_leaves = dict(leaves)
     for k in range(n - 1, -1, -1):
         a = adj.get(k)
         if a is None or b.is_const(a, 0.0):
             continue
         ins = forward.instrs[k]
-        if not ins.args:
+        if not ins.args or ins.attr == STOPGRAD:
             continue
         if ins.type == "b" and ins.op not in (Op.LT, Op.LE, Op.GT, Op.GE, Op.EQ, Op.NE,
                                                Op.AND, Op.OR, Op.XOR, Op.NOT, Op.SELECT):
@@ -113,9 +123,15 @@ def reverse_pass(b: Builder, forward: Program, info: Continuity, seeds: dict[int
         if rule is None:
             raise MissingGradientRule(ins.op, forward.spans[k])
         b.span = forward.spans[k]
+        zero_adjoint = None
         for operand, contribution in rule(ctx, k, a):
             if b.is_const(contribution, 0.0):
                 continue
+            if ins.op not in LINEAR_OPS:
+                # 0 * (a NaN of an untaken branch) must stay 0
+                if zero_adjoint is None:
+                    zero_adjoint = b.op(Op.EQ, a, b.f(0.0))
+                contribution = b.select(zero_adjoint, b.f(0.0), contribution)
             if forward.instrs[operand].type == "i" and forward.instrs[operand].op is Op.CONST:
                 continue
             prev = adj.get(operand)
@@ -125,6 +141,8 @@ def reverse_pass(b: Builder, forward: Program, info: Continuity, seeds: dict[int
     for k, w in leaves.items():
         if k in adj:
             out[w] = b.add(out[w], adj[k]) if not b.is_const(out[w], 0.0) else adj[k]
+    for w, extra in ctx.direct.items():
+        out[w] = b.add(out[w], extra)
     return out
 
 

@@ -1,0 +1,414 @@
+"""The paper's restart benchmark (section 8.2, Table 4, Figure 8): ``adelta bench``.
+
+    adelta bench corpus/olympic_rings.adsl targets/olympic_rings.png --size 240x120 \\
+        --restarts 4 --iters 300 --variants ours,ours_norv,fd,spsa -o out/bench
+
+Every variant runs the same restarts (the same starting points).  By
+default every restart starts from a point drawn uniformly from the
+parameters' ranges (``adelta.fit.restarts.initial_vectors`` restarts
+1..N; unbounded components keep the file's values); ``--include-init``
+makes the first restart start from the file's values (``adelta fit``'s
+restart 0), which for a corpus file tuned to its target is no test at all.
+
+Variants (``--variants``, comma separated):
+
+``ours``        adelta with random variables (the paper's default)
+``ours_norv``   adelta without random variables (O/wo)
+``fd``          finite differences with random variables, one variant per
+                ``--fd-steps`` step (``fd@1e-3``)
+``fd_norv``     the same without random variables
+``spsa``        SPSA (one perturbation per iteration) with random variables,
+                one variant per step (``--spsa-iters`` iterations)
+``spsa_norv``   the same without random variables
+``ad``          plain AD (not in the paper's table)
+
+A single step may be named directly (``fd@1e-2``).  FD* (SPSA*) is the FD
+(SPSA) variant, over steps and random-variable choices, with the lowest
+final loss over all its restarts (the paper's choice).
+
+Success: a restart succeeds when the running minimum of its full-resolution
+L2 (no noise, logged every iteration by ``adelta.fit.optimize``) falls below
+``2 x L_min``, L_min the lowest loss of any restart of any variant; its
+success time is the first logged time at which it does.  Median success
+time: over the restarts that succeed.  Expected time to success: restarts
+are drawn with replacement (fixed seed), their full runtimes summed until
+one that succeeds is drawn, whose success time is added; averaged over
+``--resamples`` trials (``inf`` when none succeeds).
+
+Restarts run on a local process pool (``--jobs``, default one per core) or,
+with ``--dask ADDRESS``, on an existing Dask cluster
+(``distributed.Client(ADDRESS)``; install ``dask[distributed]``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time as _time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from adelta.diagnostics import AdeltaError
+
+PAPER_STEPS = (1e-1, 1e-2, 1e-3, 1e-4, 1e-5)
+FAMILIES = ("ours", "ours_norv", "fd", "fd_norv", "spsa", "spsa_norv", "ad")
+DEFAULT_VARIANTS = "ours,ours_norv,fd,fd_norv,spsa,spsa_norv"
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    method: str
+    random_vars: bool
+    step: float | None = None
+    family: str = ""   # ours | ours_norv | fd | spsa | ad
+
+    @property
+    def column(self) -> str:
+        return {"ours": "Ours", "ours_norv": "O/wo", "fd": "FD*", "spsa": "SPSA*", "ad": "AD"}[self.family]
+
+
+def parse_variants(text: str, fd_steps, spsa_steps) -> list[Variant]:
+    out: list[Variant] = []
+    for raw in str(text).split(","):
+        name = raw.strip()
+        if not name:
+            continue
+        base, _, step_text = name.partition("@")
+        if base not in FAMILIES:
+            raise AdeltaError(f"--variants: unknown variant '{name}' (choose {', '.join(FAMILIES)}, "
+                              "optionally with @STEP for fd/spsa)")
+        norv = base.endswith("_norv")
+        method = {"ours": "adelta", "ours_norv": "adelta", "ad": "ad"}.get(base, base.split("_")[0])
+        if method in ("fd", "spsa"):
+            if step_text:
+                try:
+                    steps = [float(step_text)]
+                except ValueError:
+                    raise AdeltaError(f"--variants: bad step in '{name}'") from None
+            else:
+                steps = list(fd_steps if method == "fd" else spsa_steps)
+            for s in steps:
+                out.append(Variant(f"{base}@{s:g}", method, not norv, s, method))
+        else:
+            if step_text:
+                raise AdeltaError(f"--variants: '{base}' takes no step")
+            out.append(Variant(base, method, not norv and base != "ad", None, base))
+    if not out:
+        raise AdeltaError("--variants: no variant given")
+    names = [v.name for v in out]
+    if len(set(names)) != len(names):
+        raise AdeltaError("--variants: a variant is named twice")
+    return out
+
+
+# ------------------------------------------------------------------ metrics
+
+def running_min(losses) -> np.ndarray:
+    return np.minimum.accumulate(np.asarray(losses, dtype=np.float64))
+
+
+def success_time(seconds, losses, threshold: float) -> float | None:
+    """The first logged time at which the running minimum is below
+    ``threshold`` (None: never)."""
+    rm = running_min(losses)
+    hit = np.nonzero(rm < threshold)[0]
+    return float(np.asarray(seconds, dtype=np.float64)[hit[0]]) if hit.size else None
+
+
+def median_success_time(success_times) -> float:
+    ok = [t for t in success_times if t is not None]
+    return float(np.median(ok)) if ok else math.inf
+
+
+def expected_time_to_success(success_times, runtimes, trials: int = 10000, seed: int = 0,
+                             max_draws: int = 100000) -> float:
+    """Draw restarts with replacement, summing the full runtimes of failed
+    ones until a successful one is drawn (its success time added); the mean
+    over ``trials``.  ``inf`` when no restart succeeds."""
+    n = len(success_times)
+    if n == 0 or all(t is None for t in success_times):
+        return math.inf
+    ok = np.array([t is not None for t in success_times])
+    st = np.array([t if t is not None else 0.0 for t in success_times], dtype=np.float64)
+    rt = np.asarray(runtimes, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    total = 0.0
+    for _ in range(trials):
+        acc = 0.0
+        for _ in range(max_draws):
+            k = int(rng.integers(n))
+            if ok[k]:
+                acc += st[k]
+                break
+            acc += rt[k]
+        total += acc
+    return total / trials
+
+
+def expected_time_closed_form(success_times, runtimes) -> float:
+    """The limit of ``expected_time_to_success`` for infinitely many trials:
+    (failures' mean runtime x (1-p)/p) + mean success time, p the success
+    fraction."""
+    ok = [t for t in success_times if t is not None]
+    if not ok:
+        return math.inf
+    fail = [r for t, r in zip(success_times, runtimes) if t is None]
+    p = len(ok) / len(success_times)
+    mean_fail = float(np.mean(fail)) if fail else 0.0
+    return mean_fail * (1 - p) / p + float(np.mean(ok))
+
+
+# ------------------------------------------------------------------ running restarts
+
+_PROBLEMS: dict = {}
+
+
+def run_task(config, target, restart: int, x0, time_budget: float | None):
+    """One restart of one variant (in a pool worker or a Dask worker)."""
+    from adelta.fit.optimize import Control, Problem, optimise_restart
+    key = (config.shader_path, config.size, config.method, config.random_vars, config.step,
+           config.iters, config.backend, config.fp64, config.seed, config.loss)
+    problem = _PROBLEMS.get(key)
+    if problem is None:
+        problem = _PROBLEMS[key] = Problem(config, target)
+        # Warm-up: one iteration compiles the kernels, so that compilation
+        # is not counted in the first restart's times.
+        problem.config = replace(config, iters=1, deadline=None)
+        optimise_restart(problem, restart, x0, Control())
+    deadline = None if time_budget is None else _time.monotonic() + float(time_budget)
+    problem.config = replace(config, deadline=deadline)
+    r = optimise_restart(problem, restart, x0, Control())
+    return {"restart": r.restart, "loss": float(r.loss), "init_loss": float(r.init_loss),
+            "iterations": int(r.iterations), "seconds": float(r.seconds), "stopped": r.stopped,
+            "log_seconds": np.asarray(r.log_seconds, dtype=np.float64).tolist(),
+            "log_loss": np.asarray(r.log_loss, dtype=np.float64).tolist(),
+            "log_iteration": np.asarray(r.log_iteration).astype(int).tolist(),
+            "theta": np.asarray(r.theta, dtype=np.float64).tolist(), "error": r.error}
+
+
+def _submit_all(tasks, jobs: int | None, dask: str | None):
+    """tasks: list of (key, args); returns {key: result}."""
+    if dask:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise AdeltaError("--dask needs the 'distributed' package: pip install 'dask[distributed]'") from None
+        with Client(dask) as client:
+            futures = {key: client.submit(run_task, *args, pure=False)
+                       for i, (key, args) in enumerate(tasks)}
+            return {key: f.result() for key, f in futures.items()}
+    from adelta.fit.restarts import available_cores
+    jobs = min(len(tasks), available_cores()) if jobs is None else max(1, int(jobs))
+    if jobs <= 1:
+        return {key: run_task(*args) for key, args in tasks}
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+        futures = {key: pool.submit(run_task, *args) for key, args in tasks}
+        return {key: f.result() for key, f in futures.items()}
+
+
+# ------------------------------------------------------------------ the benchmark
+
+@dataclass
+class BenchResult:
+    table: dict
+    outdir: str | None = None
+    runs: dict = field(default_factory=dict)
+
+
+def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4, iters: int = 300,
+          variants: str = DEFAULT_VARIANTS, fd_steps=PAPER_STEPS, spsa_steps=PAPER_STEPS,
+          spsa_iters: int | None = None, time_budget: float | None = None, backend: str | None = None,
+          seed: int = 0, jobs: int | None = None, dask: str | None = None, include_init: bool = False,
+          resamples: int = 10000, loss: str = "multiscale", fp64: bool = False, quiet: bool = True,
+          stream=None) -> BenchResult:
+    from adelta.api import Shader, default_backend
+    from adelta.fit.command import _parse_size
+    from adelta.fit.optimize import FitConfig
+    from adelta.fit.restarts import initial_vectors
+    from adelta.io.images import read_image
+    stream = sys.stderr if stream is None else stream
+    if restarts < 1 or iters < 1:
+        raise AdeltaError("--restarts and --iters must be >= 1")
+    t_start = _time.monotonic()
+    size = _parse_size(size)
+    backend = backend or default_backend()
+    vlist = parse_variants(variants, fd_steps, spsa_steps)
+    shader_path = str(shader_path)
+    shader = Shader.load(shader_path)
+    target = read_image(str(target_path), size=size)
+    size = (target.shape[1], target.shape[0])
+    base = shader.layout.init_vector()
+    inits = initial_vectors(shader.layout, base, restarts + (0 if include_init else 1), seed)
+    if not include_init:
+        inits = inits[1:]
+    tasks = []
+    for v in vlist:
+        it = (spsa_iters or iters) if v.method == "spsa" else iters
+        cfg = FitConfig(shader_path=shader_path, size=size, iters=it, method=v.method,
+                        random_vars=v.random_vars, step=v.step, backend=backend, seed=seed,
+                        loss=loss, fp64=fp64)
+        for k, x0 in enumerate(inits):
+            tasks.append(((v.name, k), (cfg, target, k + (0 if include_init else 1), x0, time_budget)))
+    if not quiet:
+        stream.write(f"adelta bench: {len(vlist)} variant(s) x {len(inits)} restart(s) at "
+                     f"{size[0]}x{size[1]}, {'dask ' + dask if dask else 'local pool'}\n")
+        stream.flush()
+    results = _submit_all(tasks, jobs, dask)
+    runs = {v.name: [results[(v.name, k)] for k in range(len(inits))] for v in vlist}
+    table = summarise(runs, vlist, resamples=resamples, seed=seed)
+    table.update({"shader": shader_path, "target": str(target_path), "size": list(size),
+                  "restarts": len(inits), "iters": iters, "spsa_iters": spsa_iters or iters,
+                  "time_budget": time_budget, "backend": backend, "include_init": include_init,
+                  "wall_seconds": _time.monotonic() - t_start, "seed": seed, "loss": loss,
+                  "cpu_cores": os.cpu_count()})
+    if outdir is not None:
+        write_outputs(Path(outdir), table, runs, vlist)
+    return BenchResult(table, str(outdir) if outdir is not None else None, runs)
+
+
+def summarise(runs: dict, vlist: list[Variant], resamples: int = 10000, seed: int = 0) -> dict:
+    lmin = min((min(r["log_loss"]) for rs in runs.values() for r in rs if r["log_loss"]), default=math.inf)
+    threshold = 2.0 * lmin
+    per = {}
+    for v in vlist:
+        rs = runs[v.name]
+        st = [success_time(r["log_seconds"], r["log_loss"], threshold) for r in rs]
+        rt = [r["log_seconds"][-1] if r["log_seconds"] else r["seconds"] for r in rs]
+        per[v.name] = {"family": v.family, "method": v.method, "random_vars": v.random_vars, "step": v.step,
+                       "best_loss": min(r["loss"] for r in rs), "median_final_loss": float(np.median([r["loss"] for r in rs])),
+                       "successes": sum(t is not None for t in st), "restarts": len(rs),
+                       "success_times": st, "runtimes": rt,
+                       "median_runtime": float(np.median(rt)),
+                       "median_iterations": float(np.median([r["iterations"] for r in rs])),
+                       "median_success_time": median_success_time(st),
+                       "expected_time_to_success": expected_time_to_success(st, rt, resamples, seed)}
+    columns = {}
+    for fam in ("ours", "ours_norv", "fd", "spsa", "ad"):
+        members = [v for v in vlist if v.family == fam]
+        if not members:
+            continue
+        best = min(members, key=lambda v: (per[v.name]["best_loss"], v.name))
+        columns[members[0].column] = {"variant": best.name,
+                                      "median_success_time": per[best.name]["median_success_time"],
+                                      "expected_time_to_success": per[best.name]["expected_time_to_success"],
+                                      "successes": per[best.name]["successes"],
+                                      "best_loss": per[best.name]["best_loss"]}
+    return {"L_min": lmin, "threshold": threshold, "variants": per, "columns": columns,
+            "resamples": resamples}
+
+
+def _fmt(t) -> str:
+    return "×" if t is None or not math.isfinite(t) else f"{t:.2f}"
+
+
+def table_markdown(table: dict) -> str:
+    w, h = table.get("size", ["?", "?"])
+    cols = list(table["columns"])
+    lines = [f"# adelta bench: {Path(str(table.get('shader', ''))).name}", "",
+             f"Scale: {w}x{h}, {table.get('restarts')} restarts per variant, {table.get('iters')} iterations per "
+             f"restart (SPSA {table.get('spsa_iters')}), time budget per restart "
+             f"{table.get('time_budget') or 'none'}, backend {table.get('backend')}, "
+             f"{table.get('cpu_cores')} CPU cores; seconds of wall time per restart. "
+             f"L_min = {table['L_min']:.4g}, success = running min L2 < {table['threshold']:.4g} (2 x L_min). "
+             f"Expected time: {table.get('resamples')} resampling trials. × = never succeeded.", "",
+             "| Shader | " + " | ".join(f"Med. {c}" for c in cols) + " | "
+             + " | ".join(f"Exp. {c}" for c in cols) + " |",
+             "|---" * (1 + 2 * len(cols)) + "|",
+             f"| {Path(str(table.get('shader', ''))).stem} | "
+             + " | ".join(_fmt(table["columns"][c]["median_success_time"]) for c in cols) + " | "
+             + " | ".join(_fmt(table["columns"][c]["expected_time_to_success"]) for c in cols) + " |", "",
+             "Starred columns pick, per family, the variant with the lowest loss over all its restarts: "
+             + ", ".join(f"{c} = `{table['columns'][c]['variant']}`" for c in cols) + ".", "",
+             "| variant | successes | best L2 | median final L2 | median runtime s | median iters | "
+             "median success s | expected s |", "|---|---|---|---|---|---|---|---|"]
+    for name, p in table["variants"].items():
+        lines.append(f"| `{name}` | {p['successes']}/{p['restarts']} | {p['best_loss']:.4g} | "
+                     f"{p['median_final_loss']:.4g} | {p['median_runtime']:.2f} | {p['median_iterations']:.0f} | "
+                     f"{_fmt(p['median_success_time'])} | {_fmt(p['expected_time_to_success'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def _jsonable(obj):
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return _jsonable(obj.item())
+    return obj
+
+
+def convergence_plot(path: Path, table: dict, runs: dict, vlist: list[Variant]) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=100)
+    lmin = table["L_min"]
+    shown = {table["columns"][c]["variant"]: c for c in table["columns"]}
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for j, (name, label) in enumerate(shown.items()):
+        rs = runs[name]
+        colour = colours[j % len(colours)]
+        tmax = max((r["log_seconds"][-1] for r in rs if r["log_seconds"]), default=1.0)
+        grid = np.linspace(0.0, tmax, 400)
+        curves = []
+        for r in rs:
+            s = np.asarray(r["log_seconds"])
+            rm = running_min(r["log_loss"])
+            idx = np.searchsorted(s, grid, side="right") - 1
+            c = np.where(idx >= 0, rm[np.clip(idx, 0, None)], rm[0])
+            curves.append(np.log10(np.maximum(c, 1e-30) / lmin))
+            ax.plot(grid, curves[-1], color=colour, alpha=0.15, lw=0.8)
+        ax.plot(grid, np.median(curves, axis=0), color=colour, lw=2.2, label=f"{label} ({name})")
+        mst = table["variants"][name]["median_success_time"]
+        if math.isfinite(mst):
+            ax.plot([mst], [math.log10(2.0)], "o", color=colour, ms=7)
+    ax.axhline(math.log10(2.0), color="grey", lw=1.5)
+    ax.set_xscale("symlog", linthresh=0.1)
+    ax.set_xlabel("seconds (wall time per restart)")
+    ax.set_ylabel("log10(L2 / L_min)")
+    w, h = table.get("size", ["?", "?"])
+    ax.set_title(f"{Path(str(table.get('shader', ''))).stem} {w}x{h}: median of {table.get('restarts')} restarts")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_outputs(out: Path, table: dict, runs: dict, vlist: list[Variant]) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table.md").write_text(table_markdown(table), encoding="utf-8")
+    (out / "table.json").write_text(json.dumps(_jsonable(dict(table, runs=runs)), indent=1), encoding="utf-8")
+    convergence_plot(out / "convergence.png", table, runs, vlist)
+
+
+# ------------------------------------------------------------------ command line
+
+def _steps(text):
+    try:
+        vals = [float(s) for s in str(text).split(",") if s.strip()]
+    except ValueError:
+        raise AdeltaError(f"bad step list '{text}'") from None
+    if not vals or any(not (v > 0 and math.isfinite(v)) for v in vals):
+        raise AdeltaError(f"bad step list '{text}'")
+    return vals
+
+
+def cmd_bench(args) -> int:
+    r = bench(args.file, args.target, args.output, size=args.size, restarts=args.restarts, iters=args.iters,
+              variants=args.variants, fd_steps=_steps(args.fd_steps), spsa_steps=_steps(args.spsa_steps),
+              spsa_iters=args.spsa_iters, time_budget=args.time_budget, backend=args.backend, seed=args.seed,
+              jobs=args.jobs, dask=args.dask, include_init=args.include_init, resamples=args.resamples,
+              loss=args.loss, quiet=args.quiet)
+    if not args.quiet:
+        sys.stdout.write(table_markdown(r.table))
+    return 0

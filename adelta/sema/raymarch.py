@@ -1,0 +1,180 @@
+"""The ray-marching primitive (paper appendix D): ``raymarch(sdf, ro, rd, N)``.
+
+``sdf`` names an ordinary user function ``float sdf(vec3 p)``; ``ro``, ``rd``
+are the ray origin and direction; ``N`` a constant iteration count; an
+optional fifth argument is the far distance (default 1e4).  The result is a
+``RaymarchHit`` struct ``{bool hit; float t; vec3 pos; vec3 normal;}``.  A
+program may march any number of times, with any number of SDFs.
+
+Forward: sphere tracing with the reference implementation's convergence
+test (converged when ``sdf < 0.0004 t``; the closest approach is tracked,
+starting at distance 10), unrolled with predicates like any loop.
+
+Gradients, without differentiating through the loop (a long tape and wrong
+silhouettes):
+
+- the marched distance enters the rest of the program as one Newton step
+  from the (gradient-stopped) converged distance ``T``:
+  ``t = T - f(ro + T rd) / <grad f, rd>``.  Its value is ``T`` up to the
+  convergence tolerance; its derivative is the implicit function theorem's
+  ``dt/dθ = -(∂f/∂θ + <∇f, ∂ro/∂θ + T ∂rd/∂θ>) / <∇f, rd>`` (paper eq. 14);
+- the hit flag is the comparison ``s < 0`` with ``s = f(ro + T rd)``
+  shifted by a gradient-stopped constant so that its sign is exactly the
+  loop's verdict, while its derivative and its difference across a pixel
+  pair are those of the SDF at the closest approach: the Aδ Heaviside rule
+  on it is the smooth-silhouette rule of appendix D.1 (eq. 16);
+- the normal is the gradient of the SDF at the hit point, differentiated
+  automatically from the user's function (no hand-written normals), and
+  itself differentiable.
+
+Parameters the primitive depends on are excluded from random variables
+(appendix D.4): ``Program.meta["raymarch_params"]``.  Crease
+discontinuities between two sub-surfaces (appendix D.2/D.3) are sampled by
+the same Heaviside rule on the hit flag, which is exact for silhouettes of
+smooth surfaces and an approximation at creases.
+"""
+
+from __future__ import annotations
+
+from adelta.diagnostics import AdeltaError
+from adelta.ir.ops import Op, OPS
+from adelta.ir.program import stop_gradient, tag
+from adelta.parser import ast as A
+from adelta.sema.types import BOOL, FLOAT, INT, ScalarType, StructType, VectorType
+from adelta.sema.values import Val
+from adelta.transform.rules import IMPLICIT_HIT, NO_DIRAC, PARTIALS
+
+VEC3 = VectorType("float", 3)
+HIT_TYPE = StructType("RaymarchHit", (("hit", BOOL), ("t", FLOAT), ("pos", VEC3), ("normal", VEC3)))
+CONVERGENCE = 0.0004  # converged when sdf < CONVERGENCE * t (reference implementation)
+CLOSEST_START = 10.0  # initial closest distance (reference implementation)
+DEFAULT_FAR = 1e4
+HIT_MARGIN = 1e-6
+
+
+def err(span, msg):
+    return AdeltaError(msg, span)
+
+
+def lower_raymarch(el, e: A.Call) -> Val:
+    """Lower one ``raymarch(...)`` call with the elaborator ``el``."""
+    if len(e.args) not in (4, 5):
+        raise err(e.span, "raymarch() takes (sdf, ro, rd, iterations[, far])")
+    fn = e.args[0]
+    if not isinstance(fn, A.Name) or fn.id not in el.functions:
+        raise err(fn.span, "the first argument of raymarch() must be the name of a function 'float f(vec3 p)'")
+    sigs = [s for s in el.functions[fn.id] if len(s.params) == 1 and s.params[0][1] == VEC3
+            and s.params[0][2] == "in" and s.return_type == FLOAT]
+    if not sigs:
+        raise err(fn.span, f"'{fn.id}' must be a function 'float {fn.id}(vec3 p)' to be ray-marched")
+    sdf = sigs[0]
+    ro = el.coerce(el.expr(e.args[1]), VEC3, e.args[1].span, "the ray origin of raymarch()")
+    rd = el.coerce(el.expr(e.args[2]), VEC3, e.args[2].span, "the ray direction of raymarch()")
+    n_iter = el.const_size(e.args[3], e.args[3].span)
+    if n_iter > 4096:
+        raise err(e.args[3].span, "raymarch() takes at most 4096 iterations")
+    far = None
+    if len(e.args) == 5:
+        far = el.coerce(el.expr(e.args[4]), FLOAT, e.args[4].span, "the far distance of raymarch()")
+    if el.frames and el.frame.name != "<global>":
+        el.call_edges.setdefault(el.frame.key, []).append((sdf.describe(), e.span))
+    if el.check:
+        return Val(HIT_TYPE, [el.b.leaf(Op.UNIFORM, f"__raymarch.{len(el.b.program.instrs)}.{j}", c)
+                              for j, c in enumerate(HIT_TYPE.comps())])
+    return _march(el, sdf, ro, rd, n_iter, far, e)
+
+
+def _call_sdf(el, sdf, p: list[int], e) -> int:
+    result, _ = el.inline(sdf, [Val(VEC3, list(p))], e.span)
+    return result.comps[0]
+
+
+def _march(el, sdf, ro: Val, rd: Val, n_iter: int, far, e) -> Val:
+    b = el.b
+    zero, one = b.f(0.0), b.f(1.0)
+    far_v = far.comps[0] if far is not None else b.f(DEFAULT_FAR)
+    t = zero
+    hit = b.b(False)
+    t_close = zero
+    d_close = b.f(CLOSEST_START)
+    for _ in range(n_iter):
+        p = [b.add(o, b.mul(t, d)) for o, d in zip(ro.comps, rd.comps)]
+        dist = _call_sdf(el, sdf, p, e)
+        active = b.and_(b.not_(hit), b.op(Op.LT, t, far_v))
+        closer = b.and_(active, b.op(Op.LT, dist, d_close))
+        d_close = b.select(closer, dist, d_close)
+        t_close = b.select(closer, t, t_close)
+        converged = b.and_(active, b.op(Op.LT, dist, b.mul(b.f(CONVERGENCE), t)))
+        hit = b.or_(hit, converged)
+        t = b.select(b.and_(active, b.not_(converged)), b.add(t, dist), t)
+        el.check_size(e.span)
+    # Implicit gradients at the converged (or closest) distance.
+    T = stop_gradient(b, b.select(hit, t, t_close))
+    label = len(b.program.instrs)
+    p_star = [tag(b, b.add(o, b.mul(T, d)), (label, j)) for j, (o, d) in enumerate(zip(ro.comps, rd.comps))]
+    f_star = _call_sdf(el, sdf, p_star, e)
+    grad = sdf_gradient(b, f_star, p_star)
+    den = _dot(b, grad, rd.comps)
+    usable = b.and_(hit, b.op(Op.GT, b.op(Op.ABS, den), b.f(1e-6)))
+    # selects inside the primitive carry no Dirac terms: its one
+    # discontinuity is the hit flag below
+    newton = b.div(f_star, b.op(Op.SELECT, usable, den, one, attr=NO_DIRAC))
+    t_out = b.op(Op.SELECT, usable, b.sub(T, newton), T, attr=NO_DIRAC)
+    shift = stop_gradient(b, b.select(hit, b.add(f_star, b.f(HIT_MARGIN)), zero))
+    hit_out = b.op(Op.LT, b.sub(f_star, shift), zero, attr=IMPLICIT_HIT)
+    pos = [b.add(o, b.mul(t_out, d)) for o, d in zip(ro.comps, rd.comps)]
+    # the normal at the differentiable hit point, so that it follows the
+    # surface as parameters move it
+    label = len(b.program.instrs)
+    pos_tagged = [tag(b, q, (label, j)) for j, q in enumerate(pos)]
+    grad_at_pos = sdf_gradient(b, _call_sdf(el, sdf, pos_tagged, e), pos_tagged)
+    length = b.op(Op.SQRT, _dot(b, grad_at_pos, grad_at_pos))
+    inv = b.div(one, b.op(Op.SELECT, b.op(Op.GT, length, b.f(1e-30)), length, one, attr=NO_DIRAC))
+    normal = [b.mul(g, inv) for g in grad_at_pos]
+    el.raymarch_roots.append(f_star)
+    return Val(HIT_TYPE, [hit_out, t_out] + pos + normal)
+
+
+def _dot(b, xs, ys):
+    acc = b.mul(xs[0], ys[0])
+    for x, y in zip(xs[1:], ys[1:]):
+        acc = b.add(acc, b.mul(x, y))
+    return acc
+
+
+def sdf_gradient(b, root: int, points: list[int]) -> list[int]:
+    """∂root/∂points[j] as IR, by reverse-mode AD over the instructions
+    between the points and the root (the taken branch of each select; no
+    gradient through comparisons, as for min and max)."""
+    program = b.program
+    lo = min(points)
+    targets = {v: j for j, v in enumerate(points)}
+    reaches = {}
+    for k in range(lo, root + 1):
+        ins = program.instrs[k]
+        reaches[k] = k in targets or any(reaches.get(a, False) for a in ins.args if a >= lo)
+    adj = {root: b.f(1.0)}
+    out = [b.f(0.0)] * len(points)
+    for k in range(root, lo - 1, -1):
+        a = adj.pop(k, None)
+        if a is None:
+            continue
+        if k in targets:
+            out[targets[k]] = a
+            continue
+        ins = program.instrs[k]
+        if ins.type != "f" or ins.attr is not None and ins.attr[0] == "stopgrad":
+            continue
+        if ins.op is Op.SELECT:
+            c, l, r = ins.args
+            contribs = [(l, b.select(c, a, b.f(0.0))), (r, b.select(c, b.f(0.0), a))]
+        elif ins.op in PARTIALS and OPS[ins.op].kind in ("smooth", "c0"):
+            parts = PARTIALS[ins.op](b, *ins.args)
+            contribs = [(x, b.mul(a, p)) for x, p in zip(ins.args, parts)]
+        else:
+            continue
+        for x, c in contribs:
+            if x < lo or not reaches.get(x, False) or b.type_of(x) != "f":
+                continue
+            adj[x] = c if x not in adj else b.add(adj[x], c)
+    return out

@@ -1,0 +1,160 @@
+"""Tests for adelta.evaluate: the section 7.3 gradient error metric and the
+restart benchmark (success times, tables, the Dask path).
+
+Numpy backend, tiny sizes and sample counts: well under a minute.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from contextlib import redirect_stdout
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from adelta.api import Shader
+from adelta.cli import main
+from adelta.evaluate.bench import (bench, expected_time_closed_form, expected_time_to_success,
+                                   median_success_time, parse_variants, success_time, summarise)
+from adelta.evaluate.metric import gradient_error, jittered
+
+ROOT = Path(__file__).resolve().parent.parent
+DISK = str(ROOT / "corpus" / "disk.adsl")
+DISK_PNG = str(ROOT / "targets" / "disk.png")
+
+SMOOTH = """
+param float a = 0.6 in [0.0, 1.0];
+param float b = 2.0 in [1.0, 3.0];
+param vec2  c = vec2(0.3, 0.7) in [0.0, 1.0];
+void mainImage(out vec4 fragColor, in vec2 fragCoord) {
+    vec2 uv = fragCoord / iResolution.y;
+    float r = a * uv.x + sin(b * uv.y) * c.x;
+    float g = c.y * uv.x * uv.y + a * a;
+    float bl = exp(-b * uv.x) * c.x * c.y;
+    fragColor = vec4(r, g, bl, 1.0);
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def smooth(tmp_path_factory):
+    path = tmp_path_factory.mktemp("ev") / "smooth.adsl"
+    path.write_text(SMOOTH)
+    return str(path)
+
+
+def _rhs_scale(r):
+    return float(np.mean(np.abs(r.rhs)))
+
+
+def test_jitter_shifts_fragcoord():
+    s = Shader.load(DISK)
+    from adelta.emit.numpy import EvalInputs, evaluate
+    prog = jittered(s.program)
+    u = dict(s.uniforms(16, 16), adelta_metric_ox=1.0, adelta_metric_oy=0.0)
+    shifted = evaluate(prog, 16, 16, EvalInputs(s.values(), u))["r"]
+    big = evaluate(s.program, 17, 16, EvalInputs(s.values(), s.uniforms(17, 16) | {"iResolution.y": 16.0}))["r"]
+    assert np.array_equal(shifted, big[:, 1:])
+
+
+def test_metric_smooth_shader_exact_for_ours_small_for_fd(smooth):
+    kw = dict(samples_rhs=200, samples_lhs=50, backend="numpy", keep_maps=True, half_length=2e-3)
+    ours = gradient_error(smooth, (12, 10), method="adelta", **kw)
+    ad = gradient_error(smooth, (12, 10), method="ad", **kw)
+    fd = gradient_error(smooth, (12, 10), method="fd", step=1e-3, **kw)
+    scale = _rhs_scale(ours)
+    assert scale > 1e-4
+    assert ours.error < 1e-3 * scale
+    assert ad.error < 1e-2 * scale
+    assert fd.error < 2e-2 * scale
+
+
+def test_metric_ours_beats_fd_with_a_large_step_on_the_disk():
+    kw = dict(samples_rhs=300, samples_lhs=60, backend="numpy", half_length=2e-3)
+    ours = gradient_error(DISK, (24, 24), method="adelta", **kw)
+    fd = gradient_error(DISK, (24, 24), method="fd", step=[1e-1], **kw)
+    assert ours.error < fd.error
+    assert fd.step == 1e-1 and set(fd.errors_by_step) == {1e-1}
+
+
+def test_metric_json_output(capsys):
+    rc = main(["metric", DISK, "--size", "12x12", "--method", "fd", "--step", "1e-1,1e-2",
+               "--samples-rhs", "20", "--samples-lhs", "5", "--backend", "numpy", "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("method", "error", "seconds", "rhs_seconds", "lhs_seconds", "samples_rhs", "samples_lhs",
+                "step", "errors_by_step"):
+        assert key in out
+    assert out["method"] == "fd" and out["samples_rhs"] == 20 and out["samples_lhs"] == 5
+    assert set(out["errors_by_step"]) == {"0.1", "0.01"}
+    assert out["error"] == min(out["errors_by_step"].values())
+
+
+def test_success_and_expected_times_on_hand_made_logs():
+    secs = [0.0, 1.0, 2.0, 3.0]
+    assert success_time(secs, [5.0, 3.0, 1.0, 4.0], 2.0) == 2.0
+    assert success_time(secs, [5.0, 3.0, 2.5, 2.1], 2.0) is None
+    assert success_time(secs, [1.0, 9.0, 9.0, 9.0], 2.0) == 0.0  # running minimum
+    assert median_success_time([1.0, None, 3.0, 2.0]) == 2.0
+    assert median_success_time([None, None]) == math.inf
+    # every restart succeeds at the same time: exactly that time
+    assert expected_time_to_success([2.0, 2.0], [5.0, 7.0], trials=100) == 2.0
+    # none succeeds
+    assert expected_time_to_success([None], [3.0]) == math.inf
+    # one of two succeeds at 1 s, the other runs 5 s: 5 * (1-p)/p + 1 = 6
+    assert expected_time_closed_form([1.0, None], [2.0, 5.0]) == 6.0
+    est = expected_time_to_success([1.0, None], [2.0, 5.0], trials=20000, seed=3)
+    assert abs(est - 6.0) < 0.25
+    assert est == expected_time_to_success([1.0, None], [2.0, 5.0], trials=20000, seed=3)  # fixed seed
+
+
+def test_summarise_threshold_and_columns():
+    def run(losses):
+        return {"loss": min(losses), "seconds": float(len(losses) - 1), "iterations": len(losses) - 1,
+                "log_seconds": [float(i) for i in range(len(losses))], "log_loss": losses}
+    vlist = parse_variants("ours,fd", [1e-1, 1e-2], [])
+    runs = {"ours": [run([1.0, 0.3, 0.1]), run([1.0, 0.9, 0.8])],
+            "fd@0.1": [run([1.0, 0.5, 0.4]), run([1.0, 0.9, 0.15])],
+            "fd@0.01": [run([1.0, 0.9, 0.9]), run([1.0, 0.9, 0.9])]}
+    t = summarise(runs, vlist, resamples=100)
+    assert t["L_min"] == 0.1 and t["threshold"] == 0.2
+    assert t["variants"]["ours"]["success_times"] == [2.0, None]
+    assert t["columns"]["FD*"]["variant"] == "fd@0.1"
+    assert t["columns"]["FD*"]["median_success_time"] == 2.0
+    assert t["columns"]["Ours"]["median_success_time"] == 2.0
+
+
+def test_bench_on_the_disk_writes_the_tables(tmp_path):
+    r = bench(DISK, DISK_PNG, tmp_path / "b", size="32x32", restarts=2, iters=6, variants="ours,fd@1e-2",
+              backend="numpy", jobs=1, resamples=200)
+    for name in ("table.md", "table.json", "convergence.png"):
+        assert (tmp_path / "b" / name).stat().st_size > 0
+    data = json.loads((tmp_path / "b" / "table.json").read_text())
+    assert set(data["variants"]) == {"ours", "fd@0.01"}
+    assert data["restarts"] == 2 and data["size"] == [32, 32]
+    assert len(data["runs"]["ours"]) == 2
+    md = (tmp_path / "b" / "table.md").read_text()
+    assert "Scale: 32x32" in md and "FD*" in md
+    assert r.table["threshold"] == 2 * r.table["L_min"]
+
+
+def test_bench_command_line(tmp_path, capsys):
+    rc = main(["bench", DISK, DISK_PNG, "--size", "16x16", "--restarts", "1", "--iters", "3",
+               "--variants", "ours_norv", "--backend", "numpy", "--jobs", "1", "--quiet",
+               "-o", str(tmp_path / "c")])
+    assert rc == 0
+    assert (tmp_path / "c" / "table.md").exists()
+
+
+def test_bench_on_a_dask_local_cluster(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        r = bench(DISK, DISK_PNG, tmp_path / "d", size="16x16", restarts=2, iters=3, variants="ours",
+                  backend="numpy", dask=cluster.scheduler_address, resamples=50)
+    assert len(r.runs["ours"]) == 2
+    assert (tmp_path / "d" / "table.json").exists()
+    assert all(run["iterations"] == 3 for run in r.runs["ours"])
