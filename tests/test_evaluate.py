@@ -158,3 +158,20 @@ def test_bench_on_a_dask_local_cluster(tmp_path):
     assert len(r.runs["ours"]) == 2
     assert (tmp_path / "d" / "table.json").exists()
     assert all(run["iterations"] == 3 for run in r.runs["ours"])
+
+
+def test_axis_program_matches_the_gradient_transform():
+    from adelta.emit.numpy import EvalInputs, evaluate
+    from adelta.evaluate.metric import adelta_program_with_axis
+    from adelta.ir.ops import Op
+    from adelta.transform.gradient import Wrt
+    s = Shader.load(DISK)
+    wrt = [Wrt(Op.PARAM, i) for i in range(s.layout.size)]
+    ones = {c: np.ones((16, 20), np.float32) for c in "rgb"}
+    inputs = EvalInputs(s.values(), s.uniforms(20, 16), seeds=ones)
+    ref = evaluate(s.gradient_program(wrt, "adelta"), 20, 16, inputs)
+    got = evaluate(adelta_program_with_axis(s.program, wrt), 20, 16, inputs)
+    for w in wrt:
+        assert np.array_equal(ref[w.name], got[w.name])
+    assert set(np.unique(got["axis"])) <= {0.0, 1.0, 2.0}
+    assert (got["axis"] != 2.0).any()

@@ -260,6 +260,38 @@ def strip_header(text: str) -> str:
     return text[m.end():] if m else ""
 
 
+_RAYMARCH_GLSL = """// Sphere tracing of {sdf}() written out by adelta (its raymarch() primitive):
+// converged when {sdf} < 0.0004 t; otherwise the closest approach.
+vec3 {name}_normal(vec3 p) {{
+    const float h = 1.0e-4;
+    return vec3({sdf}(p + vec3(h, 0.0, 0.0)) - {sdf}(p - vec3(h, 0.0, 0.0)),
+                {sdf}(p + vec3(0.0, h, 0.0)) - {sdf}(p - vec3(0.0, h, 0.0)),
+                {sdf}(p + vec3(0.0, 0.0, h)) - {sdf}(p - vec3(0.0, 0.0, h))) / (2.0 * h);
+}}
+
+RaymarchHit {name}(vec3 ro, vec3 rd, float far) {{
+    float t = 0.0, tClose = 0.0, dClose = 10.0;
+    bool hit = false;
+    for (int i = 0; i < {n}; i++) {{
+        if (!(t < far)) break;
+        float d = {sdf}(ro + t * rd);
+        if (d < dClose) {{ dClose = d; tClose = t; }}
+        if (d < 0.0004 * t) {{ hit = true; break; }}
+        t += d;
+    }}
+    float T = hit ? t : tClose;
+    vec3 g = {name}_normal(ro + T * rd);
+    float den = dot(g, rd);
+    if (hit && abs(den) > 1.0e-6) T -= {sdf}(ro + T * rd) / den;
+    vec3 pos = ro + T * rd;
+    vec3 n = {name}_normal(pos);
+    float len = length(n);
+    return RaymarchHit(hit, T, pos, len > 1.0e-30 ? n / len : n);
+}}
+
+"""
+
+
 def export_glsl(shader, vec=None, uniforms: bool = False, pruned=()) -> str:
     """Shadertoy GLSL for ``shader`` with parameter values ``vec`` (a flat
     vector, a dict, or None for the initial values); see the module doc."""
@@ -377,6 +409,8 @@ class _Exporter:
             else:
                 self.param_const(d, p, vals, s, e)
 
+        self.raymarch_calls()
+
         # Strictness: the implicit int -> float conversions.
         for node, t in elab.conversions.values():
             if id(node) in self.killed_nodes:
@@ -445,6 +479,61 @@ class _Exporter:
                 and isinstance(parent, A.Block) and func is not None:
             self.hook(node.stmt, func, stmt_s, stmt_e)
         return False
+
+    def raymarch_calls(self):
+        """``raymarch(sdf, ro, rd, N[, far])`` becomes a call of a generated
+        sphere-tracing function ``raymarch_<sdf>_<N>(ro, rd, far)`` (an
+        ordinary loop, the same convergence test as adelta's), defined above
+        the first function that marches; normals by central differences."""
+        user_functions = {d.name for d in self.shader.unit.decls if isinstance(d, A.FunctionDef)}
+        if "raymarch" in user_functions:
+            return
+        calls = []
+        funcs = {}
+        for d in self.shader.unit.decls:
+            if not isinstance(d, A.FunctionDef) or d.body is None:
+                continue
+            for node in A.walk(d):
+                if isinstance(node, A.Call) and node.callee.name == "raymarch" \
+                        and not node.callee.is_array and len(node.args) in (4, 5) \
+                        and id(node) not in self.killed_nodes:
+                    calls.append(node)
+                    funcs.setdefault(id(d), d)
+        if not calls:
+            return
+        generated = {}
+        for call in calls:
+            sdf = call.args[0].id if isinstance(call.args[0], A.Name) else "sdf"
+            n_text = self.src(call.args[3].span).strip()
+            try:
+                n = int(n_text, 0)
+            except ValueError:
+                n = int(self.elab_const_iterations(call))
+            name = f"raymarch_{sdf}_{n}"
+            generated.setdefault(name, (sdf, n))
+            cs, ce = self.tx.span(call.span)
+            ro_s, _ = self.tx.span(call.args[1].span)
+            _, rd_e = self.tx.span(call.args[2].span)
+            self.add(cs, ro_s, f"{name}(")
+            if len(call.args) == 5:
+                far_s, _ = self.tx.span(call.args[4].span)
+                self.add(rd_e, far_s, ", ")
+            else:
+                self.add(rd_e, ce, ", 1.0e4)")
+        first = min(funcs.values(), key=lambda d: d.span.line)
+        at = self.tx.line_start(self.tx.span(first.span)[0])
+        parts = []
+        defines_struct = any(isinstance(d, A.StructDecl) and d.name == "RaymarchHit"
+                             for d in self.shader.unit.decls)
+        if not defines_struct:
+            parts.append("struct RaymarchHit { bool hit; float t; vec3 pos; vec3 normal; };\n\n")
+        for name, (sdf, n) in generated.items():
+            parts.append(_RAYMARCH_GLSL.format(name=name, sdf=sdf, n=n))
+        self.add(at, at, "".join(parts), order=-2, anchor=first.span.line)
+
+    def elab_const_iterations(self, call) -> int:
+        raise AdeltaError("raymarch(): the iteration count must be an integer literal to be exported",
+                          call.args[3].span)
 
     def hook(self, d: A.VarDecl, func: A.FunctionDef, s: int, e: int):
         text = self.tx.text
