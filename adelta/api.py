@@ -103,6 +103,7 @@ class Shader:
             off = self.layout.offsets[p.name]
             p.dirac = any(info.is_dirac_component(off + j) for j in range(p.size))
         self._grad_cache: dict = {}
+        self.byte_order_mark = False  # the file began with one (kept by fitted.adsl)
 
     # ------------------------------------------------------------ loading
 
@@ -120,8 +121,11 @@ class Shader:
         from adelta.sema.lower import elaborate
         unit = parse_file(path)
         text = _read_text(path)
-        text = text[1:] if text.startswith("\ufeff") else text  # spans do not count a byte-order mark
-        return cls(SourceFile(str(path), text), unit, elaborate(unit, pruned))
+        bom = text.startswith("\ufeff")
+        text = text[1:] if bom else text  # spans do not count a byte-order mark
+        shader = cls(SourceFile(str(path), text), unit, elaborate(unit, pruned))
+        shader.byte_order_mark = bom
+        return shader
 
     @cached_property
     def continuity(self) -> Continuity:

@@ -56,7 +56,6 @@ import strategies as S  # noqa: E402
 from adelta.cli import main  # noqa: E402
 
 LOCATED = re.compile(r"^(?P<path>.+?):(?P<line>\d+):(?P<col>\d+): error: ")
-PY_ONLY_LINE_BREAKS = "\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"
 OUTCOMES = ("compiled", "located error", "unlocated error", "internal error", "uncaught", "timeout")
 FAILURES = ("unlocated error", "internal error", "uncaught", "timeout")
 
@@ -91,12 +90,11 @@ def classify(path: str, data: bytes, argv: list[str], timeout: float) -> tuple[s
     first = lines[0]
     m = LOCATED.match(first)
     if m and m.group("path") == path:
-        src = data.decode("utf-8", errors="replace")
-        src_lines = src.split("\n")
+        src_lines = S.source_lines(data)
         line, col = int(m.group("line")), int(m.group("col"))
         if not 1 <= line <= len(src_lines):
             return "unlocated error", f"line {line} outside the file ({len(src_lines)} lines)\n{text}", False
-        the_line = src_lines[line - 1].rstrip("\r")
+        the_line = src_lines[line - 1]
         if not 1 <= col <= len(the_line) + 1:
             return "unlocated error", f"column {col} outside line {line} ({len(the_line)} chars)\n{text}", False
         wrong_caret = bool(the_line.strip()) and len(lines) > 1 and lines[1] != "  " + the_line.expandtabs(1)

@@ -665,6 +665,17 @@ sizes = st.tuples(st.integers(1, MAX_SIZE), st.integers(1, MAX_SIZE))
 
 # ---------------------------------------------------------------- corpus mutations
 
+LINE_BREAK = re.compile(r"\r\n|\r|\n")
+# str.splitlines() also breaks lines at these; the lexer does not
+PY_ONLY_LINE_BREAKS = "\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"
+
+
+def source_lines(data: bytes) -> list[str]:
+    """The lines of a source file as the lexer counts them (\\n, \\r\\n and
+    a lone \\r end a line), for checking the LINE:COL of diagnostics."""
+    return LINE_BREAK.split(data.decode("utf-8", errors="replace"))
+
+
 TYPE_NAMES = ["float", "int", "bool", "vec2", "vec3", "vec4", "ivec2", "mat2", "mat3", "void",
               "bvec2", "uint", "sampler2D", "double", "struct"]
 TYPE_RE = re.compile(rb"\b(?:float|int|bool|vec[234]|ivec[234]|bvec[234]|mat[234]|void)\b")

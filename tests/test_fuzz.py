@@ -155,7 +155,7 @@ def check_gradients(prog: S.GeneratedProgram, size, params) -> None:
 
 # ---------------------------------------------------------------- (c) mutations
 
-PY_ONLY_LINE_BREAKS = "\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"
+PY_ONLY_LINE_BREAKS = S.PY_ONLY_LINE_BREAKS
 LOCATED = re.compile(r"^(?P<path>.+?):(?P<line>\d+):(?P<col>\d+): error: ")
 
 
@@ -178,9 +178,9 @@ def check_cli_outcome(path: str, data: bytes, argv: list[str]) -> str:
     if m and m.group("path") == path:
         line, col = int(m.group("line")), int(m.group("col"))
         src = data.decode("utf-8", errors="replace")
-        lines = src.split("\n")
+        lines = S.source_lines(data)
         assert 1 <= line <= len(lines), f"line {line} outside the file ({len(lines)} lines): {text}"
-        the_line = lines[line - 1].rstrip("\r")
+        the_line = lines[line - 1]
         assert 1 <= col <= len(the_line) + 1, f"column {col} outside line {line} {the_line!r}: {text}"
         shown = err_lines[1:2]
         # Known bug (test_caret_line_with_form_feed_is_the_located_line below):

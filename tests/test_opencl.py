@@ -23,7 +23,7 @@ import zlib
 import numpy as np
 import pyopencl  # noqa: F401  (must be installed: fail, never skip)
 import pytest
-from hypothesis import HealthCheck, assume, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from adelta.diagnostics import AdeltaError, SourceFile, Span
 from adelta.emit.clike import EmitError

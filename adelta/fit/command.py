@@ -311,7 +311,7 @@ def fitted_source(shader, vec) -> str:
     else the whole initialiser by a constructor.  Checked by re-parsing."""
     from adelta.api import Shader
     text = shader.source.text
-    bom = ""
+    bom = "\ufeff" if getattr(shader, "byte_order_mark", False) else ""
     if text.startswith("\ufeff"):  # the parser's columns do not count a byte-order mark
         bom, text = "\ufeff", text[1:]
     vec = np.asarray(vec, dtype=np.float64)

@@ -1,0 +1,110 @@
+"""The ray-marching primitive (paper appendix D): forward against analytic
+ray casting, silhouette gradients against supersampled renders and against
+the analytic scene's Aδ gradients, the GLSL export, random variables."""
+
+import numpy as np
+import pytest
+
+from adelta.api import Shader
+
+MARCH = "corpus/raymarch/sphere_march.adsl"
+CAST = "corpus/raymarch/sphere_cast.adsl"
+FLAT_MARCH = open(MARCH).read().replace(
+    "if (h.hit) col = albedo * (0.2 + 0.8 * max(dot(h.normal, light), 0.0));", "if (h.hit) col = albedo;")
+S = (64, 64)
+
+
+def test_forward_matches_analytic_ray_casting():
+    m, c = Shader.load(MARCH), Shader.load(CAST)
+    a, r = m.render(S, backend="numpy"), c.render(S, backend="numpy")
+    differ = np.abs(a - r).max(axis=-1) > 2 / 255
+    assert differ.mean() < 0.005
+    assert m.program.meta["raymarch_params"] == [0, 1, 2, 3]  # center and radius
+
+
+def _supersampled_derivative(shader, comp, k=6, h=1e-2):
+    base = shader.layout.init_vector()
+    i = shader.layout.component(comp)
+    e = np.zeros_like(base)
+    e[i] = h
+
+    def total(v):
+        return shader.render((S[0] * k, S[1] * k), v, backend="opencl").astype(np.float64).sum() / (k * k)
+    return (total(base + e) - total(base - e)) / (2 * h)
+
+
+@pytest.mark.parametrize("comp", ["radius", "center.z", "center.x"])
+def test_silhouette_gradient_theorem(comp):
+    """Flat shading: the gradient is all silhouette (D.1)."""
+    m = Shader.from_source(FLAT_MARCH, "flat.adsl")
+    g = m.grad(S, comp, backend="opencl").astype(np.float64)
+    want = _supersampled_derivative(m, comp)
+    scale = max(abs(want), 0.5 * np.abs(g).sum())
+    assert abs(g.sum() - want) <= 0.06 * scale, (comp, g.sum(), want)
+    assert np.all(m.grad(S, comp, backend="opencl", method="ad") == 0)
+
+
+@pytest.mark.parametrize("comp", ["radius", "center.z"])
+def test_shaded_gradient_matches_analytic_scene(comp):
+    """Silhouette plus shading through the automatic normal: the marched
+    scene's gradient equals the analytic ray-cast scene's, and both match a
+    supersampled render."""
+    m, c = Shader.load(MARCH), Shader.load(CAST)
+    size = (96, 96)
+    gm = m.grad(size, comp, backend="opencl").astype(np.float64)
+    gc = c.grad(size, comp, backend="opencl").astype(np.float64)
+    assert abs(gm.sum() - gc.sum()) <= 0.1 * np.abs(gc).sum()
+    assert np.corrcoef(gm.ravel(), gc.ravel())[0, 1] > 0.8
+    global S
+    saved, S = S, size
+    try:
+        want = _supersampled_derivative(c, comp)
+    finally:
+        S = saved
+    assert abs(gm.sum() - want) <= 0.15 * max(abs(want), 0.5 * np.abs(gm).sum())
+
+
+def test_opencl_matches_numpy():
+    m = Shader.load(MARCH)
+    np.testing.assert_allclose(m.render(S, backend="opencl"), m.render(S, backend="numpy"), atol=1e-5)
+    g_cl = m.grad(S, "radius", backend="opencl")
+    g_np = m.grad(S, "radius", backend="numpy")
+    assert abs(g_cl.sum() - g_np.sum()) <= 1e-3 * np.abs(g_np).sum()
+
+
+def test_random_variables_skip_marched_parameters():
+    m = Shader.load(MARCH)
+    rv = m.forward_program(random_vars=True)
+    assert rv.meta.get("random_vars") == []
+    assert np.all(m.default_scales() == 0)
+
+
+def test_glsl_export_is_an_ordinary_loop_and_renders_the_same():
+    from adelta.emit.glsl import export_glsl
+    from adelta.runtime.gl import render_gl
+    m = Shader.load(MARCH)
+    text = export_glsl(m)
+    code = "\n".join(line.split("//")[0] for line in text.splitlines())
+    assert "raymarch(" not in code and "for (int i = 0; i < 64; i++)" in code
+    a = render_gl(m, S)
+    differ = np.abs(a - m.render(S, backend="numpy")).max(axis=-1) > 2 / 255
+    assert differ.mean() < 0.005
+
+
+def test_several_marches_and_bad_calls():
+    src = """
+    param float r = 0.5 in [0.1, 1.0];
+    float ball(vec3 p) { return length(p - vec3(0.0, 0.0, 3.0)) - r; }
+    float plane(vec3 p) { return p.y + 1.0; }
+    void mainImage(out vec4 o, in vec2 f) {
+        vec3 rd = normalize(vec3((f - 0.5 * iResolution.xy) / iResolution.y, 1.0));
+        RaymarchHit a = raymarch(ball, vec3(0.0), rd, 32);
+        RaymarchHit b = raymarch(plane, vec3(0.0), rd, 32, 20.0);
+        o = vec4(a.hit ? 1.0 : 0.0, b.hit ? 1.0 : 0.0, a.normal.z, 1.0);
+    }"""
+    s = Shader.from_source(src, "two.adsl")
+    img = s.render((16, 16), backend="numpy")
+    assert img[..., 0].max() == 1.0 and img[-1, :, 1].min() == 1.0
+    from adelta.diagnostics import AdeltaError
+    with pytest.raises(AdeltaError, match="must be a function 'float plane"):
+        Shader.from_source(src.replace("float plane(vec3 p)", "float plane(vec2 p)").replace("p.y + 1.0", "p.y"), "bad.adsl")
