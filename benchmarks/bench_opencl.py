@@ -122,20 +122,25 @@ def star_gradient() -> Program:
 
 def _inputs(size: int, with_seeds: bool) -> EvalInputs:
     rng = np.random.default_rng(1)
-    seeds = {c: rng.normal(size=(size, size)) for c in "rgb"} if with_seeds else {}
+    seeds = {c: rng.normal(size=(size, size)).astype(np.float32) for c in "rgb"} if with_seeds else {}
     return EvalInputs(STAR_PARAMS, uniforms={"iResolution.x": float(size),
                                              "iResolution.y": float(size)}, seeds=seeds)
 
 
-def timed_ms(fn, runs: int) -> tuple[float, float]:
-    """(median, min) wall time of ``fn`` in ms, after one warm-up call."""
-    fn()                                           # build / warm up
-    times = []
-    for _ in range(runs):
-        t = time.perf_counter()
+def timed_ms(cases: list[tuple[str, object, int]]) -> list[tuple[str, tuple[float, float]]]:
+    """(median, min) wall time in ms of each ``(label, fn, runs)``.  Every
+    fn is called once first (builds, warm-up); then the cases are timed in
+    round-robin, so that load from elsewhere on the machine hits them alike."""
+    for _, fn, _ in cases:
         fn()
-        times.append((time.perf_counter() - t) * 1e3)
-    return statistics.median(times), min(times)
+    times: dict[str, list[float]] = {label: [] for label, _, _ in cases}
+    for round_ in range(max(runs for _, _, runs in cases)):
+        for label, fn, runs in cases:
+            if round_ < runs:
+                t = time.perf_counter()
+                fn()
+                times[label].append((time.perf_counter() - t) * 1e3)
+    return [(label, (statistics.median(times[label]), min(times[label]))) for label, _, _ in cases]
 
 
 def cpu_model() -> str:
@@ -152,9 +157,9 @@ def cpu_model() -> str:
 def rows(size: int, runs: int, sweep: bool) -> list[tuple[str, tuple[float, float]]]:
     fwd, grad = star_forward(), star_gradient()
     fwd_in, grad_in = _inputs(size, False), _inputs(size, True)
-    table = [
-        ("numpy forward (float32)", timed_ms(lambda: evaluate(fwd, size, size, fwd_in), runs)),
-        ("numpy gradient (float32)", timed_ms(lambda: evaluate(grad, size, size, grad_in), max(3, runs // 5))),
+    cases = [
+        ("numpy forward (float32)", lambda: evaluate(fwd, size, size, fwd_in), runs),
+        ("numpy gradient (float32)", lambda: evaluate(grad, size, size, grad_in), max(3, runs // 5)),
     ]
     configs = [("", {})]
     if sweep:
@@ -163,17 +168,17 @@ def rows(size: int, runs: int, sweep: bool) -> list[tuple[str, tuple[float, floa
                     (" [float8, recompute]", {"vector_width": 8, "strategy": "recompute"})]
     for label, options in configs:
         rt = OpenCLRuntime(**options)
-        table += [
+        cases += [
             (f"OpenCL forward, 3 planes read back{label}",
-             timed_ms(lambda: rt.evaluate(fwd, size, size, fwd_in), runs)),
+             lambda rt=rt: rt.evaluate(fwd, size, size, fwd_in), runs),
             (f"OpenCL forward, sums only{label}",
-             timed_ms(lambda: rt.evaluate(fwd, size, size, fwd_in, reduce=True), runs)),
+             lambda rt=rt: rt.evaluate(fwd, size, size, fwd_in, reduce=True), runs),
             (f"OpenCL gradient, 10 maps read back{label}",
-             timed_ms(lambda: rt.evaluate(grad, size, size, grad_in), runs)),
+             lambda rt=rt: rt.evaluate(grad, size, size, grad_in), runs),
             (f"OpenCL gradient, sums only (fitting){label}",
-             timed_ms(lambda: rt.evaluate(grad, size, size, grad_in, reduce=True), runs)),
+             lambda rt=rt: rt.evaluate(grad, size, size, grad_in, reduce=True), runs),
         ]
-    return table
+    return timed_ms(cases)
 
 
 def main(argv=None) -> None:
@@ -186,11 +191,13 @@ def main(argv=None) -> None:
     print(f"# star shader, {args.size}x{args.size}, {args.runs} runs each, "
           f"{datetime.date.today().isoformat()}, {cpu_model()}")
     width = max(len(name) for name, _ in table)
-    base = table[0][1][0]
-    print(f"| {'what':<{width}} | median ms | min ms | vs numpy forward |")
+    numpy_ms = {kind: ms[0] for name, ms in table if name.startswith("numpy")
+                for kind in ("forward", "gradient") if kind in name}
+    print(f"| {'what':<{width}} | median ms | min ms | vs numpy (medians) |")
     print(f"|{'-' * (width + 2)}|---:|---:|---:|")
     for name, (median, fastest) in table:
-        print(f"| {name:<{width}} | {median:.2f} | {fastest:.2f} | {base / median:.1f}x |")
+        kind = "forward" if "forward" in name else "gradient"
+        print(f"| {name:<{width}} | {median:.2f} | {fastest:.2f} | {numpy_ms[kind] / median:.1f}x |")
 
 if __name__ == "__main__":
     main()

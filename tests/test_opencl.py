@@ -503,13 +503,19 @@ def test_source_traces_back_to_adsl_lines():
     assert "cl_khr_fp64" in fp64 and "double16" in fp64 and "0.1)" in fp64
 
 
-@pytest.mark.parametrize("value", [0.1, 1 / 3, 1e-40, 3.4028234663852886e38, 16777217.0, -0.0])
+@pytest.mark.parametrize("value", [0.1, 1 / 3, 1e-40, 3.4028234663852886e38, 16777217.0, -0.0,
+                                   2147483520.0, 1e20, 123456.7])
 def test_float_literals_are_exact(value):
     em32, em64 = OpenCLEmitter(), OpenCLEmitter(fp64=True)
     text32 = em32.float_literal(value)
     assert text32.endswith("f") and np.float32(text32[:-1]) == np.float32(value)
     assert float(em64.float_literal(value)) == value
     assert str(np.copysign(1.0, float(em64.float_literal(value)))) == str(np.copysign(1.0, value))
+
+
+def test_float_literals_ignore_numpy_print_options():
+    with np.printoptions(legacy="1.13"):
+        assert OpenCLEmitter().float_literal(1 / 3) == "0.33333334f"
 
 
 def test_build_errors_name_the_generated_and_the_adsl_line(runtime):

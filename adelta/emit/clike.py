@@ -111,6 +111,17 @@ class SourceWriter:
         self.lines.append(self._indent * self._depth + text if text else "")
 
 
+def shortest_float32(value: float) -> str:
+    """The shortest decimal that parses back to ``float32(value)``: numpy
+    rounds a float64 constant to float32, and the kernel compiler must read
+    the same bits.  (Not ``str(np.float32(...))``, which numpy's print
+    options change.)"""
+    f32 = np.float32(value)
+    if f32 == 0 or 1e-4 <= abs(f32) < 1e16:
+        return np.format_float_positional(f32, unique=True, trim="0")
+    return np.format_float_scientific(f32, unique=True, trim="0")
+
+
 def _c_operator(symbol: str) -> str:
     return "({0} " + symbol + " {1})"
 
@@ -205,9 +216,7 @@ class CLikeEmitter:
             text = repr(value)
             suffix = ""
         else:
-            # numpy rounds the float64 constant to float32; print that value's
-            # shortest round-tripping decimal so the compiler parses the same bits.
-            text = str(np.float32(value))
+            text = shortest_float32(value)
             suffix = self.FLOAT_SUFFIX
         if not any(c in text for c in ".en"):
             text += ".0"

@@ -20,8 +20,10 @@ the form OpenCL's vector comparisons produce and ``select`` consumes; ints
 are ``int``/``intN``.  Where OpenCL's builtins differ from the reference
 semantics of ``adelta.ir.ops`` (integer division by zero, wrapping integer
 arithmetic, NaN-propagating ``min``/``max``, ``sign``, ``round``, ``ftoi``
-of NaN), small helper functions with numpy's behaviour are emitted.
-``FP_CONTRACT`` is off: one IR instruction is one rounding, as in numpy.
+of NaN), small helper functions with numpy's behaviour are emitted, and
+PoCL 3.0 vector builtins measured to return wrong values are routed around
+(``_pocl_workarounds``).  ``FP_CONTRACT`` is off: one IR instruction is one
+rounding, as in numpy.
 
 Kernels write each output to its own planar buffer (``out[y*W + x]``,
 bottom row first) with ``vstoreN`` (the last, partial segment of a row

@@ -16,9 +16,10 @@ Facts about PoCL this module is built around (``notes/stack.md``):
 * PoCL's on-disk kernel cache is pointed at ``~/.cache/adelta/pocl`` (unless
   ``POCL_CACHE_DIR`` is already set) before the platform is first touched;
 * programs are built once per (source, options) per runtime and kernels are
-  created once with ``cl.Kernel``; device buffers are reused across calls
-  of the same size, since a fit evaluates the same program thousands of
-  times.
+  created once with ``cl.Kernel``; input and partial-sum buffers are reused
+  across calls of the same size, since a fit evaluates the same program
+  thousands of times, and per-pixel outputs are written in place into the
+  arrays ``evaluate`` returns (``USE_HOST_PTR``: no copy on a CPU device).
 
 Build failures become an ``AdeltaError`` pointing at the generated line
 and at the ``.adsl`` line behind it.
@@ -239,12 +240,17 @@ class OpenCLRuntime:
             return self._empty_result(source, width, height, dtype, reduce)
         launch = self._launch_shape(width, height, source.pixels_per_item)
         args = self._arguments(source, width, height, inputs, dtype, launch)
-        kernel = compiled.kernel
+        if reduce:
+            partial = self._buffer("partial", launch.groups * len(source.outputs) * dtype.itemsize)
+            self._run(compiled.kernel, args + [partial], launch)
+            return self._read_sums(source, launch, dtype)
+        images = self._output_images(source, width, height, dtype)
+        self._run(compiled.kernel, args + [buf for _, buf in images], launch)
+        return self._finish_images(source, images)
+
+    def _run(self, kernel, args: list, launch: "_Launch") -> None:
         kernel.set_args(*args)
         self._cl.enqueue_nd_range_kernel(self.queue, kernel, launch.global_size, launch.local_size)
-        if reduce:
-            return self._read_sums(source, launch, dtype)
-        return self._read_images(source, width, height, dtype)
 
     def _launch_shape(self, width: int, height: int, pixels_per_item: int) -> "_Launch":
         l0, l1 = self.local_size
@@ -266,23 +272,30 @@ class OpenCLRuntime:
         args += [real(inputs.uniforms.get(name, 0.0)) for name in source.uniforms]
         for j, name in enumerate(source.seeds):
             args.append(self._upload(f"seed{j}", _seed_plane(inputs, name, width, height), dtype))
-        if source.reduce:
-            args.append(self._buffer("partial", launch.groups * len(source.outputs) * dtype.itemsize))
-        else:
-            for j, (name, ir_type) in enumerate(source.outputs):
-                item = _host_dtype(ir_type, dtype).itemsize
-                args.append(self._buffer(f"out{j}", width * height * item))
         return args
 
-    def _read_images(self, source: KernelSource, width, height, dtype) -> dict:
-        hosts = []
-        for j, (_, ir_type) in enumerate(source.outputs):
+    def _output_images(self, source: KernelSource, width, height, dtype) -> list[tuple]:
+        """The arrays evaluate returns, each wrapped as the device buffer the
+        kernel writes (``USE_HOST_PTR``: on a CPU device the kernel stores
+        straight into them, no copy and no shared state between calls)."""
+        cl, images = self._cl, []
+        for _, ir_type in source.outputs:
             host = np.empty((height, width), dtype=_host_dtype(ir_type, dtype))
-            self._cl.enqueue_copy(self.queue, host, self._buffer(f"out{j}", host.nbytes),
-                                  is_blocking=False)
-            hosts.append(host)
+            flags = cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR
+            images.append((host, cl.Buffer(self.context, flags, hostbuf=host)))
+        return images
+
+    def _finish_images(self, source: KernelSource, images) -> dict:
+        """Map each output buffer once (OpenCL's hand-back of a
+        ``USE_HOST_PTR`` buffer to the host) and return the arrays."""
+        cl = self._cl
+        for host, buf in images:
+            mapped, _ = cl.enqueue_map_buffer(self.queue, buf, cl.map_flags.READ, 0,
+                                              host.shape, host.dtype)
+            mapped.base.release(self.queue)
         self.queue.finish()
-        return {name: _ir_array(host, ir_type) for (name, ir_type), host in zip(source.outputs, hosts)}
+        return {name: _ir_array(host, ir_type)
+                for (name, ir_type), (host, _) in zip(source.outputs, images)}
 
     def _read_sums(self, source: KernelSource, launch, dtype) -> dict:
         n_out = len(source.outputs)
