@@ -254,11 +254,6 @@ def _ftoi_sane(program, name, width, height, inputs) -> np.ndarray:
     return ~(x >= 2.0**31)
 
 
-@pytest.mark.xfail(strict=True, reason="adelta.ir.ops reference bugs: fp32 ftoi(x >= 2**31) "
-                   "wraps to INT_MIN (clip bound 2147483647.0 rounds to 2**31 in float32); "
-                   "int div/imod misbehave when an operand is INT_MIN (abs(INT_MIN) < 0). "
-                   "OpenCL saturates and truncates as documented. Remove this marker once "
-                   "ops.py is fixed.")
 def test_reference_quirks(runtime):
     b = Builder()
     x = b.leaf(Op.PARAM, 0)

@@ -296,6 +296,18 @@ class Problem:
             self._cached = (key, img)
         return img
 
+    def warm_up(self, theta) -> None:
+        """Build the kernels (render and gradient) once, so that a restart's
+        clock measures optimisation, not compilation (PoCL caches them)."""
+        if getattr(self, "_warm", False):
+            return
+        self._warm = True
+        theta = np.asarray(theta, dtype=np.float64)
+        self.render(theta, self.scales0, 0, 0, (-1, 0))
+        if self.config.method in ("adelta", "ad") and self.n_vars:
+            self.gradient(theta, self.scales0, 0, 0, 0, np.random.default_rng(0), (-1, 0))
+        self._cached = None
+
     def gradient(self, theta, scales, stage: int, noise_seed: int, iteration: int,
                  rng: np.random.Generator, ctx) -> np.ndarray:
         """dLoss_stage / dz for the Adam variables z at (theta, scales)."""
@@ -363,6 +375,10 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
     the best parameters found before that."""
     cfg = problem.config
     control = control or Control()
+    try:
+        problem.warm_up(theta0)
+    except Exception:
+        pass  # a failure here shows up, reported properly, in the first render below
     t0 = _time.perf_counter()
     noise_seed, rng = restart_seeds(cfg.seed, restart)
     theta0 = np.asarray(theta0, dtype=np.float64).copy()

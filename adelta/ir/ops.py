@@ -145,12 +145,18 @@ def _second(types):
 
 
 def _int_div(a, b):
-    a = np.asarray(a)
-    b = np.asarray(b)
+    """Truncating division (C and GLSL), 0 for a zero divisor, computed in
+    int64 so that INT_MIN has an absolute value; the result wraps to int32."""
+    a = np.asarray(a).astype(np.int64)
+    b = np.asarray(b).astype(np.int64)
     safe = np.where(b == 0, 1, b)
     q = np.abs(a) // np.abs(safe)
     q = np.where((a < 0) != (safe < 0), -q, q)
-    return np.where(b == 0, 0, q).astype(np.int32)
+    return _wrap32(np.where(b == 0, 0, q))
+
+
+def _wrap32(v):
+    return ((np.asarray(v, dtype=np.int64) + 2**31) % 2**32 - 2**31).astype(np.int32)
 
 
 def _div(a, b):
@@ -161,10 +167,10 @@ def _div(a, b):
 
 
 def _int_mod(a, b):
-    a = np.asarray(a)
-    b = np.asarray(b)
-    q = _int_div(a, b)
-    return (a - q * np.where(b == 0, 0, b)).astype(np.int32)
+    a = np.asarray(a).astype(np.int64)
+    b = np.asarray(b).astype(np.int64)
+    q = _int_div(a, b).astype(np.int64)
+    return _wrap32(a - q * np.where(b == 0, 0, b))
 
 
 def _round(x):
@@ -174,7 +180,9 @@ def _round(x):
 
 
 def _ftoi(x):
-    x = np.asarray(x)
+    """Truncation to int32, saturating, NaN to 0 (computed in float64: the
+    bound 2**31 - 1 is not a float32)."""
+    x = np.asarray(x, dtype=np.float64)
     with np.errstate(invalid="ignore"):
         t = np.trunc(np.nan_to_num(x, nan=0.0, posinf=2147483647.0, neginf=-2147483648.0))
         t = np.clip(t, -2147483648.0, 2147483647.0)
