@@ -284,7 +284,7 @@ RaymarchHit {name}(vec3 ro, vec3 rd, float far) {{
     float den = dot(g, rd);
     if (hit && abs(den) > 1.0e-6) T -= {sdf}(ro + T * rd) / den;
     vec3 pos = ro + T * rd;
-    vec3 n = {name}_normal(pos);
+    vec3 n = {name}_normal(pos + 1.0e-3 * T * rd);  // a hair inside the surface, as adelta
     float len = length(n);
     return RaymarchHit(hit, T, pos, len > 1.0e-30 ? n / len : n);
 }}

@@ -50,6 +50,7 @@ CONVERGENCE = 0.0004  # converged when sdf < CONVERGENCE * t (reference implemen
 CLOSEST_START = 10.0  # initial closest distance (reference implementation)
 DEFAULT_FAR = 1e4
 HIT_MARGIN = 1e-6
+NORMAL_INSET = 1e-3  # the normal is evaluated this fraction of t inside the surface
 
 
 def err(span, msg):
@@ -124,9 +125,14 @@ def _march(el, sdf, ro: Val, rd: Val, n_iter: int, far, e) -> Val:
     hit_out = b.op(Op.LT, b.sub(f_star, shift), zero, attr=IMPLICIT_HIT)
     pos = [b.add(o, b.mul(t_out, d)) for o, d in zip(ro.comps, rd.comps)]
     # the normal at the differentiable hit point, so that it follows the
-    # surface as parameters move it
+    # surface as parameters move it; taken a hair inside the surface, where
+    # CSG distance functions (max/min of sub-surfaces) have a piecewise
+    # constant gradient with sharp creases, rather than outside near an
+    # edge, where the Euclidean distance's gradient turns over a width of
+    # the convergence tolerance
+    inside = b.mul(b.f(NORMAL_INSET), T)
     label = len(b.program.instrs)
-    pos_tagged = [tag(b, q, (label, j)) for j, q in enumerate(pos)]
+    pos_tagged = [tag(b, b.add(q, b.mul(inside, d)), (label, j)) for j, (q, d) in enumerate(zip(pos, rd.comps))]
     grad_at_pos = sdf_gradient(b, _call_sdf(el, sdf, pos_tagged, e), pos_tagged)
     length = b.op(Op.SQRT, _dot(b, grad_at_pos, grad_at_pos))
     inv = b.div(one, b.op(Op.SELECT, b.op(Op.GT, length, b.f(1e-30)), length, one, attr=NO_DIRAC))
