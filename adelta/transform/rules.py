@@ -357,7 +357,7 @@ def rule_implicit_hit(ctx, k, adj):
     T = next((v for v in sub if ctx.ins(v).attr == ("stopgrad",)), None)
     if T is None:
         return []
-    # the missing ray's closest approach: where the silhouette is tangent
+    # the missing ray's closest approach: where a smooth silhouette is tangent
     t_common = b.select(k, ctx.nb(T), T)
     c = _reemit(ctx, sub, f_star, T, t_common, neighbour=False)
     c_n = _reemit(ctx, sub, f_star, T, t_common, neighbour=True)
@@ -369,8 +369,12 @@ def rule_implicit_hit(ctx, k, adj):
     g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
     ctx.record_flip(valid, adj, b.op(Op.ABS, delta))
     # d c / d theta at the common distance (eq. 16's numerator), by AD of
-    # the re-evaluated SDF, straight into the requested leaves.
-    for leaf, partial in local_gradient(b, c, list(ctx.wrt_leaves)).items():
+    # the re-evaluated SDF of the sample that missed: outside the surface a
+    # distance function measures the distance to the silhouette itself, also
+    # at a crease between two sub-surfaces (a box's edge), where the sample
+    # inside would only see the nearest face.
+    c_outside = b.select(k, c_n, c)
+    for leaf, partial in local_gradient(b, c_outside, list(ctx.wrt_leaves)).items():
         ctx.add_direct(ctx.wrt_leaves[leaf], b.mul(g, partial))
     return []
 
