@@ -4,7 +4,7 @@
                                                  [--save-failures DIR]
 
 Feeds at least ``--inputs`` files to ``adelta.cli.main``: mutations of every
-corpus file (``corpus/*.adsl``, ``corpus/*.glsl``: tokens deleted, type
+corpus file (``corpus/**/*.adsl``, ``corpus/**/*.glsl``: tokens deleted, type
 names swapped, truncations, random bytes inserted, lines duplicated,
 identifiers replaced; ``tests/strategies.py``), well-typed generated
 programs and mutations of those.  Inputs alternate between
@@ -50,7 +50,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT))
 
-from hypothesis import HealthCheck, Phase, given, settings, strategies as st  # noqa: E402
+from hypothesis import HealthCheck, Phase, given, settings  # noqa: E402
 
 import strategies as S  # noqa: E402
 from adelta.cli import main  # noqa: E402

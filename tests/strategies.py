@@ -31,8 +31,8 @@ Two families:
     parameter list (name, type, range or None, initial value).
 
 ``corpus_mutations()``
-    Hostile inputs made from the corpus files (``corpus/*.adsl`` and the
-    plain Shadertoy file): one to three stacked mutations among deleting a
+    Hostile inputs made from the corpus files (``corpus/**/*.adsl``, the
+    ray-marching folder included, and the plain Shadertoy ``.glsl``): one to three stacked mutations among deleting a
     token, swapping a type name, truncating at a random byte, inserting
     random bytes, duplicating a line and replacing an identifier.  Returns
     a ``Mutation`` (the corpus file's name, the mutated bytes, and what was
@@ -50,7 +50,7 @@ from hypothesis import strategies as st
 
 ROOT = Path(__file__).resolve().parent.parent
 CORPUS_DIR = ROOT / "corpus"
-CORPUS_FILES = sorted(list(CORPUS_DIR.glob("*.adsl")) + list(CORPUS_DIR.glob("*.glsl")))
+CORPUS_FILES = sorted(list(CORPUS_DIR.rglob("*.adsl")) + list(CORPUS_DIR.rglob("*.glsl")))
 
 MAX_SIZE = 8          # images rendered from generated programs are at most this many pixels a side
 MAX_BOUND = 100.0     # no value of a generated program exceeds this in absolute value

@@ -27,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import io
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -162,7 +163,7 @@ LOCATED = re.compile(r"^(?P<path>.+?):(?P<line>\d+):(?P<col>\d+): error: ")
 def check_cli_outcome(path: str, data: bytes, argv: list[str]) -> str:
     """Run the CLI in process on ``path`` (holding ``data``); return
     'compiled' or 'located' and assert everything the contract says about
-    errors.  Shared with benchmarks/fuzz_frontend.py's checks."""
+    errors (benchmarks/fuzz_frontend.py classifies outcomes by the same rules)."""
     err, out = io.StringIO(), io.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
         code = main(argv)
@@ -252,3 +253,202 @@ def check_opencl(opencl, prog: S.GeneratedProgram, size, params) -> None:
     assert np.all(diff <= tol), (float(diff.max()), int(away.sum()))
     # and most pixels take the same branches
     assert away.mean() >= 0.5 or away.size < 8, away
+
+
+# ---------------------------------------------------------------- known bugs found by fuzzing
+# Each is a minimal reproducer, xfail(strict=True) until the owner fixes it
+# (then the test passes, strict xfail fails, and the marker comes off).
+
+MAIN = "void mainImage(out vec4 fragColor, in vec2 fragCoord) {\n"
+
+
+def run_info(path: Path) -> tuple[int, str]:
+    """``adelta info PATH`` in process; (exit status, stderr)."""
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = main(["info", str(path)])
+    return code, err.getvalue()
+
+
+def run_info_limited(path: Path, seconds: float = 5.0, memory: int = 1 << 30) -> tuple[int | None, str]:
+    """``adelta info PATH`` in a child process with a time limit and an
+    address-space limit, for reproducers that would otherwise run for
+    minutes and take the machine's memory; (exit status or None when it ran
+    past ``seconds``, stderr)."""
+    import os
+    import resource
+    import subprocess
+    import sys
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (memory, memory))
+
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    env.pop("ADELTA_DEBUG", None)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "adelta.cli", "info", str(path)], capture_output=True,
+                              text=True, timeout=seconds, preexec_fn=limit, env=env,
+                              cwd=str(Path(__file__).resolve().parent.parent))
+    except subprocess.TimeoutExpired:
+        return None, ""
+    return proc.returncode, proc.stderr
+
+
+def test_limited_runner_compiles_a_corpus_file():
+    """The harness of the budget reproducers below works (so that their
+    failures are the bugs', not the harness's)."""
+    code, err = run_info_limited(S.CORPUS_DIR / "disk.adsl", seconds=60.0)
+    assert code == 0, err
+
+
+def assert_located(path: Path, code, err: str, line: int | None = None):
+    assert code == 2, (code, err)
+    first = err.split("\n")[0]
+    assert first.startswith(f"{path}:"), err
+    if line is not None:
+        assert first.startswith(f"{path}:{line}:"), err
+    assert "Traceback" not in err
+
+
+
+
+
+@pytest.mark.xfail(strict=True, reason="bug in adelta/diagnostics.py: SourceFile.line_text uses str.splitlines(), "
+                                       "which also breaks at \\f \\v \\x1c-\\x1e \\x85 U+2028/9: the caret line shown "
+                                       "is another line than LINE (or is missing)")
+@pytest.mark.parametrize("brk", ["\f", "\v", "\x1c", "\u2028"], ids=["ff", "vt", "fs", "u2028"])
+def test_caret_line_with_form_feed_is_the_located_line(tmp_path, brk):
+    path = tmp_path / "ff.adsl"
+    path.write_text(f"param float r = 0.5;\n// page{brk}break\n" + MAIN + "  fragColor = vec4(q);\n}\n")
+    code, err = run_info(path)
+    assert_located(path, code, err, line=4)
+    assert err.split("\n")[1] == "    fragColor = vec4(q);", err
+
+
+@pytest.mark.xfail(strict=True, reason="bug in adelta/parser/lexer.py: 'unexpected character' prints control and "
+                                       "invisible characters raw (U+0001, U+0080) instead of naming them")
+@pytest.mark.parametrize("char", ["\x01", "\x1b", "\x80", "\u200b"], ids=["soh", "esc", "c1", "zwsp"])
+def test_unexpected_character_message_is_printable(tmp_path, char):
+    path = tmp_path / "ctl.adsl"
+    path.write_text(MAIN + f"  fragColor = vec4(1.0);{char}\n}}\n")
+    code, err = run_info(path)
+    assert_located(path, code, err, line=2)
+    assert err.split("\n")[0].isprintable(), repr(err)
+
+
+LONG_PROGRAMS = {
+    "sum_of_600_terms": MAIN + "  float x = " + " + ".join(["fragCoord.x"] * 600) + ";\n  fragColor = vec4(x);\n}\n",
+    "600_chained_ternaries": MAIN + "  float x = " + " ".join(f"fragCoord.x < {i}.0 ? {i}.0 :" for i in range(600))
+                             + " 0.0;\n  fragColor = vec4(x);\n}\n",
+    "600_else_ifs": MAIN + "  float x = 1.0;\n  " + " else ".join(f"if (fragCoord.x < {i}.0) x = {i}.0;"
+                                                                  for i in range(600)) + "\n  fragColor = vec4(x);\n}\n",
+    "600_nested_blocks": MAIN + "  float x = 1.0;\n" + "{" * 600 + "x += 1.0;" + "}" * 600 + "\n  fragColor = vec4(x);\n}\n",
+}
+
+
+@pytest.mark.xfail(strict=True, reason="bug in adelta/sema/lower.py: lowering recurses once per operand/statement "
+                                       "level, so ~500 terms of a flat sum, ?: or else-if chain exceed Python's "
+                                       "recursion limit ('the program is nested too deeply to compile')")
+@pytest.mark.parametrize("name", sorted(LONG_PROGRAMS))
+def test_long_flat_programs_compile(tmp_path, name):
+    path = tmp_path / f"{name}.adsl"
+    path.write_text(LONG_PROGRAMS[name])
+    code, err = run_info(path)
+    assert code == 0, err
+
+
+@pytest.mark.xfail(strict=True, reason="bug in adelta/cli.py: the RecursionError message "
+                                       "'adelta: error: the program is nested too deeply' names no file "
+                                       "(neither PATH:LINE:COL: nor PATH:)")
+def test_too_deeply_nested_program_error_names_the_file(tmp_path):
+    path = tmp_path / "deep.adsl"
+    path.write_text(MAIN + "  float x = 1.0;\n" + "{" * 5000 + "x += 1.0;" + "}" * 5000 + "\n  fragColor = vec4(x);\n}\n")
+    code, err = run_info(path)
+    assert code == 0 or err.startswith(f"{path}:"), err
+
+
+OVER_BUDGET = {
+    # each compiles for minutes (or forever) and grows memory instead of a
+    # located error; run in a child process with time and memory limits
+    "huge_local_array": MAIN + "  float a[100000000];\n  fragColor = vec4(a[0]);\n}\n",
+    "nested_loops_16M_iterations": MAIN + "  float x = 0.0;\n  for (int i = 0; i < 4000; i++)\n"
+                                   "    for (int j = 0; j < 4000; j++) x += fragCoord.x;\n  fragColor = vec4(x);\n}\n",
+    "exponential_inlining": "float f0(float x) { return x; }\n"
+                            + "".join(f"float f{i}(float x) {{ return f{i - 1}(x) + f{i - 1}(x * 0.5); }}\n"
+                                      for i in range(1, 40))
+                            + MAIN + "  fragColor = vec4(f39(fragCoord.x));\n}\n",
+}
+
+
+@pytest.mark.xfail(strict=True, reason="bug in adelta/sema/lower.py: no size budget for arrays, total unrolled "
+                                       "iterations or inlined code: these compile for minutes or forever "
+                                       "instead of a located error")
+@pytest.mark.parametrize("name", sorted(OVER_BUDGET))
+def test_compile_budget_gives_a_located_error(tmp_path, name):
+    path = tmp_path / f"{name}.adsl"
+    path.write_text(OVER_BUDGET[name])
+    code, err = run_info_limited(path)
+    assert code is not None, "still compiling after 5 s"
+    assert code == 0 or err.startswith(f"{path}:"), err
+
+
+@pytest.mark.xfail(strict=True, reason="bug in adelta/parser/preprocess.py: no limit on macro expansion: "
+                                       "2**39 tokens expand forever")
+def test_macro_expansion_bomb_gives_a_located_error(tmp_path):
+    path = tmp_path / "bomb.adsl"
+    path.write_text("#define A0 x\n" + "".join(f"#define A{i} A{i - 1}+A{i - 1}\n" for i in range(1, 40))
+                    + MAIN + "  float x = 1.0;\n  x = A39;\n  fragColor = vec4(x);\n}\n")
+    code, err = run_info_limited(path)
+    assert code is not None, "still expanding after 5 s"
+    assert_located(path, code, err)
+
+
+@pytest.mark.xfail(strict=True, reason="bug in adelta/parser/preprocess.py: #if evaluates '<<' and '>>' on "
+                                       "Python ints: a negative count is an internal error (ValueError), and "
+                                       "'1 << 99999999999' allocates 12.5 GB")
+def test_negative_shift_in_if_directive_is_not_an_internal_error(tmp_path):
+    path = tmp_path / "shift.adsl"
+    path.write_text("#if 1 << -1\n#endif\n" + MAIN + "  fragColor = vec4(1.0);\n}\n")
+    code, err = run_info(path)
+    assert code in (0, 2), err
+    if code == 2:
+        assert_located(path, code, err, line=1)
+
+
+@pytest.mark.xfail(strict=True, reason="bug in adelta/parser/preprocess.py: int_literal_value calls int() on "
+                                       "literals over Python's 4300-digit limit: internal error (ValueError)")
+@pytest.mark.parametrize("where", ["code", "if_directive"])
+def test_integer_literal_with_5000_digits_is_a_located_error(tmp_path, where):
+    path = tmp_path / "digits.adsl"
+    digits = "1" * 5000
+    if where == "code":
+        path.write_text(MAIN + f"  int a = {digits};\n  fragColor = vec4(float(a));\n}}\n")
+        line = 2
+    else:
+        path.write_text(f"#if {digits}\n#endif\n" + MAIN + "  fragColor = vec4(1.0);\n}\n")
+        line = 1
+    code, err = run_info(path)
+    assert_located(path, code, err, line=line)
+
+
+@pytest.mark.xfail(strict=True, reason="bug in adelta/sema/lower.py: a NaN or infinite parameter initial value "
+                                       "is accepted (parameter files reject them), and 'adelta info --json' then "
+                                       "prints NaN/Infinity, which is not JSON")
+@pytest.mark.parametrize("init", ["0.0 / 0.0", "1.0 / 0.0", "1e99999"], ids=["nan", "inf", "overflow"])
+def test_non_finite_parameter_initial_value_is_an_error(tmp_path, init):
+    path = tmp_path / "nan.adsl"
+    path.write_text(f"param float r = {init} in [0.0, 1.0];\n" + MAIN + "  fragColor = vec4(r);\n}\n")
+    code, err = run_info(path)
+    assert_located(path, code, err, line=1)
+
+
+@pytest.mark.xfail(strict=True, reason="bug in adelta/sema/lower.py: a function with the name of a parameter "
+                                       "(or global) is accepted; GLSL forbids it and the GLSL export "
+                                       "('const float f = 0.5; float f(float x)') does not compile")
+def test_function_named_like_a_parameter_is_a_redefinition(tmp_path):
+    path = tmp_path / "dup.adsl"
+    path.write_text("param float f = 0.5;\nfloat f(float x) { return x; }\n" + MAIN
+                    + "  fragColor = vec4(f);\n}\n")
+    code, err = run_info(path)
+    assert_located(path, code, err, line=2)
+    assert "redefinition" in err or "already" in err, err

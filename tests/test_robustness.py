@@ -12,7 +12,7 @@ parameter files, numerical extremes, safe outputs").
    unknown extension are refused with exit 2 naming the output, leave the
    inputs as they were and no temporary file behind.  (Hostile images read
    through ``adelta.io.images.read_image`` are tested in tests/test_io.py.)
-3. Numerical extremes: every corpus shader (``corpus/*.adsl``) at its
+3. Numerical extremes: every corpus shader (``corpus/**/*.adsl``) at its
    initial values, at the ends of its ranges, at 1e-6 and 1e6 times its
    bounded parameters, and with degenerate geometry (zero radii and widths,
    coincident centres on a pixel centre) renders finite images on the
@@ -40,7 +40,7 @@ from adelta.transform.gradient import Wrt
 
 ROOT = Path(__file__).resolve().parent.parent
 DISK = ROOT / "corpus" / "disk.adsl"
-CORPUS = sorted((ROOT / "corpus").glob("*.adsl"))
+CORPUS = sorted((ROOT / "corpus").rglob("*.adsl"))
 
 
 def run_cli(capsys, *argv) -> tuple[int, str]:
@@ -256,6 +256,10 @@ SIZE = (16, 16)                     # pixel centres (i + 0.5) / 16 are exact bin
 PIXEL_CENTRE = (8.5 / 16, 8.5 / 16)  # a 2D centre exactly on a pixel centre
 ZERO_NAMES = ("radius", "half_width", "half_size", "width", "ratio")
 RESULTS: dict[str, dict] = {}
+# At its initial values a corpus shader's per-pixel Aδ gradient is a colour
+# jump (at most 3 for R+G+B) over the parameter change that moves an edge by
+# one pixel (1/16 of the image here): tens, never thousands.
+INIT_PEAK_LIMIT = 1e4
 
 
 def _variants(shader: Shader) -> dict[str, np.ndarray]:
@@ -321,7 +325,8 @@ def test_corpus_shader_at_numerical_extremes_is_finite(path, opencl):
     shader = Shader.load(str(path))
     comp = _first_component(shader)
     k = shader.layout.component(comp)
-    report = {"render32_64": 0.0, "grad32_64": 0.0, "opencl_numpy": 0.0, "worst": ""}
+    report = {"render32_64": 0.0, "grad32_64": 0.0, "opencl_numpy": 0.0, "worst": "-",
+              "init_peak": 0.0}
     problems = []
     for name, vec in _variants(shader).items():
         img = {}
@@ -348,6 +353,11 @@ def test_corpus_shader_at_numerical_extremes_is_finite(path, opencl):
                     problems.append(f"{name}: {method} fp{64 if fp64 else 32} gradient non-finite "
                                     f"({int(bad.sum())} values, components {comps[:6]})")
                 grads[fp64] = g.astype(np.float64)
+                if name == "init" and method == "adelta":
+                    peak = float(np.nanmax(np.abs(g)))
+                    report["init_peak"] = max(report["init_peak"], peak)
+                    if peak > INIT_PEAK_LIMIT:  # spikes (see test_box_march_adelta_gradient_has_no_spikes)
+                        problems.append(f"init: adelta fp{64 if fp64 else 32} gradient peak {peak:.3g}")
                 # the API's per-component path gives the same map
                 one = shader.grad(SIZE, comp, vec, method=method, backend="numpy", fp64=fp64)
                 np.testing.assert_allclose(one, g[k].astype(np.float32), rtol=1e-5, atol=1e-5,
@@ -356,7 +366,8 @@ def test_corpus_shader_at_numerical_extremes_is_finite(path, opencl):
                 report["grad32_64"] = max(report["grad32_64"], float(np.nanmax(np.abs(grads[False] - grads[True]))))
     RESULTS[path.stem] = report
     print(f"\n{path.stem}: max |fp32 - fp64| render {report['render32_64']:.3g} (at {report['worst']}), "
-          f"gradient {report['grad32_64']:.3g}; max |opencl - numpy| fp32 render {report['opencl_numpy']:.3g}")
+          f"gradient {report['grad32_64']:.3g}; max |opencl - numpy| fp32 render {report['opencl_numpy']:.3g}; "
+          f"max |Aδ gradient| at init {report['init_peak']:.3g}")
     assert not problems, "\n".join(problems)
 
 
@@ -364,7 +375,28 @@ def test_print_extremes_summary():
     """The table of fp32/fp64 differences (run with -s to see it)."""
     if not RESULTS:
         pytest.skip("run together with test_corpus_shader_at_numerical_extremes_is_finite")
-    print("\nshader            max|fp32-fp64| render  (variant)     gradient   max|opencl-numpy| render")
+    print("\nshader            max|fp32-fp64| render  (variant)     gradient   max|opencl-numpy| render"
+          "   max|Aδ grad| at init")
     for name, r in sorted(RESULTS.items()):
         print(f"{name:<17} {r['render32_64']:>22.3g}  ({r['worst']:<11}) {r['grad32_64']:>10.3g} "
-              f"{r['opencl_numpy']:>14.3g}")
+              f"{r['opencl_numpy']:>14.3g} {r['init_peak']:>24.3g}")
+
+
+# ---------------------------------------------------------------- regressions found here
+
+# Found by the extremes test's fp32/fp64 report: before f34a583 ("raymarch:
+# normals a hair inside the surface"), box_march at its initial values had
+# per-pixel Aδ gradients of 1e7-1e8 (fp32) and 1e14-1e16 (fp64) on a few
+# pixels (rsqrt(max(x, 1e-38)) = 1e19 and its derivative 5e56 in the
+# normal's derivative through sdBox's length(max(q, 0.0)) on the surface),
+# while plain AD stayed below 1.
+@pytest.mark.parametrize("fp64", [False, True], ids=["fp32", "fp64"])
+@pytest.mark.parametrize("comp", ["size.x", "center.z"])
+def test_box_march_adelta_gradient_has_no_spikes(comp, fp64):
+    shader = Shader.load(str(ROOT / "corpus" / "raymarch" / "box_march.adsl"))
+    g = shader.grad((16, 16), comp, method="adelta", backend="numpy", fp64=fp64)
+    ad = shader.grad((16, 16), comp, method="ad", backend="numpy", fp64=fp64)
+    assert np.abs(ad).max() < 10
+    # a silhouette pixel's Aδ gradient is a colour jump (<= 3 for R+G+B)
+    # over the parameter change that moves the edge by a pixel: far below 1e4
+    assert np.abs(g).max() < 1e4, float(np.abs(g).max())
