@@ -21,7 +21,9 @@ class SourceFile:
     text: str
 
     def line_text(self, line: int) -> str:
-        lines = self.text.splitlines()
+        # Only \n, \r\n and \r end lines (as the lexer counts them), not the
+        # form feeds and Unicode separators str.splitlines() also breaks at.
+        lines = self.text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
         if 1 <= line <= len(lines):
             return lines[line - 1]
         return ""

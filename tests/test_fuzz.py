@@ -255,9 +255,9 @@ def check_opencl(opencl, prog: S.GeneratedProgram, size, params) -> None:
     assert away.mean() >= 0.5 or away.size < 8, away
 
 
-# ---------------------------------------------------------------- known bugs found by fuzzing
-# Each is a minimal reproducer, xfail(strict=True) until the owner fixes it
-# (then the test passes, strict xfail fails, and the marker comes off).
+# ---------------------------------------------------------------- bugs found by fuzzing
+# Each is a minimal reproducer of a bug the fuzzing found, kept as a
+# regression test now that it is fixed.
 
 MAIN = "void mainImage(out vec4 fragColor, in vec2 fragCoord) {\n"
 
@@ -313,9 +313,6 @@ def assert_located(path: Path, code, err: str, line: int | None = None):
 
 
 
-@pytest.mark.xfail(strict=True, reason="bug in adelta/diagnostics.py: SourceFile.line_text uses str.splitlines(), "
-                                       "which also breaks at \\f \\v \\x1c-\\x1e \\x85 U+2028/9: the caret line shown "
-                                       "is another line than LINE (or is missing)")
 @pytest.mark.parametrize("brk", ["\f", "\v", "\x1c", "\u2028"], ids=["ff", "vt", "fs", "u2028"])
 def test_caret_line_with_form_feed_is_the_located_line(tmp_path, brk):
     path = tmp_path / "ff.adsl"
@@ -325,8 +322,6 @@ def test_caret_line_with_form_feed_is_the_located_line(tmp_path, brk):
     assert err.split("\n")[1] == "    fragColor = vec4(q);", err
 
 
-@pytest.mark.xfail(strict=True, reason="bug in adelta/parser/lexer.py: 'unexpected character' prints control and "
-                                       "invisible characters raw (U+0001, U+0080) instead of naming them")
 @pytest.mark.parametrize("char", ["\x01", "\x1b", "\x80", "\u200b"], ids=["soh", "esc", "c1", "zwsp"])
 def test_unexpected_character_message_is_printable(tmp_path, char):
     path = tmp_path / "ctl.adsl"
@@ -346,9 +341,6 @@ LONG_PROGRAMS = {
 }
 
 
-@pytest.mark.xfail(strict=True, reason="bug in adelta/sema/lower.py: lowering recurses once per operand/statement "
-                                       "level, so ~500 terms of a flat sum, ?: or else-if chain exceed Python's "
-                                       "recursion limit ('the program is nested too deeply to compile')")
 @pytest.mark.parametrize("name", sorted(LONG_PROGRAMS))
 def test_long_flat_programs_compile(tmp_path, name):
     path = tmp_path / f"{name}.adsl"
@@ -357,9 +349,6 @@ def test_long_flat_programs_compile(tmp_path, name):
     assert code == 0, err
 
 
-@pytest.mark.xfail(strict=True, reason="bug in adelta/cli.py: the RecursionError message "
-                                       "'adelta: error: the program is nested too deeply' names no file "
-                                       "(neither PATH:LINE:COL: nor PATH:)")
 def test_too_deeply_nested_program_error_names_the_file(tmp_path):
     path = tmp_path / "deep.adsl"
     path.write_text(MAIN + "  float x = 1.0;\n" + "{" * 5000 + "x += 1.0;" + "}" * 5000 + "\n  fragColor = vec4(x);\n}\n")
@@ -380,9 +369,6 @@ OVER_BUDGET = {
 }
 
 
-@pytest.mark.xfail(strict=True, reason="bug in adelta/sema/lower.py: no size budget for arrays, total unrolled "
-                                       "iterations or inlined code: these compile for minutes or forever "
-                                       "instead of a located error")
 @pytest.mark.parametrize("name", sorted(OVER_BUDGET))
 def test_compile_budget_gives_a_located_error(tmp_path, name):
     path = tmp_path / f"{name}.adsl"
@@ -392,8 +378,6 @@ def test_compile_budget_gives_a_located_error(tmp_path, name):
     assert code == 0 or err.startswith(f"{path}:"), err
 
 
-@pytest.mark.xfail(strict=True, reason="bug in adelta/parser/preprocess.py: no limit on macro expansion: "
-                                       "2**39 tokens expand forever")
 def test_macro_expansion_bomb_gives_a_located_error(tmp_path):
     path = tmp_path / "bomb.adsl"
     path.write_text("#define A0 x\n" + "".join(f"#define A{i} A{i - 1}+A{i - 1}\n" for i in range(1, 40))
@@ -403,9 +387,6 @@ def test_macro_expansion_bomb_gives_a_located_error(tmp_path):
     assert_located(path, code, err)
 
 
-@pytest.mark.xfail(strict=True, reason="bug in adelta/parser/preprocess.py: #if evaluates '<<' and '>>' on "
-                                       "Python ints: a negative count is an internal error (ValueError), and "
-                                       "'1 << 99999999999' allocates 12.5 GB")
 def test_negative_shift_in_if_directive_is_not_an_internal_error(tmp_path):
     path = tmp_path / "shift.adsl"
     path.write_text("#if 1 << -1\n#endif\n" + MAIN + "  fragColor = vec4(1.0);\n}\n")
@@ -415,8 +396,6 @@ def test_negative_shift_in_if_directive_is_not_an_internal_error(tmp_path):
         assert_located(path, code, err, line=1)
 
 
-@pytest.mark.xfail(strict=True, reason="bug in adelta/parser/preprocess.py: int_literal_value calls int() on "
-                                       "literals over Python's 4300-digit limit: internal error (ValueError)")
 @pytest.mark.parametrize("where", ["code", "if_directive"])
 def test_integer_literal_with_5000_digits_is_a_located_error(tmp_path, where):
     path = tmp_path / "digits.adsl"
@@ -431,9 +410,6 @@ def test_integer_literal_with_5000_digits_is_a_located_error(tmp_path, where):
     assert_located(path, code, err, line=line)
 
 
-@pytest.mark.xfail(strict=True, reason="bug in adelta/sema/lower.py: a NaN or infinite parameter initial value "
-                                       "is accepted (parameter files reject them), and 'adelta info --json' then "
-                                       "prints NaN/Infinity, which is not JSON")
 @pytest.mark.parametrize("init", ["0.0 / 0.0", "1.0 / 0.0", "1e99999"], ids=["nan", "inf", "overflow"])
 def test_non_finite_parameter_initial_value_is_an_error(tmp_path, init):
     path = tmp_path / "nan.adsl"
@@ -442,9 +418,6 @@ def test_non_finite_parameter_initial_value_is_an_error(tmp_path, init):
     assert_located(path, code, err, line=1)
 
 
-@pytest.mark.xfail(strict=True, reason="bug in adelta/sema/lower.py: a function with the name of a parameter "
-                                       "(or global) is accepted; GLSL forbids it and the GLSL export "
-                                       "('const float f = 0.5; float f(float x)') does not compile")
 def test_function_named_like_a_parameter_is_a_redefinition(tmp_path):
     path = tmp_path / "dup.adsl"
     path.write_text("param float f = 0.5;\nfloat f(float x) { return x; }\n" + MAIN

@@ -52,6 +52,17 @@ READABLE_TERMINALS = {
 }
 
 
+def _describe_char(text: str) -> str:
+    """A character as a message can show it: visible ones quoted, others
+    by code point and Unicode name."""
+    import unicodedata
+    if text.isprintable() and not text.isspace() and unicodedata.category(text[:1]) not in ("Cf",):
+        return f"'{text}'"
+    ch = text[:1]
+    name = unicodedata.name(ch, "")
+    return f"U+{ord(ch):04X}" + (f" ({name})" if name else " (a control character)")
+
+
 # Struct types adelta predefines (the ray-marching primitive's result).
 PREDEFINED_STRUCTS = ("RaymarchHit",)
 
@@ -161,7 +172,7 @@ class AdslLexer(Lexer):
             return "COMPOUND_ASSIGN"
         if kind == OTHER and text[0] in "0123456789.":
             raise AdeltaError(f"invalid number '{text}'", tok.span)
-        raise AdeltaError(f"unexpected character '{text}'", tok.span)
+        raise AdeltaError(f"unexpected character {_describe_char(text)}", tok.span)
 
 
 def _join(first: Span, last: Span) -> Span:

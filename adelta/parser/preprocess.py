@@ -372,6 +372,7 @@ class Preprocessor:
         function-like macro's name is not followed by ``(``."""
         hide = tok.hide | {macro.name}
         if macro.params is None:
+            self._count_expansion(len(macro.body), tok.span)
             body = [t.moved(tok.span, hide) for t in macro.body]
             if body:
                 body[0].space_before = tok.space_before
@@ -388,6 +389,7 @@ class Preprocessor:
             raise _error(_join(tok.span, close.span),
                          f"macro '{macro.name}' takes {len(macro.params)} argument(s), {len(args)} given")
         use = _join(tok.span, close.span)
+        self._count_expansion(len(macro.body) + sum(len(a) for a in args), use)
         expanded_args = {}
         for name, arg in zip(macro.params, args):
             expanded: list[PPToken] = []
@@ -400,6 +402,12 @@ class Preprocessor:
             else:
                 result.append(body_tok.moved(use, hide))
         return result
+
+    def _count_expansion(self, n: int, span: Span) -> None:
+        self.expanded_tokens = getattr(self, "expanded_tokens", 0) + n
+        if self.expanded_tokens > MAX_EXPANDED_TOKENS:
+            raise _error(span, f"macro expansion produces more than {MAX_EXPANDED_TOKENS} tokens "
+                         f"(a macro that uses another twice, nested, doubles each time)")
 
     def _collect_args(self, name_tok: PPToken, reader: _Reader) -> tuple[list[list[PPToken]], PPToken]:
         """Read the arguments up to the matching ``)``; return them and the ``)``."""
@@ -429,10 +437,17 @@ def preprocess(source: SourceFile) -> list[PPToken]:
 
 # ------------------------------------------------------------------ #if expressions
 
+MAX_EXPANDED_TOKENS = 200_000
+TOO_LARGE = 1 << 64  # the value given to integer literals of over 40 digits
+
+
 def int_literal_value(text: str) -> Optional[int]:
     """The value of a GLSL integer literal (decimal, ``0x`` hex, ``0`` octal,
-    optional ``u``), or None when ``text`` is not one."""
+    optional ``u``), or None when ``text`` is not one.  Literals of over 40
+    digits get ``TOO_LARGE`` (every use reports them as out of range)."""
     digits = text[:-1] if text[-1:] in ("u", "U") else text
+    if len(digits) > 40 and re.fullmatch(r"(0[xX])?[0-9a-fA-F]+", digits, re.ASCII):
+        return TOO_LARGE
     if re.fullmatch(r"0[xX][0-9a-fA-F]+", digits, re.ASCII):
         return int(digits, 16)
     if re.fullmatch(r"0[0-7]*", digits, re.ASCII):
@@ -452,11 +467,22 @@ def _c_divide(a: int, b: int, op: str) -> int:
     return quotient if op == "/" else a - b * quotient
 
 
+def _wrap64(v: int) -> int:
+    """#if arithmetic is on 64-bit integers (C's intmax_t), wrapping."""
+    return (v + (1 << 63)) % (1 << 64) - (1 << 63)
+
+
 def _apply(op: str, a: int, b: int, span: Span) -> int:
+    return _wrap64(_apply_exact(op, a, b, span))
+
+
+def _apply_exact(op: str, a: int, b: int, span: Span) -> int:
     if op in ("/", "%"):
         if b == 0:
             raise _error(span, "division by zero in #if")
         return _c_divide(a, b, op)
+    if op in ("<<", ">>") and not 0 <= b < 64:
+        raise _error(span, f"shift count {b} is out of range [0, 63] in #if")
     return {
         "||": lambda: int(bool(a) or bool(b)), "&&": lambda: int(bool(a) and bool(b)),
         "|": lambda: a | b, "^": lambda: a ^ b, "&": lambda: a & b,
@@ -526,7 +552,9 @@ class _ConditionParser:
             raise _error(self._where(), "unexpected end of #if expression")
         self.pos += 1
         if tok.kind == NUMBER and (value := int_literal_value(tok.text)) is not None:
-            return value
+            if value >= TOO_LARGE:
+                raise _error(tok.span, "integer literal too large in #if (at most 64 bits)")
+            return _wrap64(value)
         if tok.kind == IDENT:
             raise _error(tok.span, f"'{tok.text}' is not defined (in #if, only macros and integers are allowed)")
         raise _error(tok.span, f"unexpected '{tok.text}' in #if expression")

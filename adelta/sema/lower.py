@@ -43,8 +43,11 @@ from adelta.sema.types import (
 )
 from adelta.sema.values import Frame, LoopState, Val, Var
 
-MAX_ITERATIONS = 4096
-MAX_INSTRUCTIONS = 2_000_000
+MAX_ITERATIONS = 4096  # of one loop
+MAX_TOTAL_ITERATIONS = 16_384  # unrolled loop iterations in one program (about 3 s of lowering)
+MAX_INSTRUCTIONS = 1_000_000
+MAX_INLINED_CALLS = 20_000  # inlined function calls in one program (about 3 s)
+MAX_VALUE_COMPONENTS = 1 << 16  # scalar components of one variable
 
 UNIFORMS: dict[str, tuple[Type, list[tuple[str, str]]]] = {
     "iResolution": (VectorType("float", 3), [("iResolution.x", "f"), ("iResolution.y", "f"),
@@ -124,6 +127,8 @@ class Elaborator:
         self.conversions: dict[int, tuple[object, Type]] = {}
         self.expr_types: dict[int, Type] = {}
         self.raymarch_roots: list[int] = []  # SDF values at the marched points
+        self.iterations = 0
+        self.inlined_calls = 0
 
     def record_conversion(self, v: Val, t: Type):
         if v.node is not None:
@@ -217,6 +222,12 @@ class Elaborator:
         self.structs[d.name] = StructType(d.name, tuple(fields))
 
     def declare_function(self, d: A.FunctionDef):
+        clash = next((x for x in self.unit.decls if isinstance(x, A.ParamDecl) and x.name == d.name), None)
+        if clash is None:
+            clash = next((dec for x in self.unit.decls if isinstance(x, A.VarDecl)
+                          for dec in x.declarators if dec.name == d.name), None)
+        if clash is not None:
+            raise err(d.span, f"redefinition of '{d.name}' as a function (first defined at {clash.span})")
         if d.name in B.UNSUPPORTED_FUNCTIONS:
             raise err(d.span, f"cannot redefine the built-in function '{d.name}'")
         for a in d.annotations:
@@ -268,6 +279,8 @@ class Elaborator:
             v = self.b.const_value(c)
             if v is None:
                 raise err(d.init.span, f"initial value of parameter '{name}' must be a constant expression")
+            if not (abs(float(v)) < float("inf")):
+                raise err(d.init.span, f"initial value of parameter '{name}' is not finite ({float(v)})")
             values.append(float(v))
         lo = hi = None
         if d.lo is not None:
@@ -332,7 +345,7 @@ class Elaborator:
                 raise err(dec.span, f"constant '{dec.name}' needs an initial value")
             if isinstance(t, ArrayType) and t.n < 0:
                 raise err(dec.span, f"array '{dec.name}' needs a size or an initial value")
-            return self.zero(t), t
+            return self.zero(t, dec.span), t
         v = self.expr(dec.init)
         if isinstance(t, ArrayType) and t.n < 0:
             if not isinstance(v.type, ArrayType):
@@ -465,7 +478,10 @@ class Elaborator:
             raise err(span, f"'{name}' is a type name")
         scope[name] = Var(name, t, list(comps), span, readonly=readonly)
 
-    def zero(self, t: Type) -> Val:
+    def zero(self, t: Type, span=None) -> Val:
+        if t.size > MAX_VALUE_COMPONENTS:
+            raise err(span if span is not None else self.b.span,
+                      f"{t} has {t.size} components; adelta supports at most {MAX_VALUE_COMPONENTS} per value")
         comps = []
         for c in t.comps():
             comps.append(self.b.const(0, c))
@@ -485,6 +501,10 @@ class Elaborator:
         if any(s is sig for s in self.call_stack):
             cycle = " -> ".join([s.name for s in self.call_stack] + [sig.name])
             raise err(span, f"recursion is not supported: {cycle}")
+        self.inlined_calls += 1
+        if self.inlined_calls > MAX_INLINED_CALLS:
+            raise err(span, f"the program inlines more than {MAX_INLINED_CALLS} function calls in all; "
+                      f"it is too large to compile")
         caller_pred = self.pred()
         F = self.b.b(False)
         frame = Frame(sig.name, sig.return_type, caller_pred, self.zero(sig.return_type).comps,
@@ -745,6 +765,10 @@ class Elaborator:
                     with self.control_flow_free(f):
                         self.expr(step_e)
                 self.check_size(s.span)
+                self.iterations += 1
+                if self.iterations > MAX_TOTAL_ITERATIONS:
+                    raise err(s.span, f"the program unrolls to more than {MAX_TOTAL_ITERATIONS} loop "
+                              f"iterations in all (nested loops multiply); reduce the trip counts")
                 if self.check:
                     return
         finally:
@@ -1152,6 +1176,21 @@ class Elaborator:
         return Val(ArrayType(elem, n), comps)
 
 
+RECURSION_LIMIT = 200_000
+
+
 def elaborate(unit: A.TranslationUnit, pruned=frozenset()) -> Elaborated:
-    """Check ``unit`` and lower its ``mainImage`` to IR (raises AdeltaError)."""
-    return Elaborator(unit, frozenset(pruned)).run()
+    """Check ``unit`` and lower its ``mainImage`` to IR (raises AdeltaError).
+
+    The elaborator recurses once per nesting level of the source (operands,
+    blocks, else-if chains); Python-to-Python calls use no C stack in
+    CPython 3.11+, so the recursion limit is raised for it."""
+    import sys
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(old, RECURSION_LIMIT))
+    try:
+        return Elaborator(unit, frozenset(pruned)).run()
+    except RecursionError:
+        raise err(unit.span, "the program is nested too deeply to compile") from None
+    finally:
+        sys.setrecursionlimit(old)
