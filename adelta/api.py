@@ -184,8 +184,10 @@ class Shader:
         w, h = size
         dtype = np.float64 if fp64 else np.float32
         out = get_backend(backend).evaluate(self.program, w, h, self._inputs(size, params, time), dtype=dtype)
-        img = np.stack([out["r"], out["g"], out["b"]], axis=-1)
-        return np.ascontiguousarray(img[::-1]).astype(np.float32)
+        img = np.empty((h, w, 3), dtype=np.float32)  # one allocation: the flip and interleave in one copy
+        for k, c in enumerate("rgb"):
+            img[:, :, k] = out[c][::-1]
+        return img
 
     def gradient_program(self, wrt: list[Wrt], method: str = "adelta", random_vars: bool = False) -> Program:
         key = (tuple(wrt), method, random_vars)

@@ -459,6 +459,7 @@ class _Exporter:
         s, e = self.tx.span(node.span)
         stmt_s, stmt_e = self.tx.span(node.stmt.span)
         labels = [_annotation_label(a, node.span) for a in node.annotations if a.name == "prunable"]
+        guards = self.iteration_guards(node)
         if not killed and any(label in self.pruned for label in labels):
             if isinstance(parent, A.Block):
                 ws, we = self.tx.whole_lines(s, e)
@@ -471,7 +472,9 @@ class _Exporter:
         # strip the annotations (whole lines when they stand alone)
         a0, _ = self.tx.span(node.annotations[0].span)
         ls = self.tx.line_start(a0)
-        if self.tx.text[ls:a0].strip() == "" and "\n" in self.tx.text[a0:stmt_s]:
+        if guards:
+            self.add(a0, stmt_s, guards)
+        elif self.tx.text[ls:a0].strip() == "" and "\n" in self.tx.text[a0:stmt_s]:
             self.add(ls, self.tx.line_start(stmt_s), "")
         else:
             self.add(a0, stmt_s, "")
@@ -479,6 +482,19 @@ class _Exporter:
                 and isinstance(parent, A.Block) and func is not None:
             self.hook(node.stmt, func, stmt_s, stmt_e)
         return False
+
+    def iteration_guards(self, node: A.Annotated) -> str:
+        """For ``@prunable(i)`` with pruned iterations ``i=3``, ``i=7``: the
+        guard ``if (i != 3 && i != 7) `` that replaces the annotation."""
+        conds = []
+        for a in node.annotations:
+            if a.name != "prunable" or len(a.args) != 1 or not isinstance(a.args[0], A.Name):
+                continue
+            name = a.args[0].id
+            values = sorted(int(label.split("=", 1)[1]) for label in self.pruned
+                            if label.startswith(name + "=") and label.split("=", 1)[1].lstrip("-").isdigit())
+            conds.extend(f"{name} != {v}" for v in values)
+        return f"if ({' && '.join(conds)}) " if conds else ""
 
     def raymarch_calls(self):
         """``raymarch(sdf, ro, rd, N[, far])`` becomes a call of a generated

@@ -470,6 +470,12 @@ class Elaborator:
         hint = f" (did you mean '{close[0]}'?)" if close else ""
         raise err(span, f"unknown name '{name}'{hint}")
 
+    def find_var(self, name: str) -> Var | None:
+        for scope in reversed(self.frame.scopes):
+            if name in scope:
+                return scope[name]
+        return self.globals.get(name)
+
     def declare_local(self, name: str, t: Type, comps: list[int], span, readonly=None):
         scope = self.frame.scopes[-1]
         if name in scope:
@@ -869,12 +875,21 @@ class Elaborator:
         self.stmt(s.stmt)
 
     def annotation_label(self, a: A.Annotation) -> str:
+        """A label names a block; ``@prunable(i)`` with ``i`` an integer
+        variable (a loop counter) labels each iteration: ``i=0``, ``i=1``..."""
         if len(a.args) != 1:
             raise err(a.span, "@prunable takes at most one label (a name or a number)")
         arg = a.args[0]
         if isinstance(getattr(arg, "value", None), str):  # a string literal label
             return arg.value
         if isinstance(arg, A.Name):
+            var = self.find_var(arg.id)
+            if var is not None and var.type == INT and var.comps:
+                value = self.b.const_value(var.comps[0])
+                if value is not None and not self.check:
+                    return f"{arg.id}={value}"
+                if self.check:
+                    return f"{arg.id}=?"
             return arg.id
         if isinstance(arg, (A.IntLit, A.FloatLit)):
             return arg.text or str(arg.value)
