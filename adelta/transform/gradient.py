@@ -100,6 +100,7 @@ def reverse_pass(b: Builder, forward: Program, info: Continuity, seeds: dict[int
                  wrt: list[Wrt], ctx: KernelContext) -> dict[Wrt, int]:
     """Accumulate adjoints from the outputs back to the leaves."""
     n = len(forward.instrs)
+    unsafe = may_be_nonfinite(forward)
     adj: dict[int, int] = dict(seeds)
     leaves = {}
     for w in wrt:
@@ -124,10 +125,11 @@ def reverse_pass(b: Builder, forward: Program, info: Continuity, seeds: dict[int
             raise MissingGradientRule(ins.op, forward.spans[k])
         b.span = forward.spans[k]
         zero_adjoint = None
+        guard = ins.op not in LINEAR_OPS and (unsafe[k] or any(unsafe[x] for x in ins.args))
         for operand, contribution in rule(ctx, k, a):
             if b.is_const(contribution, 0.0):
                 continue
-            if ins.op not in LINEAR_OPS:
+            if guard:
                 # 0 * (a NaN of an untaken branch) must stay 0
                 if zero_adjoint is None:
                     zero_adjoint = b.op(Op.EQ, a, b.f(0.0))
@@ -143,6 +145,26 @@ def reverse_pass(b: Builder, forward: Program, info: Continuity, seeds: dict[int
             out[w] = b.add(out[w], adj[k]) if not b.is_const(out[w], 0.0) else adj[k]
     for w, extra in ctx.direct.items():
         out[w] = b.add(out[w], extra)
+    return out
+
+
+# Operations that can turn finite operands into an infinity or a NaN.
+PARTIAL_OPS = frozenset({Op.DIV, Op.SQRT, Op.RSQRT, Op.LOG, Op.LOG2, Op.POW, Op.ASIN, Op.ACOS,
+                         Op.ATANH, Op.ACOSH, Op.TAN, Op.EXP, Op.EXP2, Op.SINH, Op.COSH})
+
+
+def may_be_nonfinite(program: Program) -> list[bool]:
+    """Values that may be infinite or NaN for finite inputs (where an
+    untaken branch may hold a NaN that a zero adjoint must not pick up)."""
+    out = [False] * len(program.instrs)
+    for k, ins in enumerate(program.instrs):
+        if ins.op is Op.CONST:
+            v = ins.attr[1] if ins.type == "f" else "0"
+            out[k] = ins.type == "f" and v in ("inf", "-inf", "nan")
+        elif ins.op in PARTIAL_OPS:
+            out[k] = True
+        elif ins.args:
+            out[k] = any(out[a] for a in ins.args)
     return out
 
 
