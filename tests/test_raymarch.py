@@ -108,3 +108,25 @@ def test_several_marches_and_bad_calls():
     from adelta.diagnostics import AdeltaError
     with pytest.raises(AdeltaError, match="must be a function 'float plane"):
         Shader.from_source(src.replace("float plane(vec3 p)", "float plane(vec2 p)").replace("p.y + 1.0", "p.y"), "bad.adsl")
+
+
+BOX_FLAT = open("corpus/raymarch/box_march.adsl").read().replace(
+    "if (h.hit) col = albedo * (0.4 + 0.6 * abs(h.normal.x));", "if (h.hit) col = albedo;")
+
+
+@pytest.mark.parametrize("comp", ["size.x", "size.y"])
+def test_crease_silhouette_of_a_box(comp):
+    """A box's silhouette is made of creases (two faces meeting, appendix
+    D.2): the hit flag's distance-along-the-ray rule still gives the size
+    derivatives of a supersampled render."""
+    global S
+    m = Shader.from_source(BOX_FLAT, "box_flat.adsl")
+    size = (96, 96)
+    g = m.grad(size, comp, backend="opencl").astype(np.float64)
+    saved, S = S, size
+    try:
+        want = _supersampled_derivative(m, comp, k=10)
+    finally:
+        S = saved
+    assert np.sign(g.sum()) == np.sign(want)
+    assert abs(g.sum() - want) <= 0.2 * abs(want), (comp, g.sum(), want)

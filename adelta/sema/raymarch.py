@@ -18,20 +18,20 @@ silhouettes):
   ``t = T - f(ro + T rd) / <grad f, rd>``.  Its value is ``T`` up to the
   convergence tolerance; its derivative is the implicit function theorem's
   ``dt/dθ = -(∂f/∂θ + <∇f, ∂ro/∂θ + T ∂rd/∂θ>) / <∇f, rd>`` (paper eq. 14);
-- the hit flag is the comparison ``s < 0`` with ``s = f(ro + T rd)``
-  shifted by a gradient-stopped constant so that its sign is exactly the
-  loop's verdict, while its derivative and its difference across a pixel
-  pair are those of the SDF at the closest approach: the Aδ Heaviside rule
-  on it is the smooth-silhouette rule of appendix D.1 (eq. 16);
+- the hit flag is the comparison ``g < 0`` where ``g`` is the ray's
+  smallest distance to the surface along its path (closest approach of a
+  missing ray, deepest point of a hitting one): continuous across the
+  silhouette, zero on it, for smooth silhouettes (appendix D.1) and for
+  creases between sub-surfaces (D.2) alike, so the ordinary Aδ Heaviside
+  rule on it moves the silhouette;
 - the normal is the gradient of the SDF at the hit point, differentiated
   automatically from the user's function (no hand-written normals), and
   itself differentiable.
 
 Parameters the primitive depends on are excluded from random variables
-(appendix D.4): ``Program.meta["raymarch_params"]``.  Crease
-discontinuities between two sub-surfaces (appendix D.2/D.3) are sampled by
-the same Heaviside rule on the hit flag, which is exact for silhouettes of
-smooth surfaces and an approximation at creases.
+(appendix D.4): ``Program.meta["raymarch_params"]``.  Interior creases
+(two visible faces meeting, where shading jumps) are sampled through the
+comparisons of the SDF's gradient at the hit point.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ from adelta.ir.program import stop_gradient, tag
 from adelta.parser import ast as A
 from adelta.sema.types import BOOL, FLOAT, INT, ScalarType, StructType, VectorType
 from adelta.sema.values import Val
-from adelta.transform.rules import IMPLICIT_HIT, NO_DIRAC, PARTIALS
+from adelta.transform.rules import NO_DIRAC, PARTIALS
 
 VEC3 = VectorType("float", 3)
 HIT_TYPE = StructType("RaymarchHit", (("hit", BOOL), ("t", FLOAT), ("pos", VEC3), ("normal", VEC3)))
@@ -50,6 +50,8 @@ CONVERGENCE = 0.0004  # converged when sdf < CONVERGENCE * t (reference implemen
 CLOSEST_START = 10.0  # initial closest distance (reference implementation)
 DEFAULT_FAR = 1e4
 HIT_MARGIN = 1e-6
+INTERIOR_STEPS = 24  # steps marching on inside the shape to find a hitting ray's deepest point
+INTERIOR_MIN_STEP = 1e-3  # their least length, as a fraction of the hit distance
 NORMAL_INSET = 1e-3  # the normal is evaluated this fraction of t inside the surface
 
 
@@ -121,8 +123,7 @@ def _march(el, sdf, ro: Val, rd: Val, n_iter: int, far, e) -> Val:
     # discontinuity is the hit flag below
     newton = b.div(f_star, b.op(Op.SELECT, usable, den, one, attr=NO_DIRAC))
     t_out = b.op(Op.SELECT, usable, b.sub(T, newton), T, attr=NO_DIRAC)
-    shift = stop_gradient(b, b.select(hit, b.add(f_star, b.f(HIT_MARGIN)), zero))
-    hit_out = b.op(Op.LT, b.sub(f_star, shift), zero, attr=IMPLICIT_HIT)
+    hit_out = _hit_flag(el, sdf, ro, rd, t, hit, t_close, e)
     pos = [b.add(o, b.mul(t_out, d)) for o, d in zip(ro.comps, rd.comps)]
     # the normal at the differentiable hit point, so that it follows the
     # surface as parameters move it; taken a hair inside the surface, where
@@ -139,6 +140,42 @@ def _march(el, sdf, ro: Val, rd: Val, n_iter: int, far, e) -> Val:
     normal = [b.mul(g, inv) for g in grad_at_pos]
     el.raymarch_roots.append(f_star)
     return Val(HIT_TYPE, [hit_out, t_out] + pos + normal)
+
+
+def _hit_flag(el, sdf, ro: Val, rd: Val, t_hit, hit, t_close, e) -> int:
+    """The hit flag as ``g < 0`` with ``g`` the ray's smallest distance to
+    the surface along its path: the closest approach of a missing ray
+    (positive), the deepest point of a hitting ray inside the shape
+    (negative).  g is continuous across a silhouette and vanishes on it, for
+    a smooth silhouette and a crease (two sub-surfaces, appendix D.2) alike;
+    by the envelope theorem dg/dθ is ∂f/∂θ at that point, so the Heaviside
+    rule on it gives the silhouette's motion (eq. 16 and eq. 20) with no
+    case analysis.  The deepest point is found by marching on inside the
+    shape (steps of the distance to the surface, at least a small fraction
+    of t)."""
+    b = el.b
+    t_in = t_hit
+    d_min = b.f(CLOSEST_START)
+    t_min = t_hit
+    for _ in range(INTERIOR_STEPS):
+        p = [b.add(o, b.mul(t_in, d)) for o, d in zip(ro.comps, rd.comps)]
+        dist = _call_sdf(el, sdf, p, e)
+        deeper = b.and_(hit, b.op(Op.LT, dist, d_min))
+        d_min = b.select(deeper, dist, d_min)
+        t_min = b.select(deeper, t_in, t_min)
+        step = b.op(Op.MAX, b.neg(dist), b.mul(b.f(INTERIOR_MIN_STEP), t_hit))
+        t_in = b.select(hit, b.add(t_in, step), t_in)
+    T = stop_gradient(b, b.select(hit, t_min, t_close))
+    g = _call_sdf(el, sdf, [b.add(o, b.mul(T, d)) for o, d in zip(ro.comps, rd.comps)], e)
+    zero = b.f(0.0)
+    # the sign must be the loop's verdict: a constant (gradient-stopped)
+    # nudge where the two disagree by rounding
+    wrong_hit = b.and_(hit, b.op(Op.GE, g, zero))
+    wrong_miss = b.and_(b.not_(hit), b.op(Op.LE, g, zero))
+    nudge = b.select(wrong_hit, b.add(g, b.f(HIT_MARGIN)), b.select(wrong_miss, b.sub(g, b.f(HIT_MARGIN)), zero))
+    s = b.sub(g, stop_gradient(b, nudge))
+    el.raymarch_roots.append(g)
+    return b.op(Op.LT, s, zero)
 
 
 def _dot(b, xs, ys):

@@ -61,14 +61,6 @@ class KernelContext:
         self.adelta = adelta
         self.flip_count = b.f(0.0)
         self.min_delta = b.f(NO_FLIP)
-        self.wrt_leaves: dict[int, Wrt] = {}
-        self.direct: dict[Wrt, int] = {}
-
-    def add_direct(self, w: "Wrt", contribution: int):
-        """A contribution straight to a requested leaf's gradient (rules
-        that differentiate a re-evaluated subprogram use it)."""
-        prev = self.direct.get(w)
-        self.direct[w] = contribution if prev is None else self.b.add(prev, contribution)
 
     def ins(self, k: int) -> Instr:
         return self.b.program.instrs[k]
@@ -107,7 +99,6 @@ def reverse_pass(b: Builder, forward: Program, info: Continuity, seeds: dict[int
         for k, ins in enumerate(forward.instrs):
             if ins.op is w.op and ins.attr == w.index:
                 leaves[k] = w
-    ctx.wrt_leaves = dict(leaves)
     for k in range(n - 1, -1, -1):
         a = adj.get(k)
         if a is None or b.is_const(a, 0.0):
@@ -143,8 +134,6 @@ def reverse_pass(b: Builder, forward: Program, info: Continuity, seeds: dict[int
     for k, w in leaves.items():
         if k in adj:
             out[w] = b.add(out[w], adj[k]) if not b.is_const(out[w], 0.0) else adj[k]
-    for w, extra in ctx.direct.items():
-        out[w] = b.add(out[w], extra)
     return out
 
 

@@ -322,8 +322,6 @@ def rule_compare(ctx, k, adj):
     ins = ctx.ins(k)
     if not ctx.adelta or not ctx.x_dependent(k) or ins.op in (Op.EQ, Op.NE):
         return []
-    if ins.attr == IMPLICIT_HIT:
-        return rule_implicit_hit(ctx, k, adj)
     a, c = ins.args
     if ctx.b.type_of(a) == "b":
         return []
@@ -339,125 +337,7 @@ def rule_compare(ctx, k, adj):
     return [(a, g), (c, b.neg(g))]
 
 
-IMPLICIT_HIT = ("raymarch",)  # attr of the hit comparison of a ray-marching primitive
 NO_DIRAC = ("no-dirac",)  # attr of a select whose condition's jump is accounted for elsewhere
-
-
-def rule_implicit_hit(ctx, k, adj):
-    """The hit flag of ``raymarch`` (appendix D.1): ``s < 0`` where ``s`` is
-    the SDF at the gradient-stopped marched distance T.  The Heaviside rule
-    needs the SDF's change across the pixel pair at a common distance t*,
-    the closest approach of the sample that missed (where the ray is
-    tangent to the silhouette): both samples are re-evaluated there, and
-    d c / d theta there is eq. 16's numerator."""
-    b = ctx.b
-    s = ctx.ins(k).args[0]
-    f_star = ctx.ins(s).args[0]
-    sub = _subgraph(ctx, f_star)
-    T = next((v for v in sub if ctx.ins(v).attr == ("stopgrad",)), None)
-    if T is None:
-        return []
-    # the missing ray's closest approach: where a smooth silhouette is tangent
-    t_common = b.select(k, ctx.nb(T), T)
-    c = _reemit(ctx, sub, f_star, T, t_common, neighbour=False)
-    c_n = _reemit(ctx, sub, f_star, T, t_common, neighbour=True)
-    delta = b.sub(c_n, c)
-    jump = b.sub(b.op(Op.BTOF, ctx.nb(k)), b.op(Op.BTOF, k))
-    flip = b.op(Op.NE, k, ctx.nb(k))
-    consistent = b.op(Op.LT, b.mul(jump, delta), b.f(0.0))
-    valid = b.and_(b.and_(flip, consistent), b.op(Op.GT, b.op(Op.ABS, delta), b.f(HEAVISIDE_GUARD)))
-    g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
-    ctx.record_flip(valid, adj, b.op(Op.ABS, delta))
-    # d c / d theta at the common distance (eq. 16's numerator), by AD of
-    # the re-evaluated SDF of the sample that missed: outside the surface a
-    # distance function measures the distance to the silhouette itself, also
-    # at a crease between two sub-surfaces (a box's edge), where the sample
-    # inside would only see the nearest face.
-    c_outside = b.select(k, c_n, c)
-    for leaf, partial in local_gradient(b, c_outside, list(ctx.wrt_leaves)).items():
-        ctx.add_direct(ctx.wrt_leaves[leaf], b.mul(g, partial))
-    return []
-
-
-def local_gradient(b, root: int, leaves: list[int]) -> dict[int, int]:
-    """d root / d leaf as IR, by reverse AD over the instructions between
-    them (taken branches of selects; no gradient through comparisons,
-    neighbour reads or stop-gradients)."""
-    instrs = b.program.instrs
-    wanted = set(leaves)
-    if not wanted:
-        return {}
-    lo = min(wanted)
-    reaches: dict[int, bool] = {}
-    order = sorted(_closure(instrs, root, lo))
-    for v in order:
-        reaches[v] = v in wanted or any(reaches.get(a, False) for a in instrs[v].args)
-    adj = {root: b.f(1.0)}
-    out = {}
-    for v in reversed(order):
-        a = adj.pop(v, None)
-        if a is None:
-            continue
-        if v in wanted:
-            out[v] = a
-            continue
-        ins = instrs[v]
-        if ins.type != "f" or ins.attr == ("stopgrad",) or ins.op is Op.NB:
-            continue
-        if ins.op is Op.SELECT:
-            c, l, r = ins.args
-            contribs = [(l, b.select(c, a, b.f(0.0))), (r, b.select(c, b.f(0.0), a))]
-        elif ins.op in PARTIALS and OPS[ins.op].kind in ("smooth", "c0"):
-            contribs = [(x, b.mul(a, p)) for x, p in zip(ins.args, PARTIALS[ins.op](b, *ins.args))]
-        else:
-            continue
-        for x, contrib in contribs:
-            if reaches.get(x, False) and b.type_of(x) == "f":
-                adj[x] = contrib if x not in adj else b.add(adj[x], contrib)
-    return out
-
-
-def _closure(instrs, root, lo):
-    seen = set()
-    stack = [root]
-    while stack:
-        v = stack.pop()
-        if v in seen or v < lo:
-            continue
-        seen.add(v)
-        stack.extend(instrs[v].args)
-    return seen
-
-
-def _subgraph(ctx, root):
-    """Forward instructions ``root`` depends on, in definition order."""
-    seen = set()
-    stack = [root]
-    while stack:
-        v = stack.pop()
-        if v in seen:
-            continue
-        seen.add(v)
-        stack.extend(ctx.ins(v).args)
-    return sorted(seen)
-
-
-def _reemit(ctx, sub, root, T, t_new, neighbour):
-    """``root`` rebuilt with T replaced by t_new (and, for the neighbour,
-    every other pixel-dependent input by its value at the neighbour)."""
-    b = ctx.b
-    memo = {T: t_new}
-    depends = {T}
-    for v in sub:
-        if v == T:
-            continue
-        ins = ctx.ins(v)
-        if any(a in depends for a in ins.args):
-            depends.add(v)
-            memo[v] = b.op(ins.op, *(memo[a] for a in ins.args), attr=ins.attr)
-        else:
-            memo[v] = ctx.nb(v) if neighbour else v
-    return memo[root]
 
 
 def rule_jump(ctx, k, adj):
