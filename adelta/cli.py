@@ -96,6 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
                    help="stop after this many seconds of wall time")
     p.add_argument("--init", default=None, metavar="P.json", help="starting parameters of restart 0")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted fit: start from OUTDIR/params.json with the "
+                        "iterations it had left (OUTDIR/summary.json)")
     p.add_argument("--backend", choices=("opencl", "numpy"), default=None,
                    help="evaluation backend (default: opencl, or $ADELTA_BACKEND)")
     p.add_argument("--freeze", default=None, metavar="NAME,...",

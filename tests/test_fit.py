@@ -431,3 +431,17 @@ def test_cli_fit_runs_and_sigint_leaves_the_outputs(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] is True and summary["iterations"] > 0
     assert "(interrupted)" in err
+
+
+def test_resume_continues_from_the_outdir(tmp_path):
+    from adelta.cli import main
+    out = tmp_path / "fit"
+    assert main(["fit", "corpus/disk.adsl", "targets/disk.png", "--size", "32x32", "--iters", "20",
+                 "--backend", "numpy", "--quiet", "-o", str(out)]) == 0
+    first = json.loads((out / "summary.json").read_text())["loss"]
+    assert main(["fit", "corpus/disk.adsl", "targets/disk.png", "--size", "32x32", "--iters", "20",
+                 "--backend", "numpy", "--quiet", "--resume", "-o", str(out)]) == 0
+    again = json.loads((out / "summary.json").read_text())["loss"]
+    assert again <= first
+    assert main(["fit", "corpus/disk.adsl", "targets/disk.png", "--resume", "--quiet",
+                 "--backend", "numpy", "-o", str(tmp_path / "empty")]) == 2

@@ -668,9 +668,40 @@ def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
+def _resume_point(args):
+    """``--resume``: the best parameters an earlier (interrupted) fit left in
+    OUTDIR, and the iterations it had left of ``--iters``."""
+    params = os.path.join(args.output, "params.json")
+    if args.init is not None:
+        raise AdeltaError("--resume starts from OUTDIR/params.json; it cannot be combined with --init")
+    if not os.path.isfile(params):
+        raise FileError(params, "nothing to resume: no params.json in the output directory")
+    try:
+        with open(params, encoding="utf-8") as fh:
+            values = json.load(fh)  # read now: the fit writes a new params.json there
+    except (OSError, ValueError) as e:
+        raise FileError(params, f"cannot read the earlier fit's parameters: {e}") from None
+    if not isinstance(values, dict):
+        raise FileError(params, "the earlier fit's parameters are not a JSON object")
+    iters = args.iters
+    summary_path = os.path.join(args.output, "summary.json")
+    if os.path.isfile(summary_path):
+        try:
+            with open(summary_path, encoding="utf-8") as fh:
+                summary = json.load(fh)
+        except (OSError, ValueError) as e:
+            raise FileError(summary_path, f"cannot read the earlier fit's summary: {e}") from None
+        done = summary.get("iterations", 0) if summary.get("interrupted") else 0
+        if isinstance(done, int) and done > 0:
+            iters = max(1, iters - done)
+    return values, iters
+
+
 def cmd_fit(args) -> int:
     """``adelta fit FILE TARGET -o OUTDIR [options]``: 0, or 130 when
     interrupted (Ctrl-C / SIGTERM) after writing the outputs."""
+    if getattr(args, "resume", False):
+        args.init, args.iters = _resume_point(args)
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _raise_interrupt)
