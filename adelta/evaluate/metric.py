@@ -130,45 +130,10 @@ def jittered(program: Program) -> Program:
 
 
 def adelta_program_with_axis(forward: Program, wrt) -> Program:
-    """The adelta gradient program (as ``adelta.transform.gradient``) with
-    one more output, ``axis``: 1.0 where the pixel's gradient was taken on
-    the x axis kernels, 0.0 on y, 2.0 where neither axis saw a flip."""
-    from adelta.ir.passes import eliminate_dead_code
-    from adelta.sema.continuity import analyse
-    from adelta.transform.gradient import NO_FLIP, KernelContext, reverse_pass
-    info = analyse(forward)
-    base = Program(list(forward.instrs), list(forward.spans), [], dict(forward.names), dict(forward.meta))
-    b = Builder(base)
-    n = len(forward.instrs)
-    seeds: dict[int, int] = {}
-    for channel, v in forward.outputs:
-        s = b.leaf(Op.SEED, channel)
-        seeds[v] = b.add(seeds[v], s) if v in seeds else s
-    kernels = []
-    for direction in range(4):
-        ctx = KernelContext(b, info, n, direction, adelta=True)
-        grads = reverse_pass(b, forward, info, seeds, wrt, ctx)
-        kernels.append((ctx, grads))
-    one, half, zero = b.f(1.0), b.f(0.5), b.f(0.0)
-    valid = [b.op(Op.LE, ctx.flip_count, one) for ctx, _ in kernels]
-    m_x = b.op(Op.MIN, kernels[0][0].min_delta, kernels[1][0].min_delta)
-    m_y = b.op(Op.MIN, kernels[2][0].min_delta, kernels[3][0].min_delta)
-    sentinel = b.f(NO_FLIP)
-    x_saw = b.op(Op.LT, m_x, sentinel)
-    y_saw = b.op(Op.LT, m_y, sentinel)
-    choose_x = b.or_(b.not_(y_saw), b.and_(x_saw, b.op(Op.GE, m_x, m_y)))
-    for w in wrt:
-        g = [b.select(valid[i], kernels[i][1][w], zero) for i in range(4)]
-        gx = b.mul(half, b.add(g[0], g[1]))
-        gy = b.mul(half, b.add(g[2], g[3]))
-        b.output(w.name, b.select(choose_x, gx, gy))
-    none_saw = b.not_(b.or_(x_saw, y_saw))
-    b.output("axis", b.select(none_saw, b.f(2.0), b.select(choose_x, one, zero)))
-    program = eliminate_dead_code(b.program)
-    program.meta.pop("remap", None)
-    program.meta["stage"] = "gradient"
-    program.meta["method"] = "adelta"
-    return program
+    """The adelta gradient program with one more output, ``axis`` (1.0: the
+    x-axis kernels, 0.0: y, 2.0: neither sampled a discontinuity)."""
+    from adelta.transform.gradient import gradient_program
+    return gradient_program(forward, wrt, "adelta", axis_output=True)
 
 
 # ------------------------------------------------------------------ the metric

@@ -158,8 +158,11 @@ def may_be_nonfinite(program: Program) -> list[bool]:
 
 
 def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
-                     info: Continuity | None = None) -> Program:
-    """Build the per-pixel gradient program (outputs named ``Wrt.name``)."""
+                     info: Continuity | None = None, axis_output: bool = False) -> Program:
+    """Build the per-pixel gradient program (outputs named ``Wrt.name``).
+    With ``axis_output`` (adelta only) one more output, ``axis``: 1.0 where
+    the pixel's gradient came from the x-axis kernels, 0.0 from y, 2.0 where
+    neither axis sampled a discontinuity (the error metric needs it)."""
     if method not in METHODS:
         raise ValueError(f"unknown gradient method {method!r}")
     info = info or analyse(forward)
@@ -181,7 +184,7 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
             ctx = KernelContext(b, info, n, direction, adelta=True)
             grads = reverse_pass(b, forward, info, seeds, wrt, ctx)
             kernels.append((ctx, grads))
-        _combine_kernels(b, kernels, wrt)
+        _combine_kernels(b, kernels, wrt, axis_output)
     program = eliminate_dead_code(b.program)
     program.meta.pop("remap", None)
     program.meta["stage"] = "gradient"
@@ -189,7 +192,7 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
     return program
 
 
-def _combine_kernels(b: Builder, kernels, wrt):
+def _combine_kernels(b: Builder, kernels, wrt, axis_output: bool = False):
     """Average each axis's two kernels (nullifying a kernel that sampled
     more than one discontinuity) and pick the axis per pixel."""
     one = b.f(1.0)
@@ -207,6 +210,9 @@ def _combine_kernels(b: Builder, kernels, wrt):
         gx = b.mul(half, b.add(g[0], g[1]))
         gy = b.mul(half, b.add(g[2], g[3]))
         b.output(w.name, b.select(choose_x, gx, gy))
+    if axis_output:
+        none_saw = b.not_(b.or_(x_saw, y_saw))
+        b.output("axis", b.select(none_saw, b.f(2.0), b.select(choose_x, one, zero)))
 
 
 def add_random_variables(forward: Program, components: list[int]) -> Program:
