@@ -675,3 +675,18 @@ def test_random_programs_match_instruction_by_instruction(runtime, data, dtype):
         exact = ins.op in EXACT_OPS or ins.op in LEAVES
         assert_matches({f"v{k}": np.ascontiguousarray(want)}, {f"v{k}": actual[f"v{k}"]},
                        dtype, exact=exact)
+
+
+def test_out_of_memory_is_a_plain_error(runtime, monkeypatch):
+    """A device allocation failure becomes an AdeltaError naming the size."""
+    from adelta.diagnostics import AdeltaError
+    b = Builder()
+    b.output("r", b.leaf(Op.COORD, 0))
+    cl_mod = runtime._cl
+
+    def fail(*args, **kwargs):
+        raise cl_mod.MemoryError("clEnqueueNDRangeKernel", cl_mod.status_code.MEM_OBJECT_ALLOCATION_FAILURE,
+                                 "out of memory")
+    monkeypatch.setattr(runtime, "_run", fail)
+    with pytest.raises(AdeltaError, match="out of memory.*8x4"):
+        runtime.evaluate(b.program, 8, 4, EvalInputs(np.zeros(0)))

@@ -230,7 +230,24 @@ class OpenCLRuntime:
                  reduce: bool = False) -> dict:
         """Same semantics as ``adelta.emit.numpy.evaluate``; with
         ``reduce=True`` returns ``{name: float}``, each output summed over
-        the image (in float64 on the host, over per-work-group sums)."""
+        the image (in float64 on the host, over per-work-group sums).
+        Running out of device or host memory is a plain AdeltaError."""
+        try:
+            return self._evaluate(program, width, height, inputs, dtype, outputs, reduce)
+        except (MemoryError, self._cl.MemoryError) as exc:
+            raise AdeltaError(f"out of memory evaluating a {width}x{height} image on the OpenCL "
+                              f"device ({exc}); try a smaller --size") from None
+        except self._cl.Error as exc:
+            code = getattr(getattr(exc, "code", None), "__int__", lambda: None)()
+            text = str(exc)
+            if "OUT_OF_RESOURCES" in text or "OUT_OF_HOST_MEMORY" in text or \
+                    "MEM_OBJECT_ALLOCATION_FAILURE" in text or code in (-4, -5, -6):
+                raise AdeltaError(f"the OpenCL device ran out of memory or resources for a "
+                                  f"{width}x{height} image ({text.strip()}); try a smaller --size") from None
+            raise
+
+    def _evaluate(self, program: Program, width: int, height: int, inputs: EvalInputs,
+                  dtype, outputs, reduce) -> dict:
         dtype = np.dtype(dtype)
         if dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
             raise ValueError(f"dtype must be float32 or float64, not {dtype}")
