@@ -8,8 +8,8 @@ Every image is an 8-bit sRGB PNG, RGB, written with OpenImageIO from the
 pure-numpy reference renderers of tests/scenes.py (no adelta code is used, so
 the targets do not depend on the compiler under test).  Values are the
 shader's display-referred fragColor.rgb; an antialiased target averages those
-values over 16 x 16 stratified samples per pixel (a box filter), then rounds
-to 8 bits.  The true parameters are the constants below; targets/README.md
+values over 16 x 16 stratified samples per pixel (a box filter; 4 x 4 for
+the 640x640 celtic_knot.png), then rounds to 8 bits.  The true parameters are the constants below; targets/README.md
 lists them and each hard-edged scene also gets a parameter file
 (targets/NAME.params.json, the format of ``adelta render --params``).
 
@@ -31,6 +31,7 @@ import OpenImageIO as oiio
 ROOT = Path(__file__).resolve().parent.parent
 TARGETS = ROOT / "targets"
 SPP = 16  # per axis: 16 x 16 = 256 samples per pixel for antialiased targets
+CELTIC_SPP = 4  # per axis for celtic_knot.png (640x640, 10 rings): 4 x 4 = 16
 
 
 def _load_scenes():
@@ -53,6 +54,31 @@ ELLIPSE_TRUE = dict(center=(0.52, 0.47), axes=(0.28, 0.24), angle=0.4,
 ELLIPSE_RING_TRUE = dict(center=(0.52, 0.47), axes=(0.28, 0.24), angle=0.4,
                          half_width=0.03, fill=(0.2, 0.4, 0.8), back=(1.0, 1.0, 1.0))
 
+# The wreath of corpus/celtic_knot.adsl with the opposite weave (odd rings
+# over at the outer crossings, even rings at the inner ones: every crossing
+# flipped; tilts roughly the negated initial ones, slightly rotated and
+# shortened) and rings moved by <= 0.01 and resized to 0.123-0.137.
+CELTIC_TRUE = dict(
+    centers=[[0.495, 0.792], [0.329, 0.735], [0.224, 0.588], [0.223, 0.416],
+             [0.319, 0.249], [0.492, 0.194], [0.668, 0.254], [0.781, 0.401],
+             [0.785, 0.588], [0.68, 0.741]],
+    radii=[0.132, 0.124, 0.131, 0.133, 0.136, 0.124, 0.125, 0.125, 0.136, 0.123],
+    tilts=[[-0.068, -0.964], [-0.576, 0.816], [0.874, -0.324], [-0.927, -0.373],
+           [0.53, 0.767], [0.0, -1.0], [-0.588, 0.809], [0.903, -0.218],
+           [-0.899, -0.308], [0.542, 0.797]],
+    band_half_width=0.027, stroke_width=0.009)
+
+# celtic_knot.adsl parameter name -> CELTIC_TRUE key (for the parameter file)
+CELTIC_PARAM_NAMES = dict(ring_center="centers", ring_radius="radii",
+                          ring_tilt="tilts", band_half_width="band_half_width",
+                          stroke_width="stroke_width")
+
+
+def celtic_params() -> dict:
+    """CELTIC_TRUE as a parameter file of corpus/celtic_knot.adsl (the format
+    of ``adelta render --params``; not written: the target is antialiased)."""
+    return {name: CELTIC_TRUE[key] for name, key in CELTIC_PARAM_NAMES.items()}
+
 
 def build(scenes) -> dict[str, object]:
     """File name -> content (an HxWx3 float image or a JSON-able dict)."""
@@ -66,6 +92,8 @@ def build(scenes) -> dict[str, object]:
         "ellipse.png": scenes.supersample_ellipse(w, h, spp=SPP, **ELLIPSE_TRUE),
         "ellipse_ring.png": scenes.supersample_ellipse_outline(
             w, h, spp=SPP, **ELLIPSE_RING_TRUE),
+        "celtic_knot.png": scenes.supersample_celtic_knot(
+            640, 640, spp=CELTIC_SPP, **CELTIC_TRUE),
     }
 
 
