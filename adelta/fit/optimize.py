@@ -24,9 +24,12 @@ Schedule
     (at least 1) of the N = ``iters`` iterations, and the run never takes
     more than N in all.  Each stage starts from the best parameters so far
     (and their scales) with fresh Adam moments, stops after
-    ``ceil(0.25 * budget)`` iterations in a row that did not improve its own
-    objective (the stage's loss of the noiseless render), and the run stops
-    after 9 consecutive stages that did not improve the best L2.
+    ``ceil(0.25 * budget)`` iterations in a row (at least 5) that did not
+    improve its own objective (the stage's loss of the noiseless render),
+    and the run stops after 9 consecutive stages that did not improve the
+    best L2 once at least half of the iterations are spent.  (The
+    reference's constants assume 2000 iterations, 44 a stage; with a few
+    hundred they would stop runs after a handful of steps.)
     ``--loss l2``: one stage of N iterations with the same patience.
 
 Iterations
@@ -114,8 +117,11 @@ def stage_schedule(iters: int, n_stages: int, cycles: int = CYCLES) -> list[tupl
     return [(k % n_stages, max(1, (k + 1) * iters // total - k * iters // total)) for k in range(total)]
 
 
+MIN_PATIENCE = 5  # iterations; the reference's 25% assumes ~44-iteration stages (2000 iterations)
+
+
 def patience(budget: int) -> int:
-    return max(1, math.ceil(PATIENCE * budget))
+    return min(budget, max(MIN_PATIENCE, math.ceil(PATIENCE * budget)))
 
 
 # ------------------------------------------------------------------ config
@@ -454,7 +460,7 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
             if cfg.deadline is not None and _time.monotonic() >= cfg.deadline:
                 stopped = "time budget"
                 break
-            if stale >= STALE_STAGES:
+            if stale >= STALE_STAGES and 2 * steps >= cfg.iters:
                 stopped = "converged"
                 break
         else:
