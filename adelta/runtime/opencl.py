@@ -136,6 +136,9 @@ class _ProgramEntry:
     kernels: dict = field(default_factory=dict)
 
 
+FP64_MAX_WIDTH = 8
+
+
 class OpenCLRuntime:
     """Builds and runs adelta kernels on one PoCL device."""
 
@@ -155,7 +158,10 @@ class OpenCLRuntime:
         self.strategy = strategy
         self.local_size = tuple(local_size)
         self.rows_per_item = rows_per_item
-        self._emitters = {fp64: OpenCLEmitter(fp64, vector_width, self.local_size, strategy)
+        # double16 kernels of long programs (a 64-step ray march) crash PoCL 3.0
+        # at run time (segmentation fault); double8 is one AVX-512 register anyway
+        self._emitters = {fp64: OpenCLEmitter(fp64, min(vector_width, FP64_MAX_WIDTH) if fp64 else vector_width,
+                                              self.local_size, strategy)
                           for fp64 in (False, True)}
         self._kernels: dict[tuple, object] = {}
         self._seen: dict[int, _ProgramEntry] = {}
