@@ -292,16 +292,21 @@ def render_gl(shader_or_glsl, size, vec=None, time: float = 0.0, *, uniforms: bo
         if uniforms:
             params = {p.name: values[shader.layout.offsets[p.name]:shader.layout.offsets[p.name] + p.size]
                       for p in shader.params}
-    prog, vao = r.program(glsl, export, strict)
     from adelta.api import Shader
     base = Shader.uniforms(w, h, time)
     unif = {"iResolution": (base["iResolution.x"], base["iResolution.y"], base["iResolution.z"]),
             "iTime": base["iTime"], "iTimeDelta": base["iTimeDelta"], "iFrameRate": base["iFrameRate"],
             "iFrame": int(base["iFrame"]), "iMouse": (0.0, 0.0, 0.0, 0.0), "iDate": (0.0, 0.0, 0.0, 0.0),
             "iSampleRate": 0.0}
-    return r.render(prog, vao, (w, h), unif, params)
+    # Another GL context in the process (a test's, a user's) may be current:
+    # ours is made current for the compile and the draw.
+    with r.ctx:
+        prog, vao = r.program(glsl, export, strict)
+        return r.render(prog, vao, (w, h), unif, params)
 
 
 def check_strict(glsl: str, export=None) -> None:
     """Raise AdeltaError unless ``glsl`` (Shadertoy GLSL) compiles as GLSL ES 3.00."""
-    renderer().check_strict(glsl, export)
+    r = renderer()
+    with r.ctx:
+        r.check_strict(glsl, export)
