@@ -150,7 +150,7 @@ def test_bench_command_line(tmp_path, capsys):
 
 
 def test_bench_on_a_dask_local_cluster(tmp_path):
-    distributed = pytest.importorskip("distributed")
+    import distributed  # a test dependency: fail, never skip
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1",
                                   dashboard_address=None) as cluster:
         r = bench(DISK, DISK_PNG, tmp_path / "d", size="16x16", restarts=2, iters=3, variants="ours",

@@ -255,7 +255,6 @@ def test_render_replaces_an_existing_output_atomically(tmp_path, capsys):
 SIZE = (16, 16)                     # pixel centres (i + 0.5) / 16 are exact binary fractions
 PIXEL_CENTRE = (8.5 / 16, 8.5 / 16)  # a 2D centre exactly on a pixel centre
 ZERO_NAMES = ("radius", "half_width", "half_size", "width", "ratio")
-RESULTS: dict[str, dict] = {}
 # At its initial values a corpus shader's per-pixel Aδ gradient is a colour
 # jump (at most 3 for R+G+B) over the parameter change that moves an edge by
 # one pixel (1/16 of the image here): tens, never thousands.
@@ -364,22 +363,10 @@ def test_corpus_shader_at_numerical_extremes_is_finite(path, opencl):
                                            err_msg=f"{name} {method} fp64={fp64}")
             with np.errstate(invalid="ignore"):
                 report["grad32_64"] = max(report["grad32_64"], float(np.nanmax(np.abs(grads[False] - grads[True]))))
-    RESULTS[path.stem] = report
     print(f"\n{path.stem}: max |fp32 - fp64| render {report['render32_64']:.3g} (at {report['worst']}), "
           f"gradient {report['grad32_64']:.3g}; max |opencl - numpy| fp32 render {report['opencl_numpy']:.3g}; "
           f"max |Aδ gradient| at init {report['init_peak']:.3g}")
     assert not problems, "\n".join(problems)
-
-
-def test_print_extremes_summary():
-    """The table of fp32/fp64 differences (run with -s to see it)."""
-    if not RESULTS:
-        pytest.skip("run together with test_corpus_shader_at_numerical_extremes_is_finite")
-    print("\nshader            max|fp32-fp64| render  (variant)     gradient   max|opencl-numpy| render"
-          "   max|Aδ grad| at init")
-    for name, r in sorted(RESULTS.items()):
-        print(f"{name:<17} {r['render32_64']:>22.3g}  ({r['worst']:<11}) {r['grad32_64']:>10.3g} "
-              f"{r['opencl_numpy']:>14.3g} {r['init_peak']:>24.3g}")
 
 
 # ---------------------------------------------------------------- regressions found here

@@ -231,7 +231,7 @@ def test_rect_rotation_is_counter_clockwise():
 
 def test_olympic_initial_values_match_target():
     target_path = ROOT / "targets" / "olympic_rings.png"
-    oiio = pytest.importorskip("OpenImageIO")
+    import OpenImageIO as oiio  # required: fail, never skip
     inp = oiio.ImageInput.open(str(target_path))
     target = inp.read_image(oiio.FLOAT)
     inp.close()
@@ -396,7 +396,7 @@ _GL_TAIL = ("\nvoid main() { vec4 c = vec4(0.0); mainImage(c, gl_FragCoord.xy);"
 
 @pytest.fixture(scope="module")
 def gl_render():
-    moderngl = pytest.importorskip("moderngl")
+    import moderngl  # required (EGL): fail, never skip
     ctx = moderngl.create_standalone_context(backend="egl")
 
     def render(path, width, height):

@@ -105,28 +105,17 @@ class MetricResult:
 
 def jittered(program: Program) -> Program:
     """``program`` with fragCoord shifted by the uniforms OX, OY (pixels)."""
-    b = Builder()
-    remap: dict[int, int] = {}
-    ox = oy = None
-    for k, ins in enumerate(program.instrs):
-        b.span = program.spans[k] if k < len(program.spans) else b.span
-        if ins.op is Op.COORD:
-            c = b._add(Instr(Op.COORD, (), ins.type, ins.attr))
-            if ins.attr == 0:
-                ox = ox if ox is not None else b.leaf(Op.UNIFORM, OX)
-                remap[k] = b.op(Op.ADD, c, ox)
-            else:
-                oy = oy if oy is not None else b.leaf(Op.UNIFORM, OY)
-                remap[k] = b.op(Op.ADD, c, oy)
-        elif not ins.args:
-            remap[k] = b._add(Instr(ins.op, (), ins.type, ins.attr))
-        else:
-            remap[k] = b.op(ins.op, *(remap[a] for a in ins.args), attr=ins.attr)
-        if k in program.names:
-            b.program.names.setdefault(remap[k], program.names[k])
-    b.program.outputs = [(nm, remap[v]) for nm, v in program.outputs]
-    b.program.meta = dict(program.meta)
-    return b.program
+    from adelta.ir.passes import rebuild
+
+    def shifted(b: Builder, ins: Instr):
+        if ins.op is not Op.COORD:
+            return None
+        c = b._add(Instr(Op.COORD, (), ins.type, ins.attr))
+        return b.op(Op.ADD, c, b.leaf(Op.UNIFORM, OX if ins.attr == 0 else OY))
+
+    out = rebuild(program, shifted)
+    out.meta.pop("remap", None)
+    return out
 
 
 def adelta_program_with_axis(forward: Program, wrt) -> Program:

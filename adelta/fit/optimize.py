@@ -381,10 +381,6 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
     the best parameters found before that."""
     cfg = problem.config
     control = control or Control()
-    try:
-        problem.warm_up(theta0)
-    except Exception:
-        pass  # a failure here shows up, reported properly, in the first render below
     t0 = _time.perf_counter()
     noise_seed, rng = restart_seeds(cfg.seed, restart)
     theta0 = np.asarray(theta0, dtype=np.float64).copy()
@@ -404,6 +400,8 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
         log_l.append(loss)
 
     try:
+        problem.warm_up(theta0)  # kernels built before the clock starts
+        t0 = _time.perf_counter()
         img = problem.render(theta0, ctx=(restart, 0))
         init_loss = problem.l2.value(img)
         state.update(loss=init_loss, image=img)
@@ -412,14 +410,18 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
         schedule = stage_schedule(cfg.iters, problem.loss.n_stages)
         stale = 0
         adam = Adam(problem.n_vars, lr=cfg.lr)
+        def halted() -> str | None:
+            if control.should_stop():
+                return "interrupted"
+            if cfg.deadline is not None and _time.monotonic() >= cfg.deadline:
+                return "time budget"
+            return None
+
         for stage, budget in schedule:
             if steps >= cfg.iters:
                 break
-            if control.should_stop():
-                stopped = "interrupted"
-                break
-            if cfg.deadline is not None and _time.monotonic() >= cfg.deadline:
-                stopped = "time budget"
+            if (reason := halted()) is not None:
+                stopped = reason
                 break
             stages_run += 1
             best_at_start = state["loss"]
@@ -447,18 +449,11 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                     stage_best, since = objective, 0
                 else:
                     since += 1
-                if since >= wait:
-                    break
-                if control.should_stop():
-                    break
-                if cfg.deadline is not None and _time.monotonic() >= cfg.deadline:
+                if since >= wait or halted() is not None:
                     break
             stale = 0 if state["loss"] < best_at_start else stale + 1
-            if control.should_stop():
-                stopped = "interrupted"
-                break
-            if cfg.deadline is not None and _time.monotonic() >= cfg.deadline:
-                stopped = "time budget"
+            if (reason := halted()) is not None:
+                stopped = reason
                 break
             if stale >= STALE_STAGES and 2 * steps >= cfg.iters:
                 stopped = "converged"

@@ -42,14 +42,20 @@ def eliminate_dead_code(program: Program, keep=()) -> Program:
     return out
 
 
-def rebuild(program: Program) -> Program:
-    """Re-emit every instruction through a Builder (CSE + folding), then DCE."""
+def rebuild(program: Program, substitute=None) -> Program:
+    """Re-emit every instruction through a Builder (CSE + folding), then DCE.
+
+    ``substitute(builder, instr)``, when given, may replace a leaf: it
+    returns the value to use instead (built with ``builder``) or None to
+    keep the leaf.  Random variables and the metric's pixel jitter are such
+    substitutions."""
     b = Builder()
     remap: dict[int, int] = {}
     for k, ins in enumerate(program.instrs):
         b.span = program.spans[k]
         if not ins.args:
-            remap[k] = b._add(Instr(ins.op, (), ins.type, ins.attr))
+            new = substitute(b, ins) if substitute is not None else None
+            remap[k] = new if new is not None else b._add(Instr(ins.op, (), ins.type, ins.attr))
         else:
             remap[k] = b.op(ins.op, *(remap[a] for a in ins.args), attr=ins.attr)
         if k in program.names and remap[k] not in b.program.names:

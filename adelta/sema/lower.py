@@ -317,7 +317,7 @@ class Elaborator:
     def check_new_global(self, name: str, span):
         if name in self.globals:
             raise err(span, f"redefinition of '{name}' (first defined at {self.globals[name].span})")
-        if name in UNIFORMS or name in ("fragCoord_",):
+        if name in UNIFORMS:
             raise err(span, f"'{name}' is a Shadertoy built-in uniform and cannot be redefined")
 
     def global_vardecl(self, d: A.VarDecl):
@@ -387,7 +387,7 @@ class Elaborator:
                         comps = [self.b.leaf(Op.UNIFORM, f"__check.{sig.name}.{k}.{j}", c)
                                  for j, c in enumerate(t.comps())]
                         args.append(Val(t, comps))
-                    self.inline(sig, args, sig.node.span, checking=True)
+                    self.inline(sig, args, sig.node.span)
         finally:
             self.check = False
             for name, comps in saved_globals.items():
@@ -500,7 +500,7 @@ class Elaborator:
 
     # ================================================================ function calls
 
-    def inline(self, sig: FuncSig, args: list[Val], span, checking=False, return_outs=False):
+    def inline(self, sig: FuncSig, args: list[Val], span, return_outs=False):
         """Inline ``sig`` with evaluated arguments; returns (result, out values)."""
         if sig.body is None:
             raise err(span, f"function '{sig.describe()}' is declared but never defined")
@@ -526,8 +526,6 @@ class Elaborator:
             try:
                 self.block(sig.body, new_scope=False)
             except _Stop:
-                pass
-            if not checking and sig.return_type != VOID and not self.check:
                 pass
             outs = []
             for (pname, t, q) in sig.params:

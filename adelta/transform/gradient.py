@@ -28,7 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from adelta.ir.ops import Op, OPS
-from adelta.ir.passes import eliminate_dead_code
+from adelta.ir.passes import eliminate_dead_code, rebuild
 from adelta.ir.program import Builder, Instr, Program, STOPGRAD
 from adelta.sema.continuity import Continuity, analyse
 from adelta.transform.rules import GRAD_RULES, MissingGradientRule
@@ -220,21 +220,14 @@ def add_random_variables(forward: Program, components: list[int]) -> Program:
     ``p_i + scale_i * u_i(pixel)`` with ``u`` uniform in [-0.5, 0.5) per
     pixel and iteration; ``scale`` leaves are inputs (0 disables)."""
     wanted = set(components)
-    b = Builder()
-    remap: dict[int, int] = {}
-    for k, ins in enumerate(forward.instrs):
-        b.span = forward.spans[k]
-        if ins.op is Op.PARAM and ins.attr in wanted:
-            p = b._add(Instr(Op.PARAM, (), "f", ins.attr))
-            noisy = b.add(p, b.mul(b.leaf(Op.SCALE, ins.attr), b.leaf(Op.NOISE, ins.attr)))
-            remap[k] = noisy
-        elif not ins.args:
-            remap[k] = b._add(Instr(ins.op, (), ins.type, ins.attr))
-        else:
-            remap[k] = b.op(ins.op, *(remap[a] for a in ins.args), attr=ins.attr)
-        if k in forward.names:
-            b.program.names.setdefault(remap[k], forward.names[k])
-    b.program.outputs = [(nm, remap[v]) for nm, v in forward.outputs]
-    b.program.meta = dict(forward.meta)
-    b.program.meta["random_vars"] = sorted(wanted)
-    return eliminate_dead_code(b.program)
+
+    def noisy(b: Builder, ins: Instr):
+        if ins.op is not Op.PARAM or ins.attr not in wanted:
+            return None
+        p = b._add(Instr(Op.PARAM, (), "f", ins.attr))
+        return b.add(p, b.mul(b.leaf(Op.SCALE, ins.attr), b.leaf(Op.NOISE, ins.attr)))
+
+    program = rebuild(forward, noisy)
+    program.meta.pop("remap", None)
+    program.meta["random_vars"] = sorted(wanted)
+    return program
