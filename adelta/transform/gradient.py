@@ -9,15 +9,25 @@ pass serves all output channels (paper section 6).
 ``method="ad"`` is plain reverse-mode AD (the taken branch only).
 
 ``method="adelta"`` applies the paper's rules (``adelta.transform.rules``)
-once per pre-filtering kernel: U[0, Δx] and U[-Δx, 0] on each image axis,
+for four pre-filtering kernels: U[0, Δx] and U[-Δx, 0] on each image axis,
 whose far sample is the neighbouring pixel (``nb``).  Per axis the two
 kernels are averaged; a kernel that samples more than one discontinuity
-is nullified (section 6); the axis whose discontinuity changes fastest
-along it (largest |Δc|, the one closest to perpendicular to the edge,
-section 6.1) is chosen per pixel.  Values that do not depend on the
-sampling axes are their own neighbours, so the rules collapse to AD there
-without any neighbour read (section 6.2): the builder's hash-consing makes
-those cases free.
+(with a non-zero adjoint) is nullified (section 6); the axis whose
+discontinuity changes fastest along it (largest |Δc|, the one closest to
+perpendicular to the edge, section 6.1) is chosen per pixel.  The result
+is ``sum_k w_k * grad_k`` with per-pixel kernel weights ``w_k``.
+
+One reverse pass computes it.  The weights are decided first, from forward
+values only (``kernel_flips``: which discontinuities each kernel samples,
+and whether their adjoint may be non-zero).  The reverse pass then keeps
+one adjoint per kernel only where the kernels' rules differ: a value keeps
+four adjoints while some rule at or below it reads neighbour samples, and
+folds them into the weighted sum as soon as nothing below it does, so that
+the smooth parts of the program (the distance functions under a
+comparison, the parameters' arithmetic) are differentiated once, not four
+times.  Values that do not depend on the sampling axes are their own
+neighbours, so the rules collapse to AD there without any neighbour read
+(section 6.2): the builder's hash-consing makes those cases free.
 
 The output program reads neighbour values only of forward values; its
 backends evaluate it with a one-pixel margin around the image.
@@ -27,15 +37,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from adelta.ir.ops import Op, OPS
+from adelta.ir.ops import Op
 from adelta.ir.passes import eliminate_dead_code, rebuild
 from adelta.ir.program import Builder, Instr, Program, STOPGRAD
 from adelta.sema.continuity import Continuity, analyse
-from adelta.transform.rules import GRAD_RULES, MissingGradientRule
+from adelta.transform.rules import FLIP_RULES, GRAD_RULES, MissingGradientRule, live_operands, \
+    reads_neighbours
 
 NO_FLIP = 1e8  # sentinel |Δc| of a kernel that sampled no discontinuity
 LINEAR_OPS = frozenset({Op.ADD, Op.SUB, Op.NEG, Op.ITOF, Op.BTOF, Op.BTOI, Op.SELECT})
 METHODS = ("adelta", "ad")
+KERNELS = 4  # x+, x-, y+, y-: the NB directions
 
 
 @dataclass(frozen=True)
@@ -51,7 +63,9 @@ class Wrt:
 
 
 class KernelContext:
-    """What the rules see while building one kernel's reverse pass."""
+    """What the rules see while building one kernel's part of the pass.
+    ``direction`` None is the context of rules that read no neighbour
+    (shared by all kernels): reading one there is a bug."""
 
     def __init__(self, b: Builder, info: Continuity, n_forward: int, direction: int | None, adelta: bool):
         self.b = b
@@ -59,8 +73,6 @@ class KernelContext:
         self.n_forward = n_forward
         self.direction = direction
         self.adelta = adelta
-        self.flip_count = b.f(0.0)
-        self.min_delta = b.f(NO_FLIP)
 
     def ins(self, k: int) -> Instr:
         return self.b.program.instrs[k]
@@ -77,63 +89,173 @@ class KernelContext:
         return self.adelta and self.disc(k) and self.x_dependent(k)
 
     def nb(self, k: int) -> int:
-        if self.direction is None or not self.x_dependent(k):
+        if not self.x_dependent(k):
+            return k
+        if self.direction is None:
+            if self.adelta:
+                raise AssertionError(f"a kernel-independent rule read a neighbour of %{k}")
             return k
         return self.b.op(Op.NB, k, attr=self.direction)
 
-    def record_flip(self, flipped: int, adj: int, abs_delta: int):
-        b = self.b
-        active = b.and_(flipped, b.op(Op.NE, adj, b.f(0.0)))
-        self.flip_count = b.add(self.flip_count, b.op(Op.BTOF, active))
-        self.min_delta = b.select(active, b.op(Op.MIN, self.min_delta, abs_delta), self.min_delta)
+
+def _receives_adjoint(forward: Program, k: int) -> bool:
+    """Whether value k's rule runs at all (the reverse pass's skips)."""
+    ins = forward.instrs[k]
+    if not ins.args or ins.attr == STOPGRAD:
+        return False
+    if ins.type == "b" and ins.op not in (Op.LT, Op.LE, Op.GT, Op.GE, Op.EQ, Op.NE,
+                                           Op.AND, Op.OR, Op.XOR, Op.NOT, Op.SELECT):
+        return False
+    if ins.type == "i" and ins.op in (Op.DIV, Op.IMOD):
+        return False
+    return True
+
+
+def kernel_flips(b: Builder, forward: Program, info: Continuity, seeds: dict[int, int],
+                 ctx: KernelContext):
+    """(flip count, smallest |Δc|) of one kernel, from forward values: the
+    discontinuities it samples whose adjoint may be non-zero (a backward
+    pass of Booleans mirroring the rules' structural zeros)."""
+    live: dict[int, int] = {v: b.b(True) for v in seeds}
+    count = b.f(0.0)
+    smallest = b.f(NO_FLIP)
+    for k in range(len(forward.instrs) - 1, -1, -1):
+        here = live.get(k)
+        if here is None or b.is_const(here, False) or not _receives_adjoint(forward, k):
+            continue
+        flip_rule = FLIP_RULES.get(forward.instrs[k].op)
+        flip = flip_rule(ctx, k) if flip_rule else None
+        if flip is not None:
+            active = b.and_(flip[0], here)
+            smallest = b.select(active, b.op(Op.MIN, smallest, flip[1]), smallest)
+            count = b.add(count, b.op(Op.BTOF, active))
+        for operand, alive in live_operands(ctx, k, here):
+            if b.is_const(alive, False):
+                continue
+            prev = live.get(operand)
+            live[operand] = alive if prev is None else b.or_(prev, alive)
+    return count, smallest
+
+
+def kernel_weights(b: Builder, flips):
+    """Per-pixel weight of each kernel (section 6, 6.1): 1/2 on each valid
+    kernel of the chosen axis; also (choose_x, x_saw, y_saw)."""
+    one, zero, half = b.f(1.0), b.f(0.0), b.f(0.5)
+    valid = [b.op(Op.LE, count, one) for count, _ in flips]
+    m_x = b.op(Op.MIN, flips[0][1], flips[1][1])
+    m_y = b.op(Op.MIN, flips[2][1], flips[3][1])
+    sentinel = b.f(NO_FLIP)
+    x_saw = b.op(Op.LT, m_x, sentinel)
+    y_saw = b.op(Op.LT, m_y, sentinel)
+    choose_x = b.or_(b.not_(y_saw), b.and_(x_saw, b.op(Op.GE, m_x, m_y)))
+    on_axis = [choose_x, choose_x, b.not_(choose_x), b.not_(choose_x)]
+    weights = [b.select(b.and_(valid[d], on_axis[d]), half, zero) for d in range(KERNELS)]
+    return weights, (choose_x, x_saw, y_saw)
+
+
+def neighbour_cone(forward: Program, ctx: KernelContext) -> list[bool]:
+    """Values at or above (towards the leaves) a rule that reads neighbour
+    samples: their adjoints differ between kernels."""
+    out = [False] * len(forward.instrs)
+    for k, ins in enumerate(forward.instrs):
+        here = _receives_adjoint(forward, k) and ins.op in GRAD_RULES and reads_neighbours(ctx, k)
+        out[k] = here or any(out[a] for a in ins.args)
+    return out
 
 
 def reverse_pass(b: Builder, forward: Program, info: Continuity, seeds: dict[int, int],
-                 wrt: list[Wrt], ctx: KernelContext) -> dict[Wrt, int]:
-    """Accumulate adjoints from the outputs back to the leaves."""
+                 wrt: list[Wrt], contexts: list[KernelContext], weights: list[int],
+                 shared: KernelContext) -> dict[Wrt, int]:
+    """Accumulate adjoints from the outputs back to the leaves, for all
+    kernels at once: returns sum_k weights[k] * dL_k/d(leaf).
+
+    Each value's adjoint is a list (one per kernel; entries equal while the
+    kernels agree) plus an already-weighted part; the list folds into the
+    weighted part at the first value below which no rule reads a
+    neighbour."""
     n = len(forward.instrs)
+    m = len(contexts)
     unsafe = may_be_nonfinite(forward)
-    adj: dict[int, int] = dict(seeds)
-    leaves = {}
-    for w in wrt:
-        for k, ins in enumerate(forward.instrs):
-            if ins.op is w.op and ins.attr == w.index:
-                leaves[k] = w
-    for k in range(n - 1, -1, -1):
-        a = adj.get(k)
-        if a is None or b.is_const(a, 0.0):
-            continue
-        ins = forward.instrs[k]
-        if not ins.args or ins.attr == STOPGRAD:
-            continue
-        if ins.type == "b" and ins.op not in (Op.LT, Op.LE, Op.GT, Op.GE, Op.EQ, Op.NE,
-                                               Op.AND, Op.OR, Op.XOR, Op.NOT, Op.SELECT):
-            continue
-        if ins.type == "i" and ins.op in (Op.DIV, Op.IMOD):
-            continue
-        rule = GRAD_RULES.get(ins.op)
-        if rule is None:
-            raise MissingGradientRule(ins.op, forward.spans[k])
-        b.span = forward.spans[k]
+    cone = neighbour_cone(forward, shared)
+    total = weights[0]
+    for w in weights[1:]:
+        total = b.add(total, w)
+    per: dict[int, list[int]] = {v: [s] * m for v, s in seeds.items()}
+    weighted: dict[int, int] = {}
+
+    def accumulate(table, operand, value):
+        prev = table.get(operand)
+        table[operand] = value if prev is None else b.add(prev, value)
+
+    def contributions(ctx, k, a, guard):
         zero_adjoint = None
-        guard = ins.op not in LINEAR_OPS and (unsafe[k] or any(unsafe[x] for x in ins.args))
-        for operand, contribution in rule(ctx, k, a):
+        for operand, contribution in GRAD_RULES[forward.instrs[k].op](ctx, k, a):
             if b.is_const(contribution, 0.0):
+                continue
+            if forward.instrs[operand].type == "i" and forward.instrs[operand].op is Op.CONST:
                 continue
             if guard:
                 # 0 * (a NaN of an untaken branch) must stay 0
                 if zero_adjoint is None:
                     zero_adjoint = b.op(Op.EQ, a, b.f(0.0))
                 contribution = b.select(zero_adjoint, b.f(0.0), contribution)
-            if forward.instrs[operand].type == "i" and forward.instrs[operand].op is Op.CONST:
-                continue
-            prev = adj.get(operand)
-            adj[operand] = contribution if prev is None else b.add(prev, contribution)
+            yield operand, contribution
+
+    leaves = {}
+    for w in wrt:
+        for k, ins in enumerate(forward.instrs):
+            if ins.op is w.op and ins.attr == w.index:
+                leaves[k] = w
+    for k in range(n - 1, -1, -1):
+        ins = forward.instrs[k]
+        adj = per.get(k)
+        if adj is not None and all(b.is_const(a, 0.0) for a in adj):
+            adj = per.pop(k)
+            adj = None
+        if adj is not None and not cone[k] and (len(set(adj)) > 1 or k in weighted):
+            # nothing below reads a neighbour: fold the kernels together
+            folded = [b.mul(w, a) for w, a in zip(weights, adj)] if len(set(adj)) > 1 \
+                else [b.mul(total, adj[0])]
+            for f in folded:
+                accumulate(weighted, k, f)
+            del per[k]
+            adj = None
+        if not _receives_adjoint(forward, k):
+            continue
+        if ins.op not in GRAD_RULES:
+            raise MissingGradientRule(ins.op, forward.spans[k])
+        b.span = forward.spans[k]
+        guard = ins.op not in LINEAR_OPS and (unsafe[k] or any(unsafe[x] for x in ins.args))
+        if k in weighted and not b.is_const(weighted[k], 0.0):
+            for operand, c in contributions(shared, k, weighted[k], guard):
+                accumulate(weighted, operand, c)
+        if adj is None:
+            continue
+        if len(set(adj)) == 1 and not reads_neighbours(shared, k):
+            parts = [list(contributions(shared, k, adj[0], guard))] * m
+        else:
+            parts = [list(contributions(contexts[d], k, adj[d], guard)) for d in range(m)]
+        zero = b.f(0.0)
+        for d, part in enumerate(parts):
+            for operand, c in part:
+                values = per.setdefault(operand, [zero] * m)
+                values[d] = c if b.is_const(values[d], 0.0) else b.add(values[d], c)
     zero = b.f(0.0)
-    out = {w: zero for w in wrt}
-    for k, w in leaves.items():
-        if k in adj:
-            out[w] = b.add(out[w], adj[k]) if not b.is_const(out[w], 0.0) else adj[k]
+    out = {}
+    for w in wrt:
+        total_w = zero
+        for k, leaf in leaves.items():
+            if leaf != w:
+                continue
+            if k in weighted:
+                total_w = b.add(total_w, weighted[k])
+            if k in per:
+                adj = per[k]
+                folded = [b.mul(wt, a) for wt, a in zip(weights, adj)] if len(set(adj)) > 1 \
+                    else [b.mul(total, adj[0])]
+                for f in folded:
+                    total_w = b.add(total_w, f)
+        out[w] = total_w
     return out
 
 
@@ -173,46 +295,25 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
     for channel, v in forward.outputs:
         s = b.leaf(Op.SEED, channel)
         seeds[v] = b.add(seeds[v], s) if v in seeds else s
-    if method == "ad":
-        ctx = KernelContext(b, info, n, None, adelta=False)
-        grads = reverse_pass(b, forward, info, seeds, wrt, ctx)
-        for w in wrt:
-            b.output(w.name, grads[w])
+    adelta = method == "adelta"
+    shared = KernelContext(b, info, n, None, adelta=adelta)
+    if adelta:
+        contexts = [KernelContext(b, info, n, d, adelta=True) for d in range(KERNELS)]
+        flips = [kernel_flips(b, forward, info, seeds, ctx) for ctx in contexts]
+        weights, (choose_x, x_saw, y_saw) = kernel_weights(b, flips)
     else:
-        kernels = []
-        for direction in range(4):
-            ctx = KernelContext(b, info, n, direction, adelta=True)
-            grads = reverse_pass(b, forward, info, seeds, wrt, ctx)
-            kernels.append((ctx, grads))
-        _combine_kernels(b, kernels, wrt, axis_output)
+        contexts, weights = [shared], [b.f(1.0)]
+    grads = reverse_pass(b, forward, info, seeds, wrt, contexts, weights, shared)
+    for w in wrt:
+        b.output(w.name, grads[w])
+    if adelta and axis_output:
+        none_saw = b.not_(b.or_(x_saw, y_saw))
+        b.output("axis", b.select(none_saw, b.f(2.0), b.select(choose_x, b.f(1.0), b.f(0.0))))
     program = eliminate_dead_code(b.program)
     program.meta.pop("remap", None)
     program.meta["stage"] = "gradient"
     program.meta["method"] = method
     return program
-
-
-def _combine_kernels(b: Builder, kernels, wrt, axis_output: bool = False):
-    """Average each axis's two kernels (nullifying a kernel that sampled
-    more than one discontinuity) and pick the axis per pixel."""
-    one = b.f(1.0)
-    half = b.f(0.5)
-    zero = b.f(0.0)
-    valid = [b.op(Op.LE, ctx.flip_count, one) for ctx, _ in kernels]
-    m_x = b.op(Op.MIN, kernels[0][0].min_delta, kernels[1][0].min_delta)
-    m_y = b.op(Op.MIN, kernels[2][0].min_delta, kernels[3][0].min_delta)
-    sentinel = b.f(NO_FLIP)
-    x_saw = b.op(Op.LT, m_x, sentinel)
-    y_saw = b.op(Op.LT, m_y, sentinel)
-    choose_x = b.or_(b.not_(y_saw), b.and_(x_saw, b.op(Op.GE, m_x, m_y)))
-    for w in wrt:
-        g = [b.select(valid[i], kernels[i][1][w], zero) for i in range(4)]
-        gx = b.mul(half, b.add(g[0], g[1]))
-        gy = b.mul(half, b.add(g[2], g[3]))
-        b.output(w.name, b.select(choose_x, gx, gy))
-    if axis_output:
-        none_saw = b.not_(b.or_(x_saw, y_saw))
-        b.output("axis", b.select(none_saw, b.f(2.0), b.select(choose_x, one, zero)))
 
 
 def add_random_variables(forward: Program, components: list[int]) -> Program:

@@ -10,8 +10,7 @@ the AD rules, and the fallback of the composition rule.
 returns ``[(operand, contribution), ...]``: the reverse-mode contributions
 of value ``k``'s adjoint to its operands.  ``ctx`` (``transform.gradient.
 KernelContext``) supplies the builder, the continuity facts, the neighbour
-sample of a value for the current pre-filtering kernel (``ctx.nb``), and
-``ctx.record_flip`` for the multi-discontinuity and axis bookkeeping.  In
+sample of a value for the current pre-filtering kernel (``ctx.nb``).  In
 AD mode ``ctx.adelta`` is false and the rules reduce to ordinary AD: the
 taken branch of a select only, no gradient from comparisons.
 
@@ -281,6 +280,13 @@ def rule_composition(ctx, k, adj):
     return out
 
 
+def atan2_flip(ctx, k):
+    """Where the kernel crosses atan's branch cut: (crossed, |jump|)."""
+    b = ctx.b
+    step = b.op(Op.ABS, b.sub(ctx.nb(k), k))
+    return b.op(Op.GT, step, b.f(math.pi)), step
+
+
 def rule_atan2(ctx, k, adj):
     """atan(y, x): AD away from its branch cut; where the kernel crosses the
     cut (the angle jumps by more than pi) the jump is a discontinuity and
@@ -289,10 +295,9 @@ def rule_atan2(ctx, k, adj):
     if not ctx.adelta or not ctx.x_dependent(k):
         return rule_ad(ctx, k, adj)
     b = ctx.b
-    jump = b.op(Op.GT, b.op(Op.ABS, b.sub(ctx.nb(k), k)), b.f(math.pi))
+    jump, _ = atan2_flip(ctx, k)
     quotient = rule_composition_forced(ctx, k, adj)
     ad = rule_ad(ctx, k, adj)
-    ctx.record_flip(jump, adj, b.op(Op.ABS, b.sub(ctx.nb(k), k)))
     return [(a, b.select(jump, q, p)) for (a, q), (_, p) in zip(quotient, ad)]
 
 
@@ -315,46 +320,84 @@ def rule_composition_forced(ctx, k, adj):
     return out
 
 
-def rule_compare(ctx, k, adj):
-    """Heaviside step (Table 2): where the comparison flips between the
-    pixel and its neighbour, dL/d(a-b) = dL/dH * (H_n - H) / (d_n - d);
-    nothing under AD or where |d_n - d| <= 1e-8."""
+def _compare_samples(ctx, k):
+    """A comparison a < b sampled by the kernel: (valid, d_n - d) with
+    d = a - b, valid where it flips and |d_n - d| > 1e-8; None where the
+    rule gives no Dirac term (AD, no dependence on the axes, == and !=,
+    comparisons of Booleans)."""
     ins = ctx.ins(k)
     if not ctx.adelta or not ctx.x_dependent(k) or ins.op in (Op.EQ, Op.NE):
-        return []
+        return None
     a, c = ins.args
-    if ctx.b.type_of(a) == "b":
-        return []
     b = ctx.b
+    if b.type_of(a) == "b":
+        return None
     d = b.sub(fl(b, a), fl(b, c))
     dn = b.sub(fl(b, ctx.nb(a)), fl(b, ctx.nb(c)))
     delta = b.sub(dn, d)
     flip = b.op(Op.NE, k, ctx.nb(k))
-    valid = b.and_(flip, b.op(Op.GT, b.op(Op.ABS, delta), b.f(HEAVISIDE_GUARD)))
+    return b.and_(flip, b.op(Op.GT, b.op(Op.ABS, delta), b.f(HEAVISIDE_GUARD))), delta
+
+
+def compare_flip(ctx, k):
+    sampled = _compare_samples(ctx, k)
+    if sampled is None:
+        return None
+    valid, delta = sampled
+    return valid, ctx.b.op(Op.ABS, delta)
+
+
+def rule_compare(ctx, k, adj):
+    """Heaviside step (Table 2): where the comparison flips between the
+    pixel and its neighbour, dL/d(a-b) = dL/dH * (H_n - H) / (d_n - d);
+    nothing under AD or where |d_n - d| <= 1e-8."""
+    sampled = _compare_samples(ctx, k)
+    if sampled is None:
+        return []
+    valid, delta = sampled
+    a, c = ctx.ins(k).args
+    b = ctx.b
     jump = b.sub(b.op(Op.BTOF, ctx.nb(k)), b.op(Op.BTOF, k))
     g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
-    ctx.record_flip(valid, adj, b.op(Op.ABS, delta))
     return [(a, g), (c, b.neg(g))]
 
 
 NO_DIRAC = ("no-dirac",)  # attr of a select whose condition's jump is accounted for elsewhere
 
 
+def _jump_samples(ctx, k):
+    """A piecewise-constant q(g) sampled by the kernel: (valid, g_n - g),
+    valid where q jumps and |g_n - g| > 1e-8; None under AD or without
+    dependence on the axes."""
+    if not ctx.adelta or not ctx.x_dependent(k):
+        return None
+    (g,) = ctx.ins(k).args
+    b = ctx.b
+    delta = b.sub(fl(b, ctx.nb(g)), fl(b, g))
+    jumped = b.op(Op.NE, k, ctx.nb(k))
+    return b.and_(jumped, b.op(Op.GT, b.op(Op.ABS, delta), b.f(HEAVISIDE_GUARD))), delta
+
+
+def jump_flip(ctx, k):
+    sampled = _jump_samples(ctx, k)
+    if sampled is None:
+        return None
+    valid, delta = sampled
+    return valid, ctx.b.op(Op.ABS, delta)
+
+
 def rule_jump(ctx, k, adj):
     """Piecewise-constant functions (floor, ceil, round, trunc, sign, int
     conversion): zero derivative plus the Dirac term of their jumps,
     (q_n - q) / (g_n - g) where q jumps between the samples."""
-    ins = ctx.ins(k)
-    if not ctx.adelta or not ctx.x_dependent(k):
+    sampled = _jump_samples(ctx, k)
+    if sampled is None:
         return []
-    (g,) = ins.args
+    valid, delta = sampled
+    (g,) = ctx.ins(k).args
     b = ctx.b
-    delta = b.sub(fl(b, ctx.nb(g)), fl(b, g))
-    jumped = b.op(Op.NE, k, ctx.nb(k))
-    valid = b.and_(jumped, b.op(Op.GT, b.op(Op.ABS, delta), b.f(HEAVISIDE_GUARD)))
     jump = b.sub(fl(b, ctx.nb(k)), fl(b, k))
     contrib = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
-    ctx.record_flip(valid, adj, b.op(Op.ABS, delta))
     return [(g, contrib)]
 
 
@@ -427,3 +470,98 @@ for _op, _info in OPS.items():
         GRAD_RULES[_op] = rule_select
     elif _info.kind == "int":
         GRAD_RULES[_op] = rule_none
+
+
+# ------------------------------------------------------------------ kernel bookkeeping
+#
+# The multi-discontinuity test and the axis choice (section 6, 6.1) look at
+# the discontinuities a kernel samples whose adjoint is non-zero.  The
+# gradient transform decides them before its reverse pass, from forward
+# values only, so that one reverse pass can serve all four kernels:
+# ``FLIP_RULES`` say where an operation's jump is sampled (and its |Δc|),
+# ``live_operands`` says which operands may receive a non-zero adjoint
+# (the structural zeros of each rule above), and ``reads_neighbours`` which
+# rules depend on the kernel at all.
+
+FLIP_RULES = {}
+for _op, _info in OPS.items():
+    if _info.kind == "compare":
+        FLIP_RULES[_op] = compare_flip
+    elif _info.kind == "jump":
+        FLIP_RULES[_op] = jump_flip
+FLIP_RULES[Op.ATAN2] = lambda ctx, k: atan2_flip(ctx, k) if ctx.adelta and ctx.x_dependent(k) else None
+
+
+def reads_neighbours(ctx, k) -> bool:
+    """Whether ``GRAD_RULES[op](ctx, k, adj)`` differs between kernels (reads
+    a neighbour sample).  Conservative: true where the rule might."""
+    if not ctx.adelta:
+        return False
+    ins = ctx.ins(k)
+    kind = OPS[ins.op].kind
+    if ins.op is Op.ATAN2 or kind in ("compare", "jump") or (kind == "boolean" and ins.op is not Op.NOT):
+        return ctx.x_dependent(k)
+    if kind == "select":
+        return ctx.x_dependent(ins.args[0]) and ctx.disc(ins.args[0])
+    if ins.op in (Op.MUL, Op.DIV) or kind == "smooth":
+        return any(ctx.sampled(a) for a in ins.args)
+    return False
+
+
+def live_operands(ctx, k, live):
+    """[(operand, may its adjoint be non-zero)] given ``live``, whether
+    value ``k``'s adjoint may be: the rule's contribution is zero wherever
+    its partial is structurally zero (the untaken branch of a select, a
+    comparison that does not flip, a zero factor)."""
+    ins = ctx.ins(k)
+    b = ctx.b
+    kind = OPS[ins.op].kind
+    if kind == "select":
+        c, l, r = ins.args
+        out = [(l, b.and_(live, c)), (r, b.and_(live, b.not_(c)))]
+        if ctx.adelta and ctx.x_dependent(c) and ctx.disc(c) and ins.attr != NO_DIRAC:
+            jumps = b.and_(b.op(Op.NE, ctx.nb(k), k), b.op(Op.NE, ctx.nb(c), c))
+            out.append((c, b.and_(live, jumps)))
+        return out
+    if kind in ("compare", "jump"):
+        flip = FLIP_RULES[ins.op](ctx, k)
+        if flip is None:
+            return []
+        return [(a, b.and_(live, flip[0])) for a in ins.args]
+    if kind == "boolean":
+        if ins.op is Op.NOT:
+            return [(ins.args[0], live)]
+        if not ctx.adelta or not ctx.x_dependent(k):
+            return []
+        jumped = b.op(Op.NE, ctx.nb(k), k)
+        out, earlier = [], b.b(False)
+        for a in ins.args:
+            flips = b.op(Op.NE, a, ctx.nb(a))
+            out.append((a, b.and_(live, b.and_(jumped, b.and_(flips, b.not_(earlier))))))
+            earlier = b.or_(earlier, flips)
+        return out
+    if kind == "int":
+        return []
+    if ins.op is Op.MUL:
+        x, y = ins.args
+        x_seen = ctx.nb(x) if ctx.adelta and ctx.sampled(x) and ctx.sampled(y) else x  # rule_mul
+        return [(x, _and_nonzero(ctx, live, y)), (y, _and_nonzero(ctx, live, x_seen))]
+    if ins.op is Op.ABS:  # d|x|/dx = sign(x) is 0 at 0 (an axis-aligned normal's x)
+        (x,) = ins.args
+        return [(x, live if b.is_const(live, False) else b.and_(live, b.op(Op.NE, fl(b, x), b.f(0.0))))]
+    if ins.op in (Op.MIN, Op.MAX):
+        x, y = ins.args
+        take_x = b.op(Op.LE if ins.op is Op.MIN else Op.GE, x, y)
+        return [(x, b.and_(live, take_x)), (y, b.and_(live, b.not_(take_x)))]
+    return [(a, live) for a in ins.args]
+
+
+def _and_nonzero(ctx, live, factor):
+    """live, and the factor non-zero where it is piecewise (it may be 0
+    over a region: a 0/1 mask, a colour of 0)."""
+    b = ctx.b
+    if b.is_const(factor):
+        return live if b.const_value(factor) != 0 else b.b(False)
+    if not ctx.disc(factor):
+        return live
+    return b.and_(live, b.op(Op.NE, fl(b, factor), b.f(0.0)))
