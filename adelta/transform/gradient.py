@@ -95,6 +95,10 @@ class KernelContext:
             if self.adelta:
                 raise AssertionError(f"a kernel-independent rule read a neighbour of %{k}")
             return k
+        if isinstance(self.direction, tuple):
+            # the chosen axis's kernel on this side: x+ or y+, x- or y-
+            on_x, d_x, d_y = self.direction
+            return self.b.select(on_x, self.b.op(Op.NB, k, attr=d_x), self.b.op(Op.NB, k, attr=d_y))
         return self.b.op(Op.NB, k, attr=self.direction)
 
 
@@ -298,9 +302,13 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
     adelta = method == "adelta"
     shared = KernelContext(b, info, n, None, adelta=adelta)
     if adelta:
-        contexts = [KernelContext(b, info, n, d, adelta=True) for d in range(KERNELS)]
-        flips = [kernel_flips(b, forward, info, seeds, ctx) for ctx in contexts]
-        weights, (choose_x, x_saw, y_saw) = kernel_weights(b, flips)
+        kernels = [KernelContext(b, info, n, d, adelta=True) for d in range(KERNELS)]
+        flips = [kernel_flips(b, forward, info, seeds, ctx) for ctx in kernels]
+        w, (choose_x, x_saw, y_saw) = kernel_weights(b, flips)
+        # the axis is known before the pass: only its two kernels are differentiated
+        contexts = [KernelContext(b, info, n, (choose_x, 0, 2), adelta=True),
+                    KernelContext(b, info, n, (choose_x, 1, 3), adelta=True)]
+        weights = [b.select(choose_x, w[0], w[2]), b.select(choose_x, w[1], w[3])]
     else:
         contexts, weights = [shared], [b.f(1.0)]
     grads = reverse_pass(b, forward, info, seeds, wrt, contexts, weights, shared)

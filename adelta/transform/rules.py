@@ -520,8 +520,9 @@ def live_operands(ctx, k, live):
         c, l, r = ins.args
         out = [(l, b.and_(live, c)), (r, b.and_(live, b.not_(c)))]
         if ctx.adelta and ctx.x_dependent(c) and ctx.disc(c) and ins.attr != NO_DIRAC:
-            jumps = b.and_(b.op(Op.NE, ctx.nb(k), k), b.op(Op.NE, ctx.nb(c), c))
-            out.append((c, b.and_(live, jumps)))
+            # (F_n - F) (H_n - H) is zero where F does not jump; where H does
+            # not flip is left to the comparison's own flip test
+            out.append((c, b.and_(live, b.op(Op.NE, ctx.nb(k), k))))
         return out
     if kind in ("compare", "jump"):
         flip = FLIP_RULES[ins.op](ctx, k)
@@ -533,12 +534,11 @@ def live_operands(ctx, k, live):
             return [(ins.args[0], live)]
         if not ctx.adelta or not ctx.x_dependent(k):
             return []
-        jumped = b.op(Op.NE, ctx.nb(k), k)
+        jumped = b.and_(live, b.op(Op.NE, ctx.nb(k), k))
         out, earlier = [], b.b(False)
         for a in ins.args:
-            flips = b.op(Op.NE, a, ctx.nb(a))
-            out.append((a, b.and_(live, b.and_(jumped, b.and_(flips, b.not_(earlier))))))
-            earlier = b.or_(earlier, flips)
+            out.append((a, b.and_(jumped, b.not_(earlier))))  # a's own flip: its rule's test
+            earlier = b.or_(earlier, b.op(Op.NE, a, ctx.nb(a)))
         return out
     if kind == "int":
         return []
