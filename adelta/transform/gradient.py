@@ -268,18 +268,54 @@ PARTIAL_OPS = frozenset({Op.DIV, Op.SQRT, Op.RSQRT, Op.LOG, Op.LOG2, Op.POW, Op.
                          Op.ATANH, Op.ACOSH, Op.TAN, Op.EXP, Op.EXP2, Op.SINH, Op.COSH})
 
 
+def _nonzero_divisor(ins: Instr) -> bool:
+    """A divisor that is never 0: a non-zero constant, the resolution."""
+    if ins.op is Op.CONST:
+        try:
+            return ins.type == "f" and float(ins.attr[1]) != 0.0
+        except (TypeError, ValueError):
+            return False
+    return ins.op is Op.UNIFORM and str(ins.attr).startswith("iResolution")
+
+
 def may_be_nonfinite(program: Program) -> list[bool]:
     """Values that may be infinite or NaN for finite inputs (where an
-    untaken branch may hold a NaN that a zero adjoint must not pick up)."""
-    out = [False] * len(program.instrs)
+    untaken branch may hold a NaN that a zero adjoint must not pick up).
+    A small sign analysis keeps ``sqrt`` of a sum of squares (a length)
+    finite, so that the guards stay where they are needed."""
+    n = len(program.instrs)
+    out = [False] * n
+    nonneg = [False] * n
     for k, ins in enumerate(program.instrs):
+        args = ins.args
         if ins.op is Op.CONST:
             v = ins.attr[1] if ins.type == "f" else "0"
             out[k] = ins.type == "f" and v in ("inf", "-inf", "nan")
+            try:
+                nonneg[k] = ins.type != "b" and float(v) >= 0.0
+            except ValueError:
+                nonneg[k] = False
+            continue
+        if ins.op in (Op.ABS, Op.EXP, Op.EXP2, Op.BTOF, Op.COSH):
+            nonneg[k] = True
+        elif ins.op is Op.SQRT:
+            nonneg[k] = True
+        elif ins.op is Op.MUL:
+            nonneg[k] = args[0] == args[1] or (nonneg[args[0]] and nonneg[args[1]])
+        elif ins.op in (Op.ADD, Op.MIN):
+            nonneg[k] = nonneg[args[0]] and nonneg[args[1]]
+        elif ins.op is Op.MAX:
+            nonneg[k] = nonneg[args[0]] or nonneg[args[1]]
+        elif ins.op is Op.SELECT:
+            nonneg[k] = nonneg[args[1]] and nonneg[args[2]]
+        if ins.op is Op.SQRT:
+            out[k] = out[args[0]] or not nonneg[args[0]]
+        elif ins.op is Op.DIV and _nonzero_divisor(program.instrs[args[1]]):
+            out[k] = out[args[0]]
         elif ins.op in PARTIAL_OPS:
             out[k] = True
-        elif ins.args:
-            out[k] = any(out[a] for a in ins.args)
+        elif args:
+            out[k] = any(out[a] for a in args)
     return out
 
 
