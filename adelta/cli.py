@@ -107,6 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--step", type=float, default=None,
                    help="fd/spsa step in range-normalised units (default fd 1e-3, spsa 1e-2)")
     p.add_argument("--lr", type=float, default=0.01, help="Adam learning rate (default 0.01)")
+    p.add_argument("--rv-scale", type=float, default=None,
+                   help="initial random-variable scale as a fraction of each Dirac parameter's "
+                        "range (default 0.05)")
     p.add_argument("--loss", choices=("multiscale", "l2"), default="multiscale",
                    help="optimised loss (default multiscale); the reported loss is always L2")
     p.add_argument("--fp64", action="store_true", help="evaluate in double precision")

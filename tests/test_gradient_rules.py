@@ -141,3 +141,31 @@ def test_two_discontinuities_in_one_kernel_are_nullified():
         assert d.sum() == pytest.approx(total)
         if two:
             assert np.all(d == 0)
+
+
+def test_a_hidden_edge_does_not_nullify_a_visible_one():
+    """Two edges at the same place, one in each branch of a select on y:
+    in each row only the taken branch's edge carries an adjoint, so its
+    kernel samples one discontinuity and keeps its gradient (a kernel
+    counting the hidden edge too would be nullified)."""
+    height = 4
+    b = Builder()
+    x, y = b.leaf(Op.COORD, 0), b.leaf(Op.COORD, 1)
+    t, s = b.leaf(Op.PARAM, 0), b.leaf(Op.PARAM, 1)
+
+    def step(p):
+        return b.op(Op.BTOF, b.op(Op.GT, b.sub(b.add(x, p), b.f(10.0)), b.f(0.0)))
+    out = b.select(b.op(Op.GT, y, b.f(2.0)), step(t), step(s))
+    for c in "rgb":
+        b.output(c, out if c == "r" else b.f(0.0))
+    verify(b.program)
+    g = gradient_program(b.program, [Wrt(Op.PARAM, 0), Wrt(Op.PARAM, 1)])
+    verify(g, stage="gradient")
+    seeds = {c: np.ones((height, W), np.float32) for c in "rgb"}
+    res = evaluate(g, W, height, EvalInputs(np.array([T, T]), seeds=seeds), dtype=np.float64)
+    # row 3 (y = 3.5) shows the t edge, row 0 (y = 0.5) the s edge; neither
+    # row's vertical neighbours change branch
+    np.testing.assert_allclose(res["d0"][3].sum(), 1.0)
+    np.testing.assert_allclose(res["d1"][3].sum(), 0.0)
+    np.testing.assert_allclose(res["d1"][0].sum(), 1.0)
+    np.testing.assert_allclose(res["d0"][0].sum(), 0.0)

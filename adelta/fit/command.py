@@ -498,6 +498,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
         restarts: int = 1, seed: int = 0, method: str = "adelta", random_vars: bool = True,
         time_budget: float | None = None, init=None, backend: str | None = None, freeze=None,
         time: float = 0.0, step: float | None = None, lr: float = DEFAULT_LR, loss: str = "multiscale",
+        rv_scale: float | None = None,
         fp64: bool = False, quiet: bool = False, jobs: int | None = None, prune: bool = True,
         callback=None, stream=None) -> FitResult:
     """Fit the parameters of ``shader_path`` to ``target_path`` (an image
@@ -525,6 +526,8 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
     if loss not in LOSSES:
         raise AdeltaError(f"--loss: unknown loss '{loss}' (choose {', '.join(LOSSES)})")
     lr = _check_positive_float("--lr", lr)
+    if rv_scale is not None:
+        rv_scale = _check_positive_float("--rv-scale", rv_scale)
     if step is not None:
         step = _check_positive_float("--step", step)
     if time_budget is not None:
@@ -579,7 +582,8 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
     deadline = None if time_budget is None else t_start + time_budget
     config = FitConfig(shader_path=shader_path, size=size, iters=iters, method=method,
                        random_vars=bool(random_vars), lr=lr, loss=loss, step=step, backend=backend,
-                       time=time, fp64=bool(fp64), frozen=frozen, seed=seed, deadline=deadline)
+                       time=time, fp64=bool(fp64), frozen=frozen, seed=seed, deadline=deadline,
+                       rv_scale=rv_scale)
     inits = initial_vectors(shader.layout, base, restarts, seed, frozen)
     printer = ProgressPrinter(stream, restarts, iters, time_budget, quiet, callback)
     if not quiet:
@@ -710,7 +714,7 @@ def cmd_fit(args) -> int:
                      restarts=args.restarts, seed=args.seed, method=args.method,
                      random_vars=not args.no_random_vars, time_budget=args.time_budget, init=args.init,
                      backend=args.backend, freeze=args.freeze, time=args.time, step=args.step, lr=args.lr,
-                     loss=args.loss, fp64=args.fp64, quiet=args.quiet, jobs=args.jobs)
+                     rv_scale=args.rv_scale, loss=args.loss, fp64=args.fp64, quiet=args.quiet, jobs=args.jobs)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
