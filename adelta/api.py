@@ -180,10 +180,16 @@ class Shader:
 
     def render(self, size, params=None, backend: str = "numpy", time: float = 0.0,
                fp64: bool = False) -> np.ndarray:
-        """The image, HxWx3 float32, top row first."""
+        """The image, HxWx3 float32, top row first.  From the OpenCL backend
+        it is a strided view of the planes the kernel wrote (no copy);
+        ``np.ascontiguousarray`` makes an interleaved copy."""
         w, h = size
         dtype = np.float64 if fp64 else np.float32
-        out = get_backend(backend).evaluate(self.program, w, h, self._inputs(size, params, time), dtype=dtype)
+        be = get_backend(backend)
+        inputs = self._inputs(size, params, time)
+        if not fp64 and hasattr(be, "image"):
+            return be.image(self.program, w, h, inputs, dtype=dtype)  # a view of the kernel's planes
+        out = be.evaluate(self.program, w, h, inputs, dtype=dtype)
         img = np.empty((h, w, 3), dtype=np.float32)  # one allocation: the flip and interleave in one copy
         for k, c in enumerate("rgb"):
             img[:, :, k] = out[c][::-1]
@@ -245,7 +251,7 @@ class Shader:
             inputs = EvalInputs(vec, self.uniforms(w, h, time), scales=scales, seed=seed,
                                 iteration=0, seeds=seed_arrays)
             out = be.evaluate(prog, w, h, inputs, dtype=dtype)[Wrt(Op.PARAM, comp).name]
-            return np.ascontiguousarray(out[::-1]).astype(np.float32)
+            return out[::-1] if out.dtype == np.float32 else out[::-1].astype(np.float32)
         forward = self.forward_program(random_vars)
         weights = np.stack([seed_arrays[c] for c in "rgb"], axis=-1)
 
