@@ -690,3 +690,30 @@ def test_out_of_memory_is_a_plain_error(runtime, monkeypatch):
     monkeypatch.setattr(runtime, "_run", fail)
     with pytest.raises(AdeltaError, match="out of memory.*8x4"):
         runtime.evaluate(b.program, 8, 4, EvalInputs(np.zeros(0)))
+
+
+@pytest.mark.parametrize("strategy", ["shared", "recompute"])
+def test_lazy_gradient_skips_blocks_without_jumps_and_agrees(runtime, strategy):
+    """The Aδ part of a gradient kernel sits in ``if (any(sampled))``: the
+    kernel agrees with the numpy reference of the same program and with the
+    program built without the lazy choice, on an image where most blocks
+    see no edge and some do."""
+    from adelta.api import Shader
+    from adelta.transform.gradient import Wrt, gradient_program
+    shader = Shader.load("corpus/disk.adsl")
+    wrt = [Wrt(Op.PARAM, i) for i in range(len(shader.values()))]
+    lazy = gradient_program(shader.program, wrt)
+    full = gradient_program(shader.program, wrt, lazy=False)
+    text = emit_source(lazy, strategy=strategy)
+    assert "if (any(" in text and "if (any(" not in emit_source(full, strategy=strategy)
+    w, h = 77, 45
+    seeds = {c: np.ones((h, w), np.float32) for c in "rgb"}
+    inputs = EvalInputs(shader.values(), shader.uniforms(w, h), seeds=seeds)
+    rt = runtime if strategy == "shared" else OpenCLRuntime(strategy="recompute")
+    got = rt.evaluate(lazy, w, h, inputs)
+    want = evaluate(lazy, w, h, inputs)
+    reference = evaluate(full, w, h, inputs, dtype=np.float64)
+    for name in got:
+        np.testing.assert_allclose(got[name], want[name], rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(want[name], reference[name], rtol=1e-4, atol=1e-4)
+        assert np.count_nonzero(reference[name]) > 0 or name not in ("d0", "d2")

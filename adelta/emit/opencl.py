@@ -60,6 +60,7 @@ from adelta.emit.clike import CLikeEmitter, SourceWriter, SpellContext
 from adelta.ir.noise import OPENCL_SOURCE as NOISE_SOURCE
 from adelta.ir.ops import LEAVES, NEIGHBOURS, NEIGHBOUR_NAMES, Op
 from adelta.ir.program import Program
+from adelta.transform.gradient import LAZY
 
 INVARIANT, ROW, LANE = 0, 1, 2
 CENTRE = (0, 0)
@@ -533,6 +534,7 @@ class _KernelWriter:
         self.margin = 1 if self.shared and self._splices_x() else 0
         self.rolling = {k for k, sites in enumerate(self.need) if sites & {(0, 1), (0, -1)}}
         self.carried_previous, self.carried_current = self._carried_values()
+        self.lazy_flag, self.lazy_outputs, self.lazy = self._lazy_split()
         used = [ins for k, ins in enumerate(program.instrs) if self.need[k]]
         self.uniforms = sorted({ins.attr for ins in used if ins.op is Op.UNIFORM})
         self.seeds = sorted({ins.attr for ins in used if ins.op is Op.SEED})
@@ -584,6 +586,49 @@ class _KernelWriter:
         current.update(v for _, v in self.wanted)
         previous &= self.rolling
         return previous, (current & self.rolling) | previous
+
+    def _lazy_split(self) -> tuple[int | None, list[int], set[int]]:
+        """Outputs ``select(flag, a, b)`` marked LAZY (the gradient
+        transform's Aδ-or-AD choice): the values only ``a`` needs are
+        computed inside ``if (any(flag))``, so that a block of pixels none
+        of which samples a jump skips them.  Returns (flag, those outputs,
+        the values that wait)."""
+        prog = self.program
+        outs = [v for _, v in self.wanted
+                if prog.instrs[v].op is Op.SELECT and prog.instrs[v].attr == LAZY]
+        flags = {prog.instrs[v].args[0] for v in outs}
+        if len(flags) != 1:
+            return None, [], set()
+        flag = flags.pop()
+        eager_roots = [flag] + [prog.instrs[v].args[2] for v in outs] + \
+            [v for _, v in self.wanted if v not in outs]
+        eager = _cone(prog, eager_roots)
+        waiting = _cone(prog, [prog.instrs[v].args[1] for v in outs]) - eager
+        centre = {k for k, site in self.emitted() if site == CENTRE}
+        return flag, outs, (waiting & centre) - self.rolling - set(outs)
+
+    def emit_centre_values(self, rows, every_site: bool = False) -> None:
+        """Row y's values at the pixel itself (with ``every_site``, at every
+        offset), in order, the lazy ones in their block after the rest."""
+        waiting = self.lazy | set(self.lazy_outputs)
+        for k, site in rows:
+            if (every_site or site == CENTRE) and not (site == CENTRE and k in waiting):
+                self.emit_value(k, self.place(site))
+        if not self.lazy_outputs:
+            return
+        w, prog = self.w, self.program
+        for v in self.lazy_outputs:
+            t = self.em.type_name(prog.instrs[v].type, self.width_of(v))
+            w.line(f"{t} {self.name(v, CENTRE)} = {self.ref(prog.instrs[v].args[2], CENTRE, self.width_of(v))};")
+        flag = self.ref(self.lazy_flag, CENTRE, self.width_of(self.lazy_flag))
+        test = f"any({flag})" if self.width_of(self.lazy_flag) > 1 else flag
+        with w.block(f"if ({test}) {{  // some pixel samples a jump: the Aδ gradient"):
+            for k, site in rows:
+                if site == CENTRE and k in self.lazy:
+                    self.emit_value(k, self.place(site))
+            for v in self.lazy_outputs:
+                w.line(f"{self.name(v, CENTRE)} = {self.op_expr(v, CENTRE, self.width_of(v))};",
+                       prog.spans[v])
 
     def _leaf_count(self, op: Op) -> int:
         attrs = [ins.attr for k, ins in enumerate(self.program.instrs)
@@ -697,8 +742,7 @@ class _KernelWriter:
             self.write_rolling_rows(rows)
             return
         with w.block("for (int y = y0; y < y_end; ++y) {"):
-            for k, site in rows:
-                self.emit_value(k, self.place(site))
+            self.emit_centre_values(rows, every_site=True)
             self.emit_outputs()
 
     def write_rolling_rows(self, rows) -> None:
@@ -717,9 +761,7 @@ class _KernelWriter:
                 if site == (0, 1):
                     self.emit_value(k, self.place(site))
             with w.block("if (y >= y0) {"):
-                for k, site in rows:
-                    if site == CENTRE:
-                        self.emit_value(k, self.place(site))
+                self.emit_centre_values(rows)
                 self.emit_outputs()
             for k in sorted(self.rolling):
                 if k in self.carried_previous:
@@ -842,6 +884,17 @@ class _KernelWriter:
                 w.line(f"{self.real} s = 0;")
                 w.line(f"for (int i = 0; i < {l0 * l1}; ++i) s += scratch[i * {n_out} + j];")
                 w.line(f"partial[group * {n_out} + j] = s;")
+
+
+def _cone(program: Program, roots) -> set[int]:
+    """The roots and every value they are computed from."""
+    seen, todo = set(), list(roots)
+    while todo:
+        k = todo.pop()
+        if k not in seen:
+            seen.add(k)
+            todo.extend(program.instrs[k].args)
+    return seen
 
 
 def _offset(name: str, step: int) -> str:

@@ -48,6 +48,7 @@ NO_FLIP = 1e8  # sentinel |Δc| of a kernel that sampled no discontinuity
 LINEAR_OPS = frozenset({Op.ADD, Op.SUB, Op.NEG, Op.ITOF, Op.BTOF, Op.BTOI, Op.SELECT})
 METHODS = ("adelta", "ad")
 KERNELS = 4  # x+, x-, y+, y-: the NB directions
+LAZY = ("lazy",)  # attr of an output select(sampled, Aδ, AD) (see gradient_program)
 
 
 @dataclass(frozen=True)
@@ -319,12 +320,36 @@ def may_be_nonfinite(program: Program) -> list[bool]:
     return out
 
 
+def sampled_anything(b: Builder, forward: Program, kernels: list[KernelContext]) -> int:
+    """Whether any kernel of the pixel samples a jump of any operation
+    (liveness aside): where none does, the Aδ gradient is the AD gradient
+    (up to the difference quotients of its rules)."""
+    out = b.b(False)
+    for k, ins in enumerate(forward.instrs):
+        rule = FLIP_RULES.get(ins.op)
+        if rule is None or not _receives_adjoint(forward, k):
+            continue
+        for ctx in kernels:
+            flip = rule(ctx, k)
+            if flip is not None:
+                jumped = flip[0] if ins.op is Op.ATAN2 else b.op(Op.NE, k, ctx.nb(k))
+                out = b.or_(out, jumped)
+    return out
+
+
 def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
-                     info: Continuity | None = None, axis_output: bool = False) -> Program:
+                     info: Continuity | None = None, axis_output: bool = False,
+                     lazy: bool = True) -> Program:
     """Build the per-pixel gradient program (outputs named ``Wrt.name``).
     With ``axis_output`` (adelta only) one more output, ``axis``: 1.0 where
     the pixel's gradient came from the x-axis kernels, 0.0 from y, 2.0 where
-    neither axis sampled a discontinuity (the error metric needs it)."""
+    neither axis sampled a discontinuity (the error metric needs it).
+
+    With ``lazy`` (adelta only) each output is ``select(sampled, Aδ, AD)``
+    marked ``LAZY``: where no kernel samples a jump the plain AD gradient is
+    used, and a backend may skip the Aδ part for a block of pixels of which
+    none samples one (the OpenCL kernels do: most of an image is away from
+    its edges)."""
     if method not in METHODS:
         raise ValueError(f"unknown gradient method {method!r}")
     info = info or analyse(forward)
@@ -337,6 +362,11 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
         seeds[v] = b.add(seeds[v], s) if v in seeds else s
     adelta = method == "adelta"
     shared = KernelContext(b, info, n, None, adelta=adelta)
+    ad_grads = None
+    if adelta and lazy:
+        # the AD gradient, exact where no kernel samples a discontinuity
+        ad_grads = reverse_pass(b, forward, info, seeds, wrt, [KernelContext(b, info, n, None, False)],
+                                [b.f(1.0)], KernelContext(b, info, n, None, adelta=False))
     if adelta:
         kernels = [KernelContext(b, info, n, d, adelta=True) for d in range(KERNELS)]
         flips = [kernel_flips(b, forward, info, seeds, ctx) for ctx in kernels]
@@ -348,11 +378,20 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
     else:
         contexts, weights = [shared], [b.f(1.0)]
     grads = reverse_pass(b, forward, info, seeds, wrt, contexts, weights, shared)
-    for w in wrt:
-        b.output(w.name, grads[w])
+    axis = None
     if adelta and axis_output:
         none_saw = b.not_(b.or_(x_saw, y_saw))
-        b.output("axis", b.select(none_saw, b.f(2.0), b.select(choose_x, b.f(1.0), b.f(0.0))))
+        axis = b.select(none_saw, b.f(2.0), b.select(choose_x, b.f(1.0), b.f(0.0)))
+    if ad_grads is not None:
+        sampled = sampled_anything(b, forward, kernels)
+        if not b.is_const(sampled, False):
+            grads = {w: b.op(Op.SELECT, sampled, grads[w], ad_grads[w], attr=LAZY) for w in wrt}
+            if axis is not None:
+                axis = b.op(Op.SELECT, sampled, axis, b.f(2.0), attr=LAZY)
+    for w in wrt:
+        b.output(w.name, grads[w])
+    if axis is not None:
+        b.output("axis", axis)
     program = eliminate_dead_code(b.program)
     program.meta.pop("remap", None)
     program.meta["stage"] = "gradient"
