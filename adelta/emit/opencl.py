@@ -535,6 +535,11 @@ class _KernelWriter:
         self.rolling = {k for k, sites in enumerate(self.need) if sites & {(0, 1), (0, -1)}}
         self.carried_previous, self.carried_current = self._carried_values()
         self.lazy_flag, self.lazy_outputs, self.lazy = self._lazy_split()
+        # PoCL runs a work-group's work-items in lock step through a branch
+        # (a group of 8 takes the Aδ side if any one of them needs it, which
+        # lost most of the lazy blocks' gain): kernels with lazy blocks run
+        # one work-item per group
+        self.local_size = (1, 1) if self.lazy_outputs else tuple(emitter.local_size)
         used = [ins for k, ins in enumerate(program.instrs) if self.need[k]]
         self.uniforms = sorted({ins.attr for ins in used if ins.op is Op.UNIFORM})
         self.seeds = sorted({ins.attr for ins in used if ins.op is Op.SEED})
@@ -816,7 +821,7 @@ class _KernelWriter:
     def write(self) -> KernelSource:
         self.w.lines_from(self._header())
         self.w.lines_from(_helper_source(self.em.fp64, self.vw, self.margin))
-        l0, l1 = self.em.local_size
+        l0, l1 = self.local_size
         self.w.line("")
         self.w.line(f"__kernel __attribute__((reqd_work_group_size({l0}, {l1}, 1)))")
         args = self.signature()
@@ -828,7 +833,7 @@ class _KernelWriter:
         return KernelSource(
             text=self.w.text(), name=self.kernel_name(), kind=self.kind, reduce=self.reduce,
             fp64=self.em.fp64, vector_width=self.vw, pixels_per_item=self.vw - 2 * self.margin,
-            local_size=self.em.local_size, strategy=self.strategy,
+            local_size=self.local_size, strategy=self.strategy,
             n_params=self._leaf_count(Op.PARAM), n_scales=self._leaf_count(Op.SCALE),
             uniforms=list(self.uniforms), seeds=list(self.seeds),
             outputs=[(n, self.program.instrs[v].type) for n, v in self.wanted],
@@ -849,7 +854,7 @@ class _KernelWriter:
         n_out = len(self.wanted)
         stride = vw - 2 * m
         if self.reduce:
-            l0, l1 = self.em.local_size
+            l0, l1 = self.local_size
             w.line(f"__local {self.real} scratch[{l0 * l1 * max(1, n_out)}];")
         w.line(f"const int x0 = (int)get_global_id(0) * {stride};   // first pixel written")
         w.line("const int y0 = (int)get_global_id(1) * rows_per_item;")
@@ -872,7 +877,7 @@ class _KernelWriter:
 
     def write_group_sum(self, n_out: int) -> None:
         w = self.w
-        l0, l1 = self.em.local_size
+        l0, l1 = self.local_size
         w.line("// work-group sum of each output; the host adds the groups' sums")
         w.line("const int lid = (int)(get_local_id(1) * get_local_size(0) + get_local_id(0));")
         for j in range(n_out):

@@ -261,7 +261,7 @@ class OpenCLRuntime:
         source = compiled.source
         if width <= 0 or height <= 0 or not source.outputs:
             return self._empty_result(source, width, height, dtype, reduce)
-        launch = self._launch_shape(width, height, source.pixels_per_item)
+        launch = self._launch_shape(width, height, source.pixels_per_item, source.local_size)
         args = self._arguments(source, width, height, inputs, dtype, launch)
         if reduce:
             partial = self._buffer("partial", launch.groups * len(source.outputs) * dtype.itemsize)
@@ -275,8 +275,9 @@ class OpenCLRuntime:
         kernel.set_args(*args)
         self._cl.enqueue_nd_range_kernel(self.queue, kernel, launch.global_size, launch.local_size)
 
-    def _launch_shape(self, width: int, height: int, pixels_per_item: int) -> "_Launch":
-        l0, l1 = self.local_size
+    def _launch_shape(self, width: int, height: int, pixels_per_item: int,
+                      local_size: tuple[int, int]) -> "_Launch":
+        l0, l1 = local_size
         segments = -(-width // pixels_per_item)
         rows = max(1, self.rows_per_item)
         min_items = 16 * l0 * l1
