@@ -717,3 +717,25 @@ def test_lazy_gradient_skips_blocks_without_jumps_and_agrees(runtime, strategy):
         np.testing.assert_allclose(got[name], want[name], rtol=1e-4, atol=1e-4)
         np.testing.assert_allclose(want[name], reference[name], rtol=1e-4, atol=1e-4)
         assert np.count_nonzero(reference[name]) > 0 or name not in ("d0", "d2")
+
+
+def test_lazy_outputs_shared_by_several_parameters(runtime):
+    """Two parameters with the same gradient expression share one lazy
+    output value: it is declared once."""
+    from adelta.transform.gradient import Wrt, gradient_program
+    b = Builder()
+    x = b.leaf(Op.COORD, 0)
+    p0, p1 = b.leaf(Op.PARAM, 0), b.leaf(Op.PARAM, 1)
+    inside = b.op(Op.GT, b.sub(x, b.f(10.0)), b.f(0.0))
+    out = b.select(inside, b.add(p0, p1), b.f(0.0))  # d/dp0 == d/dp1
+    for c in "rgb":
+        b.output(c, out)
+    g = gradient_program(b.program, [Wrt(Op.PARAM, 0), Wrt(Op.PARAM, 1)])
+    assert dict(g.outputs)["d0"] == dict(g.outputs)["d1"]
+    w, h = 40, 3
+    seeds = {c: np.ones((h, w), np.float32) for c in "rgb"}
+    inputs = EvalInputs(np.array([0.3, 0.4]), seeds=seeds)
+    got = runtime.evaluate(g, w, h, inputs)
+    want = evaluate(g, w, h, inputs)
+    for name in ("d0", "d1"):
+        np.testing.assert_allclose(got[name], want[name], rtol=1e-5, atol=1e-6)

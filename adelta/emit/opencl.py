@@ -599,8 +599,8 @@ class _KernelWriter:
         of which samples a jump skips them.  Returns (flag, those outputs,
         the values that wait)."""
         prog = self.program
-        outs = [v for _, v in self.wanted
-                if prog.instrs[v].op is Op.SELECT and prog.instrs[v].attr == LAZY]
+        outs = list(dict.fromkeys(v for _, v in self.wanted
+                                  if prog.instrs[v].op is Op.SELECT and prog.instrs[v].attr == LAZY))
         flags = {prog.instrs[v].args[0] for v in outs}
         if len(flags) != 1:
             return None, [], set()
