@@ -29,9 +29,17 @@ silhouettes):
   itself differentiable.
 
 Parameters the primitive depends on are excluded from random variables
-(appendix D.4): ``Program.meta["raymarch_params"]``.  Interior creases
-(two visible faces meeting, where shading jumps) are sampled through the
-comparisons of the SDF's gradient at the hit point.
+(appendix D.4): ``Program.meta["raymarch_params"]``.
+
+The normal's own discontinuities (which sub-surface of a CSG shape is
+nearest, the signs of a box's local coordinates) carry no Dirac terms: its
+masks are gradient-stopped.  At a silhouette the neighbour's ray reaches
+another part of the shape, so those masks flip there too, and counted as
+discontinuities they nullified the hit side's kernel (half of every marched
+silhouette's gradient was lost; with the masks stopped, the TF logo fit from
+a 2% perturbation reaches L2 4.5e-3 instead of 6.2e-3).  The price: an
+interior crease (two visible faces meeting, where the shading jumps) has no
+gradient of its own; moving it is seen only through the silhouettes.
 """
 
 from __future__ import annotations
@@ -188,7 +196,9 @@ def _dot(b, xs, ys):
 def sdf_gradient(b, root: int, points: list[int]) -> list[int]:
     """∂root/∂points[j] as IR, by reverse-mode AD over the instructions
     between the points and the root (the taken branch of each select; no
-    gradient through comparisons, as for min and max)."""
+    gradient through comparisons, as for min and max).  The result's
+    piecewise-constant parts (the selects' and min/max/abs masks) carry no
+    Dirac terms of their own (see the module docstring)."""
     program = b.program
     lo = min(points)
     targets = {v: j for j, v in enumerate(points)}
@@ -210,9 +220,13 @@ def sdf_gradient(b, root: int, points: list[int]) -> list[int]:
             continue
         if ins.op is Op.SELECT:
             c, l, r = ins.args
-            contribs = [(l, b.select(c, a, b.f(0.0))), (r, b.select(c, b.f(0.0), a))]
+            zero = b.f(0.0)
+            contribs = [(l, b.op(Op.SELECT, c, a, zero, attr=NO_DIRAC)),
+                        (r, b.op(Op.SELECT, c, zero, a, attr=NO_DIRAC))]
         elif ins.op in PARTIALS and OPS[ins.op].kind in ("smooth", "c0"):
             parts = PARTIALS[ins.op](b, *ins.args)
+            if OPS[ins.op].kind == "c0":  # piecewise-constant masks and signs
+                parts = [stop_gradient(b, p) for p in parts]
             contribs = [(x, b.mul(a, p)) for x, p in zip(ins.args, parts)]
         else:
             continue
