@@ -18,12 +18,12 @@ silhouettes):
   ``t = T - f(ro + T rd) / <grad f, rd>``.  Its value is ``T`` up to the
   convergence tolerance; its derivative is the implicit function theorem's
   ``dt/dθ = -(∂f/∂θ + <∇f, ∂ro/∂θ + T ∂rd/∂θ>) / <∇f, rd>`` (paper eq. 14);
-- the hit flag is the comparison ``g < 0`` where ``g`` is the ray's
-  smallest distance to the surface along its path (closest approach of a
-  missing ray, deepest point of a hitting one): continuous across the
-  silhouette, zero on it, for smooth silhouettes (appendix D.1) and for
-  creases between sub-surfaces (D.2) alike, so the ordinary Aδ Heaviside
-  rule on it moves the silhouette;
+- the hit flag is the comparison ``g < 0`` where ``g`` is the distance to
+  the surface at the ray's reference depth (the hit distance of a hitting
+  ray, the closest approach of a missing one); the Heaviside rule samples
+  it pairwise (appendix D.1: both rays of a pair at the common depth
+  min(T, T_n)), for smooth silhouettes and creases between sub-surfaces
+  (D.2) alike;
 - the normal is the gradient of the SDF at the hit point, differentiated
   automatically from the user's function (no hand-written normals), and
   itself differentiable.
@@ -50,16 +50,16 @@ from adelta.ir.program import stop_gradient, tag
 from adelta.parser import ast as A
 from adelta.sema.types import BOOL, FLOAT, INT, ScalarType, StructType, VectorType
 from adelta.sema.values import Val
-from adelta.transform.rules import NO_DIRAC, PARTIALS
+from adelta.transform.rules import NO_DIRAC, PARTIALS, RAYMARCH_HIT as HIT
 
 VEC3 = VectorType("float", 3)
 HIT_TYPE = StructType("RaymarchHit", (("hit", BOOL), ("t", FLOAT), ("pos", VEC3), ("normal", VEC3)))
 CONVERGENCE = 0.0004  # converged when sdf < CONVERGENCE * t (reference implementation)
 CLOSEST_START = 10.0  # initial closest distance (reference implementation)
-DEFAULT_FAR = 1e4
-HIT_MARGIN = 1e-6
 INTERIOR_STEPS = 24  # steps marching on inside the shape to find a hitting ray's deepest point
 INTERIOR_MIN_STEP = 1e-3  # their least length, as a fraction of the hit distance
+DEFAULT_FAR = 1e4
+HIT_MARGIN = 1e-6
 NORMAL_INSET = 1e-3  # the normal is evaluated this fraction of t inside the surface
 
 
@@ -151,17 +151,20 @@ def _march(el, sdf, ro: Val, rd: Val, n_iter: int, far, e) -> Val:
 
 
 def _hit_flag(el, sdf, ro: Val, rd: Val, t_hit, hit, t_close, e) -> int:
-    """The hit flag as ``g < 0`` with ``g`` the ray's smallest distance to
-    the surface along its path: the closest approach of a missing ray
-    (positive), the deepest point of a hitting ray inside the shape
-    (negative).  g is continuous across a silhouette and vanishes on it, for
-    a smooth silhouette and a crease (two sub-surfaces, appendix D.2) alike;
-    by the envelope theorem dg/dθ is ∂f/∂θ at that point, so the Heaviside
-    rule on it gives the silhouette's motion (eq. 16 and eq. 20) with no
-    case analysis.  The deepest point is found by marching on inside the
-    shape (steps of the distance to the surface, at least a small fraction
-    of t)."""
+    """The hit flag as ``g < 0``, ``g`` the distance to the surface at the
+    ray's reference depth ``T``: the deepest point of a hitting ray inside
+    the shape, the closest approach of a missing one (appendix D.1), its
+    sign forced to the loop's verdict.  The comparison is marked HIT so
+    that the gradient transform samples it pairwise: across a silhouette
+    both rays are evaluated at one common depth, so that Δg is the change
+    of one continuous function of the pixel position
+    (``adelta.transform.gradient.KernelContext.pairwise``); by the envelope
+    theorem dg/dθ is ∂f/∂θ at the compared point (taken on the missing
+    ray's side, where the distance is smooth: inside a CSG shape it has
+    creases)."""
     b = el.b
+    # a hitting ray's deepest point inside the shape: march on inside
+    # (steps of the distance to the surface, at least a small fraction of t)
     t_in = t_hit
     d_min = b.f(CLOSEST_START)
     t_min = t_hit
@@ -173,17 +176,40 @@ def _hit_flag(el, sdf, ro: Val, rd: Val, t_hit, hit, t_close, e) -> int:
         t_min = b.select(deeper, t_in, t_min)
         step = b.op(Op.MAX, b.neg(dist), b.mul(b.f(INTERIOR_MIN_STEP), t_hit))
         t_in = b.select(hit, b.add(t_in, step), t_in)
-    T = stop_gradient(b, b.select(hit, t_min, t_close))
-    g = _call_sdf(el, sdf, [b.add(o, b.mul(T, d)) for o, d in zip(ro.comps, rd.comps)], e)
+    label = len(b.program.instrs)
+    ro_t = [tag(b, o, (label, "ro", j)) for j, o in enumerate(ro.comps)]
+    rd_t = [tag(b, d, (label, "rd", j)) for j, d in enumerate(rd.comps)]
+    T = tag(b, stop_gradient(b, b.select(hit, t_min, t_close)), (label, "T"))
+    points = [tag(b, b.add(o, b.mul(T, d)), (label, "p", j)) for j, (o, d) in enumerate(zip(ro_t, rd_t))]
+    g = tag(b, _call_sdf(el, sdf, points, e), (label, "g"))
     zero = b.f(0.0)
-    # the sign must be the loop's verdict: a constant (gradient-stopped)
-    # nudge where the two disagree by rounding
+    # the sign must be the loop's verdict (a hitting ray stops within the
+    # convergence tolerance, usually just outside): a constant
+    # (gradient-stopped) nudge where the two disagree
     wrong_hit = b.and_(hit, b.op(Op.GE, g, zero))
     wrong_miss = b.and_(b.not_(hit), b.op(Op.LE, g, zero))
     nudge = b.select(wrong_hit, b.add(g, b.f(HIT_MARGIN)), b.select(wrong_miss, b.sub(g, b.f(HIT_MARGIN)), zero))
     s = b.sub(g, stop_gradient(b, nudge))
     el.raymarch_roots.append(g)
-    return b.op(Op.LT, s, zero)
+    return b.op(Op.LT, s, zero, attr=(HIT, label))
+
+
+def instantiate(b, root: int, points: list[int], new_points: list[int]) -> int:
+    """A copy of the computation of ``root`` from ``points`` (an SDF
+    evaluation) with ``new_points`` in their place; what does not depend on
+    the points is shared."""
+    program = b.program
+    mapping = dict(zip(points, new_points))
+    lo = min(points)
+    for k in range(lo, root + 1):
+        if k in mapping:
+            continue
+        ins = program.instrs[k]
+        if not any(a in mapping for a in ins.args):
+            continue
+        args = [mapping.get(a, a) for a in ins.args]
+        mapping[k] = b.op(ins.op, *args, attr=ins.attr)
+    return mapping.get(root, root)
 
 
 def _dot(b, xs, ys):

@@ -39,9 +39,9 @@ from dataclasses import dataclass
 
 from adelta.ir.ops import Op
 from adelta.ir.passes import eliminate_dead_code, rebuild
-from adelta.ir.program import Builder, Instr, Program, STOPGRAD
+from adelta.ir.program import Builder, Instr, Program, STOPGRAD, stop_gradient
 from adelta.sema.continuity import Continuity, analyse
-from adelta.transform.rules import FLIP_RULES, GRAD_RULES, MissingGradientRule, live_operands, \
+from adelta.transform.rules import FLIP_RULES, GRAD_RULES, PARTIALS, MissingGradientRule, live_operands, \
     reads_neighbours
 
 NO_FLIP = 1e8  # sentinel |Δc| of a kernel that sampled no discontinuity
@@ -89,6 +89,61 @@ class KernelContext:
         take the two-sided rules."""
         return self.adelta and self.disc(k) and self.x_dependent(k)
 
+    def pairwise(self, k: int) -> tuple[int, int]:
+        """(Δg, g here, g there) of a ray-marched hit flag ``g < 0``
+        (appendix D.1): the SDF at both rays of the pair at their common
+        depth max(T, T_n) (the hitting ray's deepest point, near which the
+        missing ray passes closest), from copies of the SDF's computation
+        (``raymarch.instantiate``)."""
+        from adelta.sema.raymarch import instantiate
+        b = self.b
+        cache = b.__dict__.setdefault("_pairwise", {})
+        key = (k, self.direction)
+        if key not in cache:
+            parts = _hit_parts(b.program, self.n_forward, self.ins(k).attr[1])
+            t_star = stop_gradient(b, b.op(Op.MAX, parts["T"], self.nb(parts["T"])))
+            here = [b.add(o, b.mul(t_star, d)) for o, d in zip(parts["ro"], parts["rd"])]
+            there = [b.add(self.nb(o), b.mul(t_star, self.nb(d))) for o, d in zip(parts["ro"], parts["rd"])]
+            g_here = instantiate(b, parts["g"], parts["p"], here)
+            g_there = instantiate(b, parts["g"], parts["p"], there)
+            cache[key] = (b.sub(g_there, g_here), g_here, g_there)
+        return cache[key]
+
+    def pairwise_delta(self, k: int) -> int:
+        return self.pairwise(k)[0]
+
+    def copy_partials(self, root: int) -> list[tuple[int, int]]:
+        """[(forward value, ∂root/∂value)] of a value built in the gradient
+        program from forward values (an SDF copy): reverse AD over the new
+        instructions (the taken branch of selects; none through nb and
+        gradient stops)."""
+        b, n = self.b, self.n_forward
+        adj = {root: b.f(1.0)}
+        out = []
+        for k in range(root, -1, -1):
+            a = adj.pop(k, None)
+            if a is None:
+                continue
+            if k < n:
+                out.append((k, a))
+                continue
+            ins = b.program.instrs[k]
+            if ins.type != "f" or ins.attr == STOPGRAD or not ins.args:
+                continue
+            if ins.op is Op.NB:  # the neighbour's ray moves as this pixel's does
+                contribs = [(ins.args[0], a)]
+            elif ins.op is Op.SELECT:
+                c, l, r = ins.args
+                contribs = [(l, b.select(c, a, b.f(0.0))), (r, b.select(c, b.f(0.0), a))]
+            elif ins.op in PARTIALS:
+                contribs = [(x, b.mul(a, p)) for x, p in zip(ins.args, PARTIALS[ins.op](b, *ins.args))]
+            else:
+                continue
+            for x, c in contribs:
+                if b.type_of(x) == "f" and not b.is_const(x):
+                    adj[x] = c if x not in adj else b.add(adj[x], c)
+        return out
+
     def nb(self, k: int) -> int:
         if not self.x_dependent(k):
             return k
@@ -101,6 +156,25 @@ class KernelContext:
             on_x, d_x, d_y = self.direction
             return self.b.select(on_x, self.b.op(Op.NB, k, attr=d_x), self.b.op(Op.NB, k, attr=d_y))
         return self.b.op(Op.NB, k, attr=self.direction)
+
+
+def _hit_parts(program: Program, n_forward: int, label) -> dict:
+    """The tagged values of ray-march ``label``'s hit flag: ray origin and
+    direction components, reference depth T, the points ro + T rd and the
+    SDF's value there (``raymarch._hit_flag``)."""
+    parts: dict = {"ro": [None] * 3, "rd": [None] * 3, "p": [None] * 3}
+    for k in range(n_forward):
+        attr = program.instrs[k].attr
+        if not (isinstance(attr, tuple) and len(attr) == 2 and attr[0] == "tag"):
+            continue
+        key = attr[1]
+        if not (isinstance(key, tuple) and key[0] == label and isinstance(key[1], str)):
+            continue
+        if len(key) == 3:
+            parts[key[1]][key[2]] = k
+        else:
+            parts[key[1]] = k
+    return parts
 
 
 def _receives_adjoint(forward: Program, k: int) -> bool:

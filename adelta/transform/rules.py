@@ -332,9 +332,12 @@ def _compare_samples(ctx, k):
     b = ctx.b
     if b.type_of(a) == "b":
         return None
-    d = b.sub(fl(b, a), fl(b, c))
-    dn = b.sub(fl(b, ctx.nb(a)), fl(b, ctx.nb(c)))
-    delta = b.sub(dn, d)
+    if _is_raymarch_hit(ins):
+        delta = ctx.pairwise_delta(k)  # a ray-marched silhouette (appendix D.1)
+    else:
+        d = b.sub(fl(b, a), fl(b, c))
+        dn = b.sub(fl(b, ctx.nb(a)), fl(b, ctx.nb(c)))
+        delta = b.sub(dn, d)
     flip = b.op(Op.NE, k, ctx.nb(k))
     return b.and_(flip, b.op(Op.GT, b.op(Op.ABS, delta), b.f(HEAVISIDE_GUARD))), delta
 
@@ -359,10 +362,22 @@ def rule_compare(ctx, k, adj):
     b = ctx.b
     jump = b.sub(b.op(Op.BTOF, ctx.nb(k)), b.op(Op.BTOF, k))
     g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
+    if _is_raymarch_hit(ctx.ins(k)):
+        # dg/dθ where the pair was compared, on the missing ray's side
+        _, g_here, g_there = ctx.pairwise(k)
+        here, there = dict(ctx.copy_partials(g_here)), dict(ctx.copy_partials(g_there))
+        zero = b.f(0.0)
+        return [(v, b.mul(g, b.select(k, there.get(v, zero), here.get(v, zero))))
+                for v in sorted(set(here) | set(there))]
     return [(a, g), (c, b.neg(g))]
 
 
+def _is_raymarch_hit(ins) -> bool:
+    return isinstance(ins.attr, tuple) and ins.attr[:1] == (RAYMARCH_HIT,)
+
+
 NO_DIRAC = ("no-dirac",)  # attr of a select whose condition's jump is accounted for elsewhere
+RAYMARCH_HIT = "raymarch-hit"  # attr (RAYMARCH_HIT, label) of a ray-marched hit flag's comparison
 
 
 def _jump_samples(ctx, k):
