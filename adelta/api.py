@@ -216,16 +216,36 @@ class Shader:
             self._grad_cache[key] = prog
         return prog
 
-    def default_scales(self, rv_scale: float = DEFAULT_RV_SCALE) -> np.ndarray:
+    def default_scales(self, rv_scale: float = DEFAULT_RV_SCALE, overrides=()) -> np.ndarray:
+        """Initial random-variable scale of every component, in parameter
+        units: ``rv_scale`` times the range width on the Dirac parameters
+        (none on those a ray march depends on); ``overrides``, pairs of a
+        parameter or component name and its own fraction (``("ring_tilt",
+        2.0)``), replace it for those components."""
         lo, hi = self.layout.lo_hi()
         width = np.where(np.isnan(hi - lo), 1.0, hi - lo)
+        fraction = np.full(self.layout.size, float(rv_scale))
+        for name, value in overrides:
+            fraction[list(self.components_of(name, "--rv-scale"))] = value
         scales = np.zeros(self.layout.size)
         marched = set(self.program.meta.get("raymarch_params", ()))
         for i in self.dirac_components:
             if i in marched:
                 continue
-            scales[i] = rv_scale * width[i]
+            scales[i] = fraction[i] * width[i]
         return scales
+
+    def components_of(self, name: str, what: str = "parameter") -> tuple[int, ...]:
+        """Component indices of a whole parameter (``fill``) or of one
+        component (``center.x``, ``r[3]``); AdeltaError naming it otherwise."""
+        name = str(name).strip()
+        if name in self.layout.by_name:
+            off = self.layout.offsets[name]
+            return tuple(range(off, off + self.layout.by_name[name].size))
+        try:
+            return (self.layout.component(name),)
+        except KeyError as exc:
+            raise AdeltaError(f"{what}: {exc.args[0]}") from None
 
     def grad(self, size, param: str, params=None, method: str = "adelta", step: float | None = None,
              backend: str = "numpy", random_vars: bool = False, seed: int = 0, samples: int = 1,

@@ -107,9 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--step", type=float, default=None,
                    help="fd/spsa step in range-normalised units (default fd 1e-3, spsa 1e-2)")
     p.add_argument("--lr", type=float, default=0.01, help="Adam learning rate (default 0.01)")
-    p.add_argument("--rv-scale", type=float, default=None,
+    p.add_argument("--rv-scale", default=None, metavar="S[,NAME=S...]",
                    help="initial random-variable scale as a fraction of each Dirac parameter's "
-                        "range (default 0.05)")
+                        "range (default 0.05); NAME=S sets it for one parameter or component "
+                        "(0.05,ring_tilt=2)")
     p.add_argument("--loss", choices=("multiscale", "l2"), default="multiscale",
                    help="optimised loss (default multiscale); the reported loss is always L2")
     p.add_argument("--fp64", action="store_true", help="evaluate in double precision")
@@ -162,6 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dask", default=None, metavar="ADDRESS", help="run the restarts on this Dask scheduler")
     p.add_argument("--resamples", type=int, default=10000, help="expected-time resampling trials")
     p.add_argument("--loss", choices=("multiscale", "l2"), default="multiscale")
+    p.add_argument("--rv-scale", default=None, metavar="S[,NAME=S...]",
+                   help="initial random-variable scale, as `adelta fit` takes it (default 0.05)")
     p.add_argument("--quiet", action="store_true")
     return top
 

@@ -11,6 +11,8 @@ values travel through adelta as flat float64 vectors in declaration order;
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -138,3 +140,34 @@ class ParamLayout:
     def values_dict(self, vec) -> dict[str, object]:
         return {p.name: p.nested(vec[self.offsets[p.name]:self.offsets[p.name] + p.size])
                 for p in self.params}
+
+
+def parse_rv_scale(spec) -> tuple[float | None, tuple[tuple[str, float], ...]]:
+    """``--rv-scale``: a default fraction and per-parameter fractions, from
+    ``0.05``, ``"0.05,ring_tilt=2,center.x=0.1"``, ``"ring_tilt=2"`` or a
+    dict ``{"ring_tilt": 2.0}`` (key ``""`` or None: the default).  Raises
+    ValueError naming a bad entry."""
+    if spec is None:
+        return None, ()
+    if isinstance(spec, (int, float)):
+        return _rv_fraction("--rv-scale", spec), ()
+    items = list(spec.items()) if isinstance(spec, dict) else \
+        [tuple(part.split("=", 1)) if "=" in part else (None, part)
+         for part in str(spec).split(",") if part.strip()]
+    default, named = None, []
+    for name, value in items:
+        if name is None or str(name).strip() == "":
+            default = _rv_fraction("--rv-scale", value)
+        else:
+            named.append((str(name).strip(), _rv_fraction(f"--rv-scale {str(name).strip()}", value)))
+    return default, tuple(named)
+
+
+def _rv_fraction(what: str, value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be a number, got {value!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise ValueError(f"{what} must be a positive number, got {value!r}")
+    return v

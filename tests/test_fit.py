@@ -406,6 +406,12 @@ def test_cli_user_errors_exit_2_with_a_clear_message(tmp_path, capsys):
     assert rc == 2 and "refusing" in err
     rc, err = run_cli(["fit", DISK, target, "-o", out, "--iters", "0", "--backend", "numpy"], capsys)
     assert rc == 2 and "--iters" in err
+    rc, err = run_cli(["fit", DISK, target, "-o", out, "--rv-scale", "0.05,nope=1", "--backend", "numpy"],
+                      capsys)
+    assert rc == 2 and "--rv-scale: unknown parameter 'nope'" in err
+    rc, err = run_cli(["fit", DISK, target, "-o", out, "--rv-scale", "radius=0", "--backend", "numpy"],
+                      capsys)
+    assert rc == 2 and "--rv-scale radius must be a positive number" in err
     assert "Traceback" not in err
     assert not os.path.exists(out)  # nothing created before the options were checked
 
@@ -445,3 +451,27 @@ def test_resume_continues_from_the_outdir(tmp_path):
     assert again <= first
     assert main(["fit", "corpus/disk.adsl", "targets/disk.png", "--resume", "--quiet",
                  "--backend", "numpy", "-o", str(tmp_path / "empty")]) == 2
+
+
+def test_random_variable_scale_per_parameter():
+    """``--rv-scale 0.05,radius=0.5,center.y=0.2``: the default fraction
+    of each Dirac parameter's range, replaced for a whole parameter or one
+    component; the colours (not Dirac) get none."""
+    from adelta.api import Shader
+    from adelta.params import parse_rv_scale
+    assert parse_rv_scale(None) == (None, ())
+    assert parse_rv_scale(0.1) == (0.1, ())
+    default, named = parse_rv_scale("0.05,radius=0.5,center.y=0.2")
+    assert default == 0.05 and named == (("radius", 0.5), ("center.y", 0.2))
+    assert parse_rv_scale({"radius": 2}) == (None, (("radius", 2.0),))
+    for bad in ("radius=nan", "0", "radius=x", "-1"):
+        with pytest.raises(ValueError):
+            parse_rv_scale(bad)
+    shader = Shader.load(DISK)
+    scales = shader.default_scales(default, named)
+    lo, hi = shader.layout.lo_hi()
+    width = hi - lo
+    cx, cy, r = (shader.layout.component(n) for n in ("center.x", "center.y", "radius"))
+    np.testing.assert_allclose(scales[[cx, cy, r]], [0.05 * width[cx], 0.2 * width[cy], 0.5 * width[r]])
+    fill = shader.components_of("fill")
+    assert np.all(scales[list(fill)] == 0)

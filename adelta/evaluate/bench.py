@@ -53,6 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from adelta.diagnostics import AdeltaError
+from adelta.params import parse_rv_scale
 
 PAPER_STEPS = (1e-1, 1e-2, 1e-3, 1e-4, 1e-5)
 FAMILIES = ("ours", "ours_norv", "fd", "fd_norv", "spsa", "spsa_norv", "ad")
@@ -227,7 +228,7 @@ def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4
           spsa_iters: int | None = None, time_budget: float | None = None, backend: str | None = None,
           seed: int = 0, jobs: int | None = None, dask: str | None = None, include_init: bool = False,
           resamples: int = 10000, loss: str = "multiscale", fp64: bool = False, quiet: bool = True,
-          stream=None) -> BenchResult:
+          stream=None, rv_scale=None) -> BenchResult:
     from adelta.api import Shader, default_backend
     from adelta.fit.command import _parse_size
     from adelta.fit.optimize import FitConfig
@@ -242,6 +243,11 @@ def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4
     vlist = parse_variants(variants, fd_steps, spsa_steps)
     shader_path = str(shader_path)
     shader = Shader.load(shader_path)
+    try:
+        rv_default, rv_overrides = parse_rv_scale(rv_scale)
+    except ValueError as exc:
+        raise AdeltaError(str(exc)) from None
+    shader.default_scales(1.0, rv_overrides)  # unknown names fail here
     target = read_image(str(target_path), size=size)
     size = (target.shape[1], target.shape[0])
     base = shader.layout.init_vector()
@@ -253,7 +259,7 @@ def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4
         it = (spsa_iters or iters) if v.method == "spsa" else iters
         cfg = FitConfig(shader_path=shader_path, size=size, iters=it, method=v.method,
                         random_vars=v.random_vars, step=v.step, backend=backend, seed=seed,
-                        loss=loss, fp64=fp64)
+                        loss=loss, fp64=fp64, rv_scale=rv_default, rv_overrides=rv_overrides)
         for k, x0 in enumerate(inits):
             tasks.append(((v.name, k), (cfg, target, k + (0 if include_init else 1), x0, time_budget)))
     if not quiet:
@@ -266,6 +272,7 @@ def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4
     table.update({"shader": shader_path, "target": str(target_path), "size": list(size),
                   "restarts": len(inits), "iters": iters, "spsa_iters": spsa_iters or iters,
                   "time_budget": time_budget, "backend": backend, "include_init": include_init,
+                  "rv_scale": rv_scale if rv_scale is None or isinstance(rv_scale, (int, float)) else str(rv_scale),
                   "wall_seconds": _time.monotonic() - t_start, "seed": seed, "loss": loss,
                   "cpu_cores": os.cpu_count()})
     if outdir is not None:
@@ -315,6 +322,7 @@ def table_markdown(table: dict) -> str:
              f"Scale: {w}x{h}, {table.get('restarts')} restarts per variant, {table.get('iters')} iterations per "
              f"restart (SPSA {table.get('spsa_iters')}), time budget per restart "
              f"{table.get('time_budget') or 'none'}, backend {table.get('backend')}, "
+             f"random-variable scale {table.get('rv_scale') or 0.05}, "
              f"{table.get('cpu_cores')} CPU cores; seconds of wall time per restart. "
              f"L_min = {table['L_min']:.4g}, success = running min L2 < {table['threshold']:.4g} (2 x L_min). "
              f"Expected time: {table.get('resamples')} resampling trials. × = never succeeded.", "",
@@ -408,7 +416,7 @@ def cmd_bench(args) -> int:
               variants=args.variants, fd_steps=_steps(args.fd_steps), spsa_steps=_steps(args.spsa_steps),
               spsa_iters=args.spsa_iters, time_budget=args.time_budget, backend=args.backend, seed=args.seed,
               jobs=args.jobs, dask=args.dask, include_init=args.include_init, resamples=args.resamples,
-              loss=args.loss, quiet=args.quiet)
+              loss=args.loss, quiet=args.quiet, rv_scale=args.rv_scale)
     if not args.quiet:
         sys.stdout.write(table_markdown(r.table))
     return 0

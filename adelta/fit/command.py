@@ -62,6 +62,7 @@ from adelta.diagnostics import AdeltaError, FileError
 from adelta.fit.loss import LOSSES, l2
 from adelta.fit.optimize import DEFAULT_LR, METHODS, FitConfig, NonFiniteError, RestartResult
 from adelta.fit.restarts import Progress, best_result, initial_vectors, run_restarts
+from adelta.params import parse_rv_scale
 
 OUTPUT_FILES = ("params.json", "fitted.adsl", "fitted.glsl", "render.png", "loss.csv",
                 "convergence.png", "summary.json")
@@ -498,7 +499,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
         restarts: int = 1, seed: int = 0, method: str = "adelta", random_vars: bool = True,
         time_budget: float | None = None, init=None, backend: str | None = None, freeze=None,
         time: float = 0.0, step: float | None = None, lr: float = DEFAULT_LR, loss: str = "multiscale",
-        rv_scale: float | None = None,
+        rv_scale=None,
         fp64: bool = False, quiet: bool = False, jobs: int | None = None, prune: bool = True,
         callback=None, stream=None) -> FitResult:
     """Fit the parameters of ``shader_path`` to ``target_path`` (an image
@@ -526,8 +527,10 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
     if loss not in LOSSES:
         raise AdeltaError(f"--loss: unknown loss '{loss}' (choose {', '.join(LOSSES)})")
     lr = _check_positive_float("--lr", lr)
-    if rv_scale is not None:
-        rv_scale = _check_positive_float("--rv-scale", rv_scale)
+    try:
+        rv_scale, rv_overrides = parse_rv_scale(rv_scale)
+    except ValueError as exc:
+        raise AdeltaError(str(exc)) from None
     if step is not None:
         step = _check_positive_float("--step", step)
     if time_budget is not None:
@@ -567,6 +570,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
         out = _resolve_outdir(outdir, [shader_path, target_file, init_file])
     shader = Shader.load(shader_path)
     frozen = freeze_components(shader.layout, freeze)
+    shader.default_scales(1.0, rv_overrides)  # unknown names in --rv-scale fail here
     if init is None:
         base = shader.layout.init_vector()
     elif init_file is not None:
@@ -583,7 +587,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
     config = FitConfig(shader_path=shader_path, size=size, iters=iters, method=method,
                        random_vars=bool(random_vars), lr=lr, loss=loss, step=step, backend=backend,
                        time=time, fp64=bool(fp64), frozen=frozen, seed=seed, deadline=deadline,
-                       rv_scale=rv_scale)
+                       rv_scale=rv_scale, rv_overrides=rv_overrides)
     inits = initial_vectors(shader.layout, base, restarts, seed, frozen)
     printer = ProgressPrinter(stream, restarts, iters, time_budget, quiet, callback)
     if not quiet:

@@ -145,6 +145,7 @@ class FitConfig:
     seed: int = 0
     deadline: float | None = None  # time.monotonic() value; None: no time budget
     rv_scale: float | None = None   # None: adelta.api.DEFAULT_RV_SCALE
+    rv_overrides: tuple = ()        # ((parameter or component name, fraction), ...)
 
     @property
     def dtype(self):
@@ -221,7 +222,7 @@ class Problem:
             else np.zeros(0, dtype=int)
         self.random_vars = self.rv.size > 0
         rv_scale = DEFAULT_RV_SCALE if config.rv_scale is None else config.rv_scale
-        defaults = self.shader.default_scales(rv_scale)
+        defaults = self.shader.default_scales(rv_scale, config.rv_overrides)
         self.scales0 = np.zeros(n)
         self.scales0[self.rv] = defaults[self.rv]
         self.n_vars = self.free.size + self.rv.size
