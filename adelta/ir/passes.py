@@ -4,7 +4,9 @@
 ``rebuild`` re-creates a program through a Builder, which re-applies
 hash-consing (common subexpression elimination) and constant folding after a
 transformation has substituted values.  Each pass returns a new Program and
-leaves its input untouched.
+leaves its input untouched.  ``instantiate`` is the one in-place helper: it
+adds to a Builder a copy of a sub-computation with other inputs (the
+gradient transform evaluates an SDF again for a neighbouring ray).
 """
 
 from __future__ import annotations
@@ -63,3 +65,21 @@ def rebuild(program: Program, substitute=None) -> Program:
     b.program.outputs = [(n, remap[v]) for n, v in program.outputs]
     b.program.meta = dict(program.meta)
     return eliminate_dead_code(b.program)
+
+
+def instantiate(b, root: int, points: list[int], new_points: list[int]) -> int:
+    """A copy of the computation of ``root`` from ``points`` (an SDF
+    evaluation) with ``new_points`` in their place; what does not depend on
+    the points is shared."""
+    program = b.program
+    mapping = dict(zip(points, new_points))
+    lo = min(points)
+    for k in range(lo, root + 1):
+        if k in mapping:
+            continue
+        ins = program.instrs[k]
+        if not any(a in mapping for a in ins.args):
+            continue
+        args = [mapping.get(a, a) for a in ins.args]
+        mapping[k] = b.op(ins.op, *args, attr=ins.attr)
+    return mapping.get(root, root)

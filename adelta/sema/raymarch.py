@@ -194,24 +194,6 @@ def _hit_flag(el, sdf, ro: Val, rd: Val, t_hit, hit, t_close, e) -> int:
     return b.op(Op.LT, s, zero, attr=(HIT, label))
 
 
-def instantiate(b, root: int, points: list[int], new_points: list[int]) -> int:
-    """A copy of the computation of ``root`` from ``points`` (an SDF
-    evaluation) with ``new_points`` in their place; what does not depend on
-    the points is shared."""
-    program = b.program
-    mapping = dict(zip(points, new_points))
-    lo = min(points)
-    for k in range(lo, root + 1):
-        if k in mapping:
-            continue
-        ins = program.instrs[k]
-        if not any(a in mapping for a in ins.args):
-            continue
-        args = [mapping.get(a, a) for a in ins.args]
-        mapping[k] = b.op(ins.op, *args, attr=ins.attr)
-    return mapping.get(root, root)
-
-
 def _dot(b, xs, ys):
     acc = b.mul(xs[0], ys[0])
     for x, y in zip(xs[1:], ys[1:]):

@@ -38,7 +38,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from adelta.ir.ops import Op
-from adelta.ir.passes import eliminate_dead_code, rebuild
+from adelta.ir.passes import eliminate_dead_code, instantiate, rebuild
 from adelta.ir.program import Builder, Instr, Program, STOPGRAD, stop_gradient
 from adelta.sema.continuity import Continuity, analyse
 from adelta.transform.rules import FLIP_RULES, GRAD_RULES, PARTIALS, MissingGradientRule, live_operands, \
@@ -89,13 +89,12 @@ class KernelContext:
         take the two-sided rules."""
         return self.adelta and self.disc(k) and self.x_dependent(k)
 
-    def pairwise(self, k: int) -> tuple[int, int]:
+    def pairwise(self, k: int) -> tuple[int, int, int]:
         """(Δg, g here, g there) of a ray-marched hit flag ``g < 0``
         (appendix D.1): the SDF at both rays of the pair at their common
         depth max(T, T_n) (the hitting ray's deepest point, near which the
         missing ray passes closest), from copies of the SDF's computation
-        (``raymarch.instantiate``)."""
-        from adelta.sema.raymarch import instantiate
+        (``adelta.ir.passes.instantiate``)."""
         b = self.b
         cache = b.__dict__.setdefault("_pairwise", {})
         key = (k, self.direction)
@@ -115,8 +114,9 @@ class KernelContext:
     def copy_partials(self, root: int) -> list[tuple[int, int]]:
         """[(forward value, ∂root/∂value)] of a value built in the gradient
         program from forward values (an SDF copy): reverse AD over the new
-        instructions (the taken branch of selects; none through nb and
-        gradient stops)."""
+        instructions (the taken branch of selects; through ``nb`` as if the
+        neighbour's value moved as this pixel's does; none through gradient
+        stops)."""
         b, n = self.b, self.n_forward
         adj = {root: b.f(1.0)}
         out = []
