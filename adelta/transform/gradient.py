@@ -90,10 +90,11 @@ class KernelContext:
         return self.adelta and self.disc(k) and self.x_dependent(k)
 
     def pairwise(self, k: int) -> tuple[int, int, int]:
-        """(Δg, g here, g there) of a ray-marched hit flag ``g < 0``
-        (appendix D.1): the SDF at both rays of the pair at their common
-        depth max(T, T_n) (the hitting ray's deepest point, near which the
-        missing ray passes closest), from copies of the SDF's computation
+        """(Δg, g here, g of the neighbour at its own depth) of a
+        ray-marched hit flag ``g < 0`` (appendix D.1): Δg is the SDF at both
+        rays of the pair at their common depth max(T, T_n) (the hitting
+        ray's deepest point, near which the missing ray passes closest),
+        from copies of the SDF's computation
         (``adelta.ir.passes.instantiate``)."""
         b = self.b
         cache = b.__dict__.setdefault("_pairwise", {})
@@ -105,7 +106,12 @@ class KernelContext:
             there = [b.add(self.nb(o), b.mul(t_star, self.nb(d))) for o, d in zip(parts["ro"], parts["rd"])]
             g_here = instantiate(b, parts["g"], parts["p"], here)
             g_there = instantiate(b, parts["g"], parts["p"], there)
-            cache[key] = (b.sub(g_there, g_here), g_here, g_there)
+            # the neighbour's own reference point (its closest approach when
+            # it misses): where the envelope theorem takes dg/dθ
+            own = [b.add(self.nb(o), b.mul(self.nb(parts["T"]), self.nb(d)))
+                   for o, d in zip(parts["ro"], parts["rd"])]
+            g_own = instantiate(b, parts["g"], parts["p"], own)
+            cache[key] = (b.sub(g_there, g_here), g_here, g_own)
         return cache[key]
 
     def pairwise_delta(self, k: int) -> int:

@@ -363,12 +363,14 @@ def rule_compare(ctx, k, adj):
     jump = b.sub(b.op(Op.BTOF, ctx.nb(k)), b.op(Op.BTOF, k))
     g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
     if _is_raymarch_hit(ctx.ins(k)):
-        # dg/dθ where the pair was compared, on the missing ray's side
-        _, g_here, g_there = ctx.pairwise(k)
-        here, there = dict(ctx.copy_partials(g_here)), dict(ctx.copy_partials(g_there))
+        # dg/dθ on the missing ray's side, at its closest approach (the
+        # envelope theorem's point; inside a CSG shape g has creases): this
+        # pixel's own g where it misses, the neighbour's where it hits
         zero = b.f(0.0)
-        return [(v, b.mul(g, b.select(k, there.get(v, zero), here.get(v, zero))))
-                for v in sorted(set(here) | set(there))]
+        g_miss = b.select(k, zero, g)
+        partials = ctx.copy_partials(ctx.pairwise(k)[2])
+        return [(a, g_miss), (c, b.neg(g_miss))] + \
+            [(v, b.mul(b.select(k, g, zero), p)) for v, p in partials]
     return [(a, g), (c, b.neg(g))]
 
 
