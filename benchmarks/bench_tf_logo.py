@@ -26,7 +26,6 @@ import platform
 import time
 
 import numpy as np
-from scipy.ndimage import uniform_filter
 
 from adelta.api import Shader
 from adelta.fit.command import fit
@@ -36,6 +35,13 @@ MARCH = "corpus/raymarch/tf_logo_march.adsl"
 CAST = "corpus/tf_logo_cast.adsl"
 TARGET = "targets/tf_logo.png"
 COMPONENTS = ("s1.x", "s0.z", "s2.y", "c1.x", "c0.y", "c3.x", "view.x", "view.y")
+
+
+def box3(a):
+    """3x3 box blur (edges repeated), numpy only."""
+    p = np.pad(a, 1, mode="edge")
+    h, w = a.shape
+    return sum(p[i:i + h, j:j + w] for i in range(3) for j in range(3)) / 9.0
 
 
 def supersampled_map(shader, comp, size, k=4, h=2e-2):
@@ -55,10 +61,10 @@ def gradient_table(size=(96, 96)) -> list[str]:
     rows = ["| component | FD sum | march: corr | march: rel. L1 | march sum | cast: corr | cast: rel. L1 | cast sum |",
             "|---|--:|--:|--:|--:|--:|--:|--:|"]
     for comp in COMPONENTS:
-        fd = uniform_filter(supersampled_map(cast, comp, size), 3)
+        fd = box3(supersampled_map(cast, comp, size))
         cells = [comp, f"{fd.sum():.1f}"]
         for name in ("march", "cast"):
-            g = uniform_filter(shaders[name].grad(size, comp, backend="opencl").astype(np.float64), 3)
+            g = box3(shaders[name].grad(size, comp, backend="opencl").astype(np.float64))
             corr = np.corrcoef(fd.ravel(), g.ravel())[0, 1]
             err = np.abs(g - fd).sum() / np.abs(fd).sum()
             cells += [f"{corr:.2f}", f"{err:.2f}", f"{g.sum():.1f}"]

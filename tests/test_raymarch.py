@@ -133,6 +133,13 @@ def test_crease_silhouette_of_a_box(comp):
     assert abs(g.sum() - want) <= 0.3 * abs(want), (comp, g.sum(), want)
 
 
+def box3(a):
+    """3x3 box blur (edges repeated), numpy only."""
+    p = np.pad(a, 1, mode="edge")
+    h, w = a.shape
+    return sum(p[i:i + h, j:j + w] for i in range(3) for j in range(3)) / 9.0
+
+
 # A held-out shape (not in the corpus): a tilted torus under a perspective
 # camera, flat shaded, so that the gradient is all silhouette.
 TORUS = """
@@ -167,7 +174,6 @@ def test_held_out_torus_silhouette_against_supersampled_renders(comp):
     (3x3 box-blurred, both) and, where the total is not a cancellation of
     opposite edges, matches its sum (measured: corr 0.96-0.98, sums
     0.96-1.01x; center.x 0.86x)."""
-    from scipy.ndimage import uniform_filter
     s = Shader.from_source(TORUS, "torus.adsl")
     size, k = (96, 96), 4
     base = s.layout.init_vector()
@@ -179,7 +185,7 @@ def test_held_out_torus_silhouette_against_supersampled_renders(comp):
         return im.reshape(size[1], k, size[0], k, -1).mean(axis=(1, 3)).sum(-1)
     fd = (image(base + e) - image(base - e)) / 2e-2
     g = s.grad(size, comp, backend="opencl").astype(np.float64)
-    corr = np.corrcoef(uniform_filter(fd, 3).ravel(), uniform_filter(g, 3).ravel())[0, 1]
+    corr = np.corrcoef(box3(fd).ravel(), box3(g).ravel())[0, 1]
     assert corr > 0.9, (comp, corr)
     if comp != "center.x":
         assert abs(g.sum() - fd.sum()) <= 0.1 * abs(fd.sum()), (comp, g.sum(), fd.sum())
