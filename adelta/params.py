@@ -150,20 +150,21 @@ def parse_rv_scale(spec) -> tuple[float | None, tuple[tuple[str, float], ...]]:
     if spec is None:
         return None, ()
     if isinstance(spec, (int, float)):
-        return _rv_fraction("--rv-scale", spec), ()
+        return positive_number("--rv-scale", spec), ()
     items = list(spec.items()) if isinstance(spec, dict) else \
         [tuple(part.split("=", 1)) if "=" in part else (None, part)
          for part in str(spec).split(",") if part.strip()]
     default, named = None, []
     for name, value in items:
         if name is None or str(name).strip() == "":
-            default = _rv_fraction("--rv-scale", value)
+            default = positive_number("--rv-scale", value)
         else:
-            named.append((str(name).strip(), _rv_fraction(f"--rv-scale {str(name).strip()}", value)))
+            named.append((str(name).strip(), positive_number(f"--rv-scale {str(name).strip()}", value)))
     return default, tuple(named)
 
 
-def _rv_fraction(what: str, value) -> float:
+def positive_number(what: str, value) -> float:
+    """``value`` as a finite positive float; ValueError naming ``what``."""
     try:
         v = float(value)
     except (TypeError, ValueError):

@@ -62,7 +62,7 @@ from adelta.diagnostics import AdeltaError, FileError
 from adelta.fit.loss import LOSSES, l2
 from adelta.fit.optimize import DEFAULT_LR, METHODS, FitConfig, NonFiniteError, RestartResult
 from adelta.fit.restarts import Progress, best_result, initial_vectors, run_restarts
-from adelta.params import parse_rv_scale
+from adelta.params import parse_rv_scale, positive_number
 
 OUTPUT_FILES = ("params.json", "fitted.adsl", "fitted.glsl", "render.png", "loss.csv",
                 "convergence.png", "summary.json")
@@ -97,12 +97,9 @@ def _check_positive_int(name, value, minimum=1):
 
 def _check_positive_float(name, value):
     try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise AdeltaError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise AdeltaError(f"{name} must be a positive number, got {value!r}")
-    return v
+        return positive_number(name, value)
+    except ValueError as exc:
+        raise AdeltaError(str(exc)) from None
 
 
 def _parse_size(size):

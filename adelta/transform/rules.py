@@ -338,16 +338,23 @@ def _compare_samples(ctx, k):
         d = b.sub(fl(b, a), fl(b, c))
         dn = b.sub(fl(b, ctx.nb(a)), fl(b, ctx.nb(c)))
         delta = b.sub(dn, d)
-    flip = b.op(Op.NE, k, ctx.nb(k))
-    return b.and_(flip, b.op(Op.GT, b.op(Op.ABS, delta), b.f(HEAVISIDE_GUARD))), delta
+    return _sampled_jump(ctx, k, delta), delta
 
 
-def compare_flip(ctx, k):
-    sampled = _compare_samples(ctx, k)
-    if sampled is None:
-        return None
-    valid, delta = sampled
-    return valid, ctx.b.op(Op.ABS, delta)
+def _sampled_jump(ctx, k, delta):
+    """Where value k differs at the neighbour and its operand's change
+    ``delta`` is above the 1e-8 guard: the kernel samples k's jump."""
+    b = ctx.b
+    jumped = b.op(Op.NE, k, ctx.nb(k))
+    return b.and_(jumped, b.op(Op.GT, b.op(Op.ABS, delta), b.f(HEAVISIDE_GUARD)))
+
+
+def _flip_rule(samples):
+    """A FLIP_RULES entry from a rule's sampling: (sampled, |Δc|) or None."""
+    def flip(ctx, k):
+        sampled = samples(ctx, k)
+        return None if sampled is None else (sampled[0], ctx.b.op(Op.ABS, sampled[1]))
+    return flip
 
 
 def rule_compare(ctx, k, adj):
@@ -391,16 +398,7 @@ def _jump_samples(ctx, k):
     (g,) = ctx.ins(k).args
     b = ctx.b
     delta = b.sub(fl(b, ctx.nb(g)), fl(b, g))
-    jumped = b.op(Op.NE, k, ctx.nb(k))
-    return b.and_(jumped, b.op(Op.GT, b.op(Op.ABS, delta), b.f(HEAVISIDE_GUARD))), delta
-
-
-def jump_flip(ctx, k):
-    sampled = _jump_samples(ctx, k)
-    if sampled is None:
-        return None
-    valid, delta = sampled
-    return valid, ctx.b.op(Op.ABS, delta)
+    return _sampled_jump(ctx, k, delta), delta
 
 
 def rule_jump(ctx, k, adj):
@@ -503,9 +501,9 @@ for _op, _info in OPS.items():
 FLIP_RULES = {}
 for _op, _info in OPS.items():
     if _info.kind == "compare":
-        FLIP_RULES[_op] = compare_flip
+        FLIP_RULES[_op] = _flip_rule(_compare_samples)
     elif _info.kind == "jump":
-        FLIP_RULES[_op] = jump_flip
+        FLIP_RULES[_op] = _flip_rule(_jump_samples)
 FLIP_RULES[Op.ATAN2] = lambda ctx, k: atan2_flip(ctx, k) if ctx.adelta and ctx.x_dependent(k) else None
 
 
