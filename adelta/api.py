@@ -31,6 +31,7 @@ from adelta.ir.ops import Op
 from adelta.ir.program import Program
 from adelta.params import ParamInfo, ParamLayout
 from adelta.sema.continuity import Continuity, analyse
+from adelta.ir.passes import rebuild
 from adelta.transform.gradient import Wrt, add_random_variables, gradient_program
 
 GRAD_METHODS = ("adelta", "ad", "fd", "spsa")
@@ -204,6 +205,19 @@ class Shader:
             self._grad_cache[key] = prog
         return prog
 
+    def _unit_seed_program(self, wrt: Wrt, method: str, random_vars: bool) -> Program:
+        """The gradient program of d(R+G+B)/d(wrt): the seed leaves replaced
+        by the constant 1 (and folded)."""
+        key = ("unit seeds", wrt, method, random_vars)
+        prog = self._grad_cache.get(key)
+        if prog is None:
+            def one(b, ins):
+                return b.f(1.0) if ins.op is Op.SEED else None
+            prog = rebuild(self.gradient_program([wrt], method, random_vars), one)
+            prog.meta.pop("remap", None)
+            self._grad_cache[key] = prog
+        return prog
+
     def forward_program(self, random_vars: bool = False) -> Program:
         if not random_vars:
             return self.program
@@ -267,7 +281,11 @@ class Shader:
             {c: np.ascontiguousarray(seeds[c][::-1]).astype(dtype) for c in "rgb"}
         scales = self.default_scales(rv_scale) if random_vars else None
         if method in ("adelta", "ad"):
-            prog = self.gradient_program([Wrt(Op.PARAM, comp)], method, random_vars)
+            if seeds is None:  # d(R+G+B): seeds of one folded into the program, nothing to upload
+                prog = self._unit_seed_program(Wrt(Op.PARAM, comp), method, random_vars)
+                seed_arrays = None
+            else:
+                prog = self.gradient_program([Wrt(Op.PARAM, comp)], method, random_vars)
             inputs = EvalInputs(vec, self.uniforms(w, h, time), scales=scales, seed=seed,
                                 iteration=0, seeds=seed_arrays)
             out = be.evaluate(prog, w, h, inputs, dtype=dtype)[Wrt(Op.PARAM, comp).name]
