@@ -195,3 +195,18 @@ def test_grad_command_writes_top_row_first(tmp_path):
     assert main(["grad", "corpus/disk.adsl", "--size", "48x32", "--param", "radius",
                  "--backend", "numpy", "-o", str(png)]) == 0
     assert png.stat().st_size > 0
+
+
+@pytest.mark.parametrize("backend", ["numpy", "opencl"])
+def test_grad_without_seeds_equals_seeds_of_one(backend):
+    """``Shader.grad`` folds the seeds of d(R+G+B) into its program; the map
+    is the one seeded with planes of ones."""
+    from adelta.api import Shader
+    s = Shader.load("corpus/olympic_rings.adsl")
+    size = (61, 37)
+    ones = {c: np.ones((size[1], size[0]), np.float32) for c in "rgb"}
+    for comp in ("ring_center[1].x", "ring_radius[2]", "ring_color[0].y"):
+        a = s.grad(size, comp, backend=backend)
+        b = s.grad(size, comp, backend=backend, seeds=ones)
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6)
+        assert np.count_nonzero(a) > 0
