@@ -59,8 +59,8 @@ from adelta.diagnostics import Span
 from adelta.emit.clike import CLikeEmitter, SourceWriter, SpellContext
 from adelta.ir.noise import OPENCL_SOURCE as NOISE_SOURCE
 from adelta.ir.ops import LEAVES, NEIGHBOURS, NEIGHBOUR_NAMES, Op
-from adelta.ir.program import Program
-from adelta.transform.gradient import LAZY
+from adelta.ir.passes import live_values
+from adelta.ir.program import LAZY, Program
 
 INVARIANT, ROW, LANE = 0, 1, 2
 CENTRE = (0, 0)
@@ -607,10 +607,10 @@ class _KernelWriter:
         flag = flags.pop()
         eager_roots = [flag] + [prog.instrs[v].args[2] for v in outs] + \
             [v for _, v in self.wanted if v not in outs]
-        eager = _cone(prog, eager_roots)
-        waiting = _cone(prog, [prog.instrs[v].args[1] for v in outs]) - eager
-        centre = {k for k, site in self.emitted() if site == CENTRE}
-        return flag, outs, (waiting & centre) - self.rolling - set(outs)
+        eager = live_values(prog, eager_roots)
+        adelta_side = live_values(prog, [prog.instrs[v].args[1] for v in outs])
+        waiting = {k for k, site in self.emitted() if site == CENTRE and adelta_side[k] and not eager[k]}
+        return flag, outs, waiting - self.rolling - set(outs)
 
     def emit_centre_values(self, rows, every_site: bool = False) -> None:
         """Row y's values at the pixel itself (with ``every_site``, at every
@@ -889,17 +889,6 @@ class _KernelWriter:
                 w.line(f"{self.real} s = 0;")
                 w.line(f"for (int i = 0; i < {l0 * l1}; ++i) s += scratch[i * {n_out} + j];")
                 w.line(f"partial[group * {n_out} + j] = s;")
-
-
-def _cone(program: Program, roots) -> set[int]:
-    """The roots and every value they are computed from."""
-    seen, todo = set(), list(roots)
-    while todo:
-        k = todo.pop()
-        if k not in seen:
-            seen.add(k)
-            todo.extend(program.instrs[k].args)
-    return seen
 
 
 def _offset(name: str, step: int) -> str:

@@ -298,6 +298,7 @@ class Builder:
 
 
 STOPGRAD = ("stopgrad",)  # attr of an ``add x, 0`` whose value passes and gradient stops
+LAZY = ("lazy",)  # attr of a gradient output select(sampled, Aδ, AD): backends may skip Aδ where not sampled
 
 
 def stop_gradient(b: "Builder", v: int) -> int:

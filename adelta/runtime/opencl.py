@@ -305,8 +305,8 @@ class OpenCLRuntime:
         cl, images = self._cl, []
         flags = cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR
         # outputs of one host type are planes of one block (``image`` hands
-        # three of them back as one HxWx3 view); each plane starts on a
-        # 64-byte boundary
+        # three of them back as one HxWx3 view), 64 bytes apart or a
+        # multiple of it
         planes: dict[np.dtype, list] = {}
         for j, (_, ir_type) in enumerate(source.outputs):
             planes.setdefault(np.dtype(_host_dtype(ir_type, dtype)), []).append(j)

@@ -19,11 +19,11 @@ silhouettes):
   convergence tolerance; its derivative is the implicit function theorem's
   ``dt/dθ = -(∂f/∂θ + <∇f, ∂ro/∂θ + T ∂rd/∂θ>) / <∇f, rd>`` (paper eq. 14);
 - the hit flag is the comparison ``g < 0`` where ``g`` is the distance to
-  the surface at the ray's reference depth (the hit distance of a hitting
-  ray, the closest approach of a missing one); the Heaviside rule samples
-  it pairwise (appendix D.1: both rays of a pair at the common depth
-  min(T, T_n)), for smooth silhouettes and creases between sub-surfaces
-  (D.2) alike;
+  the surface at the ray's reference depth (the deepest point of a hitting
+  ray inside the shape, the closest approach of a missing one); the
+  Heaviside rule samples it pairwise (appendix D.1: both rays of a pair at
+  the common depth max(T, T_n)), for smooth silhouettes and creases
+  between sub-surfaces (D.2) alike;
 - the normal is the gradient of the SDF at the hit point, differentiated
   automatically from the user's function (no hand-written normals), and
   itself differentiable.
@@ -45,12 +45,12 @@ gradient of its own; moving it is seen only through the silhouettes.
 from __future__ import annotations
 
 from adelta.diagnostics import AdeltaError
-from adelta.ir.ops import Op, OPS
+from adelta.ir.ops import Op
 from adelta.ir.program import stop_gradient, tag
 from adelta.parser import ast as A
 from adelta.sema.types import BOOL, FLOAT, INT, ScalarType, StructType, VectorType
 from adelta.sema.values import Val
-from adelta.transform.rules import NO_DIRAC, PARTIALS, RAYMARCH_HIT as HIT
+from adelta.transform.rules import NO_DIRAC, RAYMARCH_HIT as HIT, reverse_ad
 
 VEC3 = VectorType("float", 3)
 HIT_TYPE = StructType("RaymarchHit", (("hit", BOOL), ("t", FLOAT), ("pos", VEC3), ("normal", VEC3)))
@@ -209,37 +209,11 @@ def sdf_gradient(b, root: int, points: list[int]) -> list[int]:
     Dirac terms of their own (see the module docstring)."""
     program = b.program
     lo = min(points)
-    targets = {v: j for j, v in enumerate(points)}
+    targets = set(points)
     reaches = {}
     for k in range(lo, root + 1):
         ins = program.instrs[k]
         reaches[k] = k in targets or any(reaches.get(a, False) for a in ins.args if a >= lo)
-    adj = {root: b.f(1.0)}
-    out = [b.f(0.0)] * len(points)
-    for k in range(root, lo - 1, -1):
-        a = adj.pop(k, None)
-        if a is None:
-            continue
-        if k in targets:
-            out[targets[k]] = a
-            continue
-        ins = program.instrs[k]
-        if ins.type != "f" or ins.attr is not None and ins.attr[0] == "stopgrad":
-            continue
-        if ins.op is Op.SELECT:
-            c, l, r = ins.args
-            zero = b.f(0.0)
-            contribs = [(l, b.op(Op.SELECT, c, a, zero, attr=NO_DIRAC)),
-                        (r, b.op(Op.SELECT, c, zero, a, attr=NO_DIRAC))]
-        elif ins.op in PARTIALS and OPS[ins.op].kind in ("smooth", "c0"):
-            parts = PARTIALS[ins.op](b, *ins.args)
-            if OPS[ins.op].kind == "c0":  # piecewise-constant masks and signs
-                parts = [stop_gradient(b, p) for p in parts]
-            contribs = [(x, b.mul(a, p)) for x, p in zip(ins.args, parts)]
-        else:
-            continue
-        for x, c in contribs:
-            if x < lo or not reaches.get(x, False) or b.type_of(x) != "f":
-                continue
-            adj[x] = c if x not in adj else b.add(adj[x], c)
-    return out
+    adj = reverse_ad(b, root, lambda k: k not in targets,
+                     lambda x: x >= lo and reaches.get(x, False), dirac_free=True)
+    return [adj.get(p, b.f(0.0)) for p in points]

@@ -35,20 +35,20 @@ backends evaluate it with a one-pixel margin around the image.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from adelta.ir.ops import Op
 from adelta.ir.passes import eliminate_dead_code, instantiate, rebuild
-from adelta.ir.program import Builder, Instr, Program, STOPGRAD, stop_gradient
+from adelta.ir.program import LAZY, STOPGRAD, Builder, Instr, Program, const_attr_value, stop_gradient
 from adelta.sema.continuity import Continuity, analyse
-from adelta.transform.rules import FLIP_RULES, GRAD_RULES, PARTIALS, MissingGradientRule, live_operands, \
-    reads_neighbours
+from adelta.transform.rules import FLIP_RULES, GRAD_RULES, MissingGradientRule, live_operands, \
+    reads_neighbours, reverse_ad
 
 NO_FLIP = 1e8  # sentinel |Δc| of a kernel that sampled no discontinuity
 LINEAR_OPS = frozenset({Op.ADD, Op.SUB, Op.NEG, Op.ITOF, Op.BTOF, Op.BTOI, Op.SELECT})
 METHODS = ("adelta", "ad")
 KERNELS = 4  # x+, x-, y+, y-: the NB directions
-LAZY = ("lazy",)  # attr of an output select(sampled, Aδ, AD) (see gradient_program)
 
 
 @dataclass(frozen=True)
@@ -120,35 +120,11 @@ class KernelContext:
     def copy_partials(self, root: int) -> list[tuple[int, int]]:
         """[(forward value, ∂root/∂value)] of a value built in the gradient
         program from forward values (an SDF copy): reverse AD over the new
-        instructions (the taken branch of selects; through ``nb`` as if the
-        neighbour's value moved as this pixel's does; none through gradient
-        stops)."""
-        b, n = self.b, self.n_forward
-        adj = {root: b.f(1.0)}
-        out = []
-        for k in range(root, -1, -1):
-            a = adj.pop(k, None)
-            if a is None:
-                continue
-            if k < n:
-                out.append((k, a))
-                continue
-            ins = b.program.instrs[k]
-            if ins.type != "f" or ins.attr == STOPGRAD or not ins.args:
-                continue
-            if ins.op is Op.NB:  # the neighbour's ray moves as this pixel's does
-                contribs = [(ins.args[0], a)]
-            elif ins.op is Op.SELECT:
-                c, l, r = ins.args
-                contribs = [(l, b.select(c, a, b.f(0.0))), (r, b.select(c, b.f(0.0), a))]
-            elif ins.op in PARTIALS:
-                contribs = [(x, b.mul(a, p)) for x, p in zip(ins.args, PARTIALS[ins.op](b, *ins.args))]
-            else:
-                continue
-            for x, c in contribs:
-                if b.type_of(x) == "f" and not b.is_const(x):
-                    adj[x] = c if x not in adj else b.add(adj[x], c)
-        return out
+        instructions (``rules.reverse_ad``; through ``nb`` as if the
+        neighbour's value moved as this pixel's does)."""
+        n, b = self.n_forward, self.b
+        return list(reverse_ad(b, root, lambda k: k >= n, lambda x: not b.is_const(x),
+                               through_nb=True).items())
 
     def nb(self, k: int) -> int:
         if not self.x_dependent(k):
@@ -196,8 +172,7 @@ def _receives_adjoint(forward: Program, k: int) -> bool:
     return True
 
 
-def kernel_flips(b: Builder, forward: Program, info: Continuity, seeds: dict[int, int],
-                 ctx: KernelContext):
+def kernel_flips(b: Builder, forward: Program, seeds: dict[int, int], ctx: KernelContext):
     """(flip count, smallest |Δc|) of one kernel, from forward values: the
     discontinuities it samples whose adjoint may be non-zero (a backward
     pass of Booleans mirroring the rules' structural zeros)."""
@@ -248,8 +223,8 @@ def neighbour_cone(forward: Program, ctx: KernelContext) -> list[bool]:
     return out
 
 
-def reverse_pass(b: Builder, forward: Program, info: Continuity, seeds: dict[int, int],
-                 wrt: list[Wrt], contexts: list[KernelContext], weights: list[int],
+def reverse_pass(b: Builder, forward: Program, seeds: dict[int, int], wrt: list[Wrt],
+                 contexts: list[KernelContext], weights: list[int],
                  shared: KernelContext) -> dict[Wrt, int]:
     """Accumulate adjoints from the outputs back to the leaves, for all
     kernels at once: returns sum_k weights[k] * dL_k/d(leaf).
@@ -271,6 +246,13 @@ def reverse_pass(b: Builder, forward: Program, info: Continuity, seeds: dict[int
     def accumulate(table, operand, value):
         prev = table.get(operand)
         table[operand] = value if prev is None else b.add(prev, value)
+
+    def folded(adj):
+        """The terms of sum_k weights[k] * adj[k] (total * adj where the
+        kernels agree)."""
+        if len(set(adj)) == 1:
+            return [b.mul(total, adj[0])]
+        return [b.mul(w, a) for w, a in zip(weights, adj)]
 
     def contributions(ctx, k, a, guard):
         zero_adjoint = None
@@ -295,15 +277,12 @@ def reverse_pass(b: Builder, forward: Program, info: Continuity, seeds: dict[int
         ins = forward.instrs[k]
         adj = per.get(k)
         if adj is not None and all(b.is_const(a, 0.0) for a in adj):
-            adj = per.pop(k)
+            del per[k]
             adj = None
         if adj is not None and not cone[k] and (len(set(adj)) > 1 or k in weighted):
             # nothing below reads a neighbour: fold the kernels together
-            folded = [b.mul(w, a) for w, a in zip(weights, adj)] if len(set(adj)) > 1 \
-                else [b.mul(total, adj[0])]
-            for f in folded:
-                accumulate(weighted, k, f)
-            del per[k]
+            for term in folded(per.pop(k)):
+                accumulate(weighted, k, term)
             adj = None
         if not _receives_adjoint(forward, k):
             continue
@@ -334,12 +313,8 @@ def reverse_pass(b: Builder, forward: Program, info: Continuity, seeds: dict[int
                 continue
             if k in weighted:
                 total_w = b.add(total_w, weighted[k])
-            if k in per:
-                adj = per[k]
-                folded = [b.mul(wt, a) for wt, a in zip(weights, adj)] if len(set(adj)) > 1 \
-                    else [b.mul(total, adj[0])]
-                for f in folded:
-                    total_w = b.add(total_w, f)
+            for term in folded(per.get(k, ())):
+                total_w = b.add(total_w, term)
         out[w] = total_w
     return out
 
@@ -350,12 +325,9 @@ PARTIAL_OPS = frozenset({Op.DIV, Op.SQRT, Op.RSQRT, Op.LOG, Op.LOG2, Op.POW, Op.
 
 
 def _nonzero_divisor(ins: Instr) -> bool:
-    """A divisor that is never 0: a non-zero constant, the resolution."""
+    """A divisor that is never 0: a non-zero float constant, the resolution."""
     if ins.op is Op.CONST:
-        try:
-            return ins.type == "f" and float(ins.attr[1]) != 0.0
-        except (TypeError, ValueError):
-            return False
+        return ins.type == "f" and const_attr_value(ins) != 0.0
     return ins.op is Op.UNIFORM and str(ins.attr).startswith("iResolution")
 
 
@@ -370,16 +342,11 @@ def may_be_nonfinite(program: Program) -> list[bool]:
     for k, ins in enumerate(program.instrs):
         args = ins.args
         if ins.op is Op.CONST:
-            v = ins.attr[1] if ins.type == "f" else "0"
-            out[k] = ins.type == "f" and v in ("inf", "-inf", "nan")
-            try:
-                nonneg[k] = ins.type != "b" and float(v) >= 0.0
-            except ValueError:
-                nonneg[k] = False
+            value = const_attr_value(ins)
+            out[k] = ins.type == "f" and not math.isfinite(value)
+            nonneg[k] = ins.type != "b" and value >= 0  # NaN: False
             continue
-        if ins.op in (Op.ABS, Op.EXP, Op.EXP2, Op.BTOF, Op.COSH):
-            nonneg[k] = True
-        elif ins.op is Op.SQRT:
+        if ins.op in (Op.ABS, Op.SQRT, Op.EXP, Op.EXP2, Op.BTOF, Op.COSH):
             nonneg[k] = True
         elif ins.op is Op.MUL:
             nonneg[k] = args[0] == args[1] or (nonneg[args[0]] and nonneg[args[1]])
@@ -442,14 +409,14 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
         seeds[v] = b.add(seeds[v], s) if v in seeds else s
     adelta = method == "adelta"
     shared = KernelContext(b, info, n, None, adelta=adelta)
+    ad = KernelContext(b, info, n, None, adelta=False)
     ad_grads = None
     if adelta and lazy:
         # the AD gradient, exact where no kernel samples a discontinuity
-        ad_grads = reverse_pass(b, forward, info, seeds, wrt, [KernelContext(b, info, n, None, False)],
-                                [b.f(1.0)], KernelContext(b, info, n, None, adelta=False))
+        ad_grads = reverse_pass(b, forward, seeds, wrt, [ad], [b.f(1.0)], ad)
     if adelta:
         kernels = [KernelContext(b, info, n, d, adelta=True) for d in range(KERNELS)]
-        flips = [kernel_flips(b, forward, info, seeds, ctx) for ctx in kernels]
+        flips = [kernel_flips(b, forward, seeds, ctx) for ctx in kernels]
         w, (choose_x, x_saw, y_saw) = kernel_weights(b, flips)
         # the axis is known before the pass: only its two kernels are differentiated
         contexts = [KernelContext(b, info, n, (choose_x, 0, 2), adelta=True),
@@ -457,7 +424,7 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
         weights = [b.select(choose_x, w[0], w[2]), b.select(choose_x, w[1], w[3])]
     else:
         contexts, weights = [shared], [b.f(1.0)]
-    grads = reverse_pass(b, forward, info, seeds, wrt, contexts, weights, shared)
+    grads = reverse_pass(b, forward, seeds, wrt, contexts, weights, shared)
     axis = None
     if adelta and axis_output:
         none_saw = b.not_(b.or_(x_saw, y_saw))

@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 
 from adelta.ir.ops import Op, OPS
+from adelta.ir.program import STOPGRAD, stop_gradient
 
 COMPOSITION_GUARD = 1e-4  # |g+ - g-| at or below this falls back to h'(g) (Table 2)
 HEAVISIDE_GUARD = 1e-8  # |Δc| at or below this gives no Dirac contribution
@@ -563,7 +564,7 @@ def live_operands(ctx, k, live):
         return [(x, _and_nonzero(ctx, live, y)), (y, _and_nonzero(ctx, live, x_seen))]
     if ins.op is Op.ABS:  # d|x|/dx = sign(x) is 0 at 0 (an axis-aligned normal's x)
         (x,) = ins.args
-        return [(x, live if b.is_const(live, False) else b.and_(live, b.op(Op.NE, fl(b, x), b.f(0.0))))]
+        return [(x, b.and_(live, b.op(Op.NE, fl(b, x), b.f(0.0))))]
     if ins.op in (Op.MIN, Op.MAX):
         x, y = ins.args
         take_x = b.op(Op.LE if ins.op is Op.MIN else Op.GE, x, y)
@@ -580,3 +581,52 @@ def _and_nonzero(ctx, live, factor):
     if not ctx.disc(factor):
         return live
     return b.and_(live, b.op(Op.NE, fl(b, factor), b.f(0.0)))
+
+
+# ------------------------------------------------------------------ local AD
+
+def reverse_ad(b, root: int, inner, accept, *, dirac_free: bool = False,
+               through_nb: bool = False) -> dict[int, int]:
+    """∂root/∂v for the inputs v of a sub-computation built in ``b``, by
+    reverse-mode AD from ``root`` down through the values ``inner(k)``
+    says belong to it: the taken branch of each select, the AD partials of
+    the other float operations, nothing through gradient stops.  A
+    contribution reaches only values ``accept`` lets through; the result
+    maps the accepted values outside the computation to their adjoints.
+    With ``dirac_free`` the piecewise-constant parts (select masks,
+    min/max/abs partials) carry no Dirac terms of their own; with
+    ``through_nb`` a neighbour read passes its adjoint to its operand (the
+    neighbour's value taken to move as this pixel's does)."""
+    zero = b.f(0.0)
+    adj = {root: b.f(1.0)}
+    out: dict[int, int] = {}
+    for k in range(root, -1, -1):
+        if not adj:
+            break
+        a = adj.pop(k, None)
+        if a is None:
+            continue
+        if not inner(k):
+            out[k] = a
+            continue
+        ins = b.program.instrs[k]
+        if ins.type != "f" or ins.attr == STOPGRAD or not ins.args:
+            continue
+        if ins.op is Op.NB and through_nb:
+            contribs = [(ins.args[0], a)]
+        elif ins.op is Op.SELECT:
+            c, l, r = ins.args
+            attr = NO_DIRAC if dirac_free else None
+            contribs = [(l, b.op(Op.SELECT, c, a, zero, attr=attr)),
+                        (r, b.op(Op.SELECT, c, zero, a, attr=attr))]
+        elif ins.op in PARTIALS and OPS[ins.op].kind in ("smooth", "c0"):
+            parts = PARTIALS[ins.op](b, *ins.args)
+            if dirac_free and OPS[ins.op].kind == "c0":  # masks and signs
+                parts = [stop_gradient(b, p) for p in parts]
+            contribs = [(x, b.mul(a, p)) for x, p in zip(ins.args, parts)]
+        else:
+            continue
+        for x, c in contribs:
+            if accept(x) and b.type_of(x) == "f":
+                adj[x] = c if x not in adj else b.add(adj[x], c)
+    return out
