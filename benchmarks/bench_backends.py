@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import functools
 import json
 import os
 import platform
@@ -134,6 +135,12 @@ def first_geometric(shader: Shader) -> str:
     return names[dirac[0] if dirac else 0]
 
 
+@functools.lru_cache(maxsize=None)
+def block_runtime():
+    from adelta.runtime.opencl import OpenCLRuntime
+    return OpenCLRuntime(lazy="block")
+
+
 class ShaderCases:
     def __init__(self, path: Path, size):
         from adelta.runtime.gl import render_gl
@@ -159,6 +166,9 @@ class ShaderCases:
             "np": _timed(lambda: s.render(size, backend="numpy")),
             "gl": _timed(lambda: render_gl(s, size, uniforms=True)),
             "grad": _timed(lambda: be.evaluate(self.grad_program, w, h, grad_in, reduce=True)),
+            # the same gradient with one kernel and lazy 16-pixel blocks (the previous design)
+            "grad_block": _timed(lambda: block_runtime().evaluate(self.grad_program, w, h, grad_in,
+                                                                  reduce=True)),
             "gmap": _timed(lambda: s.grad(size, self.gmap_comp, backend="opencl")),
             "cl_eval": _timed(lambda: be.evaluate(s.program, w, h, fwd_in)),
             "cl_sums": _timed(lambda: be.evaluate(s.program, w, h, fwd_in, reduce=True)),
@@ -399,12 +409,13 @@ def report(meta: dict, stats: dict, extra: dict, builds: dict, peers: dict, pixe
     L.append("")
     L.append("## Per-frame times")
     L.append("")
-    L.append("| shader | params | IR instrs (forward / gradient) | OpenCL render | numpy render | llvmpipe (GL) render | OpenCL gradient, all params (sums) | OpenCL gradient map, 1 comp |")
-    L.append("|---|---:|---:|---:|---:|---:|---:|---:|")
+    L.append("| shader | params | IR instrs (forward / gradient) | OpenCL render | numpy render | llvmpipe (GL) render | OpenCL gradient, all params (sums) | same, lazy blocks in one kernel | OpenCL gradient map, 1 comp |")
+    L.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name, st in stats.items():
         L.append(f"| {name} | {extra[name]['n_params']} | {extra[name]['forward_ir']} / {extra[name]['gradient_ir']} | "
                  f"{fmt_ms(st['cl'])} | {fmt_ms(st['np'])} | "
-                 f"{fmt_ms(st['gl'])} | {fmt_ms(st['grad'])} | {fmt_ms(st['gmap'])} ({extra[name]['gmap_comp']}) |")
+                 f"{fmt_ms(st['gl'])} | {fmt_ms(st['grad'])} | {fmt_ms(st.get('grad_block'))} | "
+                 f"{fmt_ms(st['gmap'])} ({extra[name]['gmap_comp']}) |")
     L.append("")
     L.append("## The issue's targets (ratio of medians, ratio of minimums in parentheses)")
     L.append("")

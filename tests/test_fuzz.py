@@ -270,7 +270,10 @@ def run_info(path: Path) -> tuple[int, str]:
     return code, err.getvalue()
 
 
-def run_info_limited(path: Path, seconds: float = 5.0, memory: int = 1 << 30) -> tuple[int | None, str]:
+LIMIT_S = 20.0  # the reproducers ran for minutes; a budget error takes 3-5 s with start-up
+
+
+def run_info_limited(path: Path, seconds: float = LIMIT_S, memory: int = 1 << 30) -> tuple[int | None, str]:
     """``adelta info PATH`` in a child process with a time limit and an
     address-space limit, for reproducers that would otherwise run for
     minutes and take the machine's memory; (exit status or None when it ran
@@ -374,7 +377,7 @@ def test_compile_budget_gives_a_located_error(tmp_path, name):
     path = tmp_path / f"{name}.adsl"
     path.write_text(OVER_BUDGET[name])
     code, err = run_info_limited(path)
-    assert code is not None, "still compiling after 5 s"
+    assert code is not None, f"still compiling after {LIMIT_S:g} s"
     assert code == 0 or err.startswith(f"{path}:"), err
 
 
@@ -383,7 +386,7 @@ def test_macro_expansion_bomb_gives_a_located_error(tmp_path):
     path.write_text("#define A0 x\n" + "".join(f"#define A{i} A{i - 1}+A{i - 1}\n" for i in range(1, 40))
                     + MAIN + "  float x = 1.0;\n  x = A39;\n  fragColor = vec4(x);\n}\n")
     code, err = run_info_limited(path)
-    assert code is not None, "still expanding after 5 s"
+    assert code is not None, f"still expanding after {LIMIT_S:g} s"
     assert_located(path, code, err)
 
 

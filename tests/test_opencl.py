@@ -692,31 +692,120 @@ def test_out_of_memory_is_a_plain_error(runtime, monkeypatch):
         runtime.evaluate(b.program, 8, 4, EvalInputs(np.zeros(0)))
 
 
+@pytest.mark.parametrize("lazy", ["split", "block"])
 @pytest.mark.parametrize("strategy", ["shared", "recompute"])
-def test_lazy_gradient_skips_blocks_without_jumps_and_agrees(runtime, strategy):
-    """The Aδ part of a gradient kernel sits in ``if (any(sampled))``: the
-    kernel agrees with the numpy reference of the same program and with the
-    program built without the lazy choice, on an image where most blocks
-    see no edge and some do."""
+def test_lazy_gradient_skips_pixels_without_jumps_and_agrees(runtime, strategy, lazy):
+    """The Aδ part of a gradient is computed only near jumps: by a second
+    kernel over the listed edge pixels (``split``) or inside ``if
+    (any(sampled))`` per block (``block``).  Either way the kernels agree
+    with the numpy reference of the same program and with the program
+    built without the lazy choice, on an image where most pixels see no
+    edge and some do."""
     from adelta.api import Shader
     from adelta.transform.gradient import Wrt, gradient_program
     shader = Shader.load("corpus/disk.adsl")
     wrt = [Wrt(Op.PARAM, i) for i in range(len(shader.values()))]
-    lazy = gradient_program(shader.program, wrt)
+    lazy_program = gradient_program(shader.program, wrt)
     full = gradient_program(shader.program, wrt, lazy=False)
-    text = emit_source(lazy, strategy=strategy)
-    assert "if (any(" in text and "if (any(" not in emit_source(full, strategy=strategy)
+    source = OpenCLEmitter(strategy=strategy, lazy=lazy).emit(lazy_program)
+    if lazy == "split":
+        assert source.records_edges and source.edges is not None
+        assert source.edges.name == "adelta_gradient_edges"
+    else:
+        assert source.edges is None and "if (any(sampled" not in source.text and "if (any(" in source.text
+    assert OpenCLEmitter(strategy=strategy, lazy=lazy).emit(full).edges is None
+    assert "if (any(" not in emit_source(full, strategy=strategy, lazy=lazy)
     w, h = 77, 45
     seeds = {c: np.ones((h, w), np.float32) for c in "rgb"}
     inputs = EvalInputs(shader.values(), shader.uniforms(w, h), seeds=seeds)
-    rt = runtime if strategy == "shared" else OpenCLRuntime(strategy="recompute")
-    got = rt.evaluate(lazy, w, h, inputs)
-    want = evaluate(lazy, w, h, inputs)
+    rt = runtime if (strategy, lazy) == ("shared", "split") else OpenCLRuntime(strategy=strategy, lazy=lazy)
+    got = rt.evaluate(lazy_program, w, h, inputs)
+    want = evaluate(lazy_program, w, h, inputs)
     reference = evaluate(full, w, h, inputs, dtype=np.float64)
     for name in got:
         np.testing.assert_allclose(got[name], want[name], rtol=1e-4, atol=1e-4)
         np.testing.assert_allclose(want[name], reference[name], rtol=1e-4, atol=1e-4)
         assert np.count_nonzero(reference[name]) > 0 or name not in ("d0", "d2")
+
+
+@pytest.fixture(scope="module")
+def block_runtime() -> OpenCLRuntime:
+    return OpenCLRuntime(lazy="block")
+
+
+def _shader_gradient(path: str):
+    from adelta.api import Shader
+    from adelta.transform.gradient import Wrt, gradient_program
+    shader = Shader.load(path)
+    wrt = [Wrt(Op.PARAM, i) for i in range(len(shader.values()))]
+    return shader, gradient_program(shader.program, wrt)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64], ids=["fp32", "fp64"])
+def test_split_sums_equal_block_sums_and_repeat_bit_for_bit(runtime, block_runtime, dtype):
+    """The fitting form (sums over the image, seeded by random planes):
+    the two kernels of the split add up to the one kernel of lazy blocks,
+    and the compaction in work-item order makes the sums the same bits on
+    every call."""
+    shader, program = _shader_gradient("corpus/olympic_rings.adsl")
+    w, h = 131, 67
+    rng = np.random.default_rng(3)
+    seeds = {c: rng.standard_normal((h, w)).astype(dtype) for c in "rgb"}
+    inputs = EvalInputs(shader.values(), shader.uniforms(w, h), seeds=seeds)
+    split = runtime.evaluate(program, w, h, inputs, dtype=dtype, reduce=True)
+    again = runtime.evaluate(program, w, h, inputs, dtype=dtype, reduce=True)
+    block = block_runtime.evaluate(program, w, h, inputs, dtype=dtype, reduce=True)
+    reference = {name: float(v.sum(dtype=np.float64))
+                 for name, v in evaluate(program, w, h, inputs, dtype=np.float64).items()}
+    assert split == again
+    scale = max(abs(v) for v in reference.values())
+    for name, value in reference.items():
+        assert abs(split[name] - block[name]) <= 1e-5 * scale, name
+        assert abs(split[name] - value) <= 1e-4 * scale, name
+
+
+def test_split_with_no_edge_pixel_and_with_every_pixel_an_edge(runtime):
+    """The edge list's extremes: empty (the disk off the image: the AD
+    gradient everywhere) and the whole image (a comparison that flips at
+    every pixel), at sizes whose list ends inside a vector."""
+    from adelta.transform.gradient import Wrt, gradient_program
+    b = Builder()
+    x, y = b.leaf(Op.COORD, 0), b.leaf(Op.COORD, 1)
+    p0, p1 = b.leaf(Op.PARAM, 0), b.leaf(Op.PARAM, 1)
+    t = b.mul(b.add(b.add(x, y), p0), b.f(0.5))
+    half = b.sub(t, b.op(Op.FLOOR, t))   # fract: flips at every pixel
+    checker = b.select(b.op(Op.LT, half, b.f(0.5)), p1, b.f(0.0))
+    for c in "rgb":
+        b.output(c, checker)
+    program = gradient_program(b.program, [Wrt(Op.PARAM, 0), Wrt(Op.PARAM, 1)])
+    disk_shader, disk = _shader_gradient("corpus/disk.adsl")
+    for size in [(23, 7), (16, 1), (5, 9)]:
+        w, h = size
+        seeds = {c: np.ones((h, w), np.float32) for c in "rgb"}
+        every = EvalInputs(np.array([0.25, 0.7]), seeds=seeds)
+        assert runtime.kernel_source(program).edges is not None
+        assert_matches(evaluate(program, w, h, every), runtime.evaluate(program, w, h, every),
+                       np.float32, exact=False)
+        params = disk_shader.values({"center": [5.0, 5.0]})
+        none = EvalInputs(params, disk_shader.uniforms(w, h), seeds=seeds)
+        got = runtime.evaluate(disk, w, h, none)
+        assert_matches(evaluate(disk, w, h, none), got, np.float32, exact=False)
+        assert not any(np.any(v[:, :] != 0) for n, v in got.items() if n in ("d0", "d1", "d2"))
+
+
+def test_ray_march_gradients_keep_lazy_blocks(runtime):
+    """A ray march's edge kernel would recompute the whole march at four
+    neighbours (and take LLVM minutes): its gradient uses lazy blocks."""
+    from adelta.emit.opencl import MAX_RECOMPUTED_SHARE, _KernelWriter
+    _, march = _shader_gradient("corpus/raymarch/sphere_march.adsl")
+    _, disk = _shader_gradient("corpus/disk.adsl")
+    emitter = OpenCLEmitter()
+    share = {name: _KernelWriter(emitter, prog, "gradient", False, list(prog.outputs),
+                                 part="edges").recomputed_share()
+             for name, prog in (("march", march), ("disk", disk))}
+    assert share["disk"] < MAX_RECOMPUTED_SHARE < share["march"]
+    assert emitter.emit(march).edges is None
+    assert emitter.emit(disk).edges is not None
 
 
 def test_lazy_outputs_shared_by_several_parameters(runtime):

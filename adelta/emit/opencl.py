@@ -49,6 +49,29 @@ Gradient programs read forward values at neighbouring pixels through
                runs ``float2`` trig at the cost of a full vector).  It needs
                every ``nb`` operand to be free of ``nb`` and seeds, and falls
                back to ``recompute`` otherwise.
+
+A gradient program's outputs are ``select(sampled, Aδ, AD)`` (marked
+LAZY): only pixels near an edge need the Aδ side, which is 5-20x the
+forward program.  Two ways to skip it elsewhere (``LAZY_MODES``):
+
+``split``      (default) two kernels.  The first (``eager``) computes the
+               flag, the AD side and the other outputs over the image, and
+               appends the pixels whose flag is set to a per-work-item list
+               (raster order); the host compacts the lists in work-item
+               order (deterministic, unlike atomics) and the second
+               (``edges``) computes the Aδ side at the listed pixels, one
+               pixel a lane, every neighbour recomputed from the lane's own
+               coordinates (``gathered_classes``), and overwrites the AD
+               value (or adds its sums to those of the pixels away from
+               edges).  It pays for the Aδ side at the edge pixels only:
+               3-11% of a corpus image at 512x512 against 18-39% of 16-pixel
+               blocks.
+``block``      one kernel that computes the Aδ side inside
+               ``if (any(flag))`` for each 16-pixel block, sharing the
+               neighbours' values as above.  The split falls back to it
+               where recomputing the neighbours would cost more than the
+               edge kernel's own work (``MAX_RECOMPUTED_SHARE``: ray
+               marches); benchmarks/bench_backends.py times both.
 """
 
 from __future__ import annotations
@@ -60,12 +83,18 @@ from adelta.emit.clike import CLikeEmitter, SourceWriter, SpellContext
 from adelta.ir.noise import OPENCL_SOURCE as NOISE_SOURCE
 from adelta.ir.ops import LEAVES, NEIGHBOURS, NEIGHBOUR_NAMES, Op
 from adelta.ir.passes import live_values
-from adelta.ir.program import LAZY, Program
+from adelta.ir.program import LAZY, Program, const_attr_value
 
-INVARIANT, ROW, LANE = 0, 1, 2
+INVARIANT, ROW, LANE, COLUMN = 0, 1, 2, 3
 CENTRE = (0, 0)
 VECTOR_WIDTHS = (4, 8, 16)
 STRATEGIES = ("shared", "recompute")
+LAZY_MODES = ("split", "block")
+# The split's edge kernel recomputes the neighbours' values: when that is
+# more than its own work (a ray march's loop at four more sites: 2.2-2.8x
+# in the corpus, and a kernel LLVM takes minutes to build), the gradient
+# uses lazy blocks instead.  2D corpus shaders: 0.15-0.35.
+MAX_RECOMPUTED_SHARE = 1.0
 _SWIZZLE = "0123456789abcdef"
 
 
@@ -90,6 +119,11 @@ class KernelSource:
     seeds: list[str]
     outputs: list[tuple[str, str]]  # (name, IR type), kernel argument order
     line_spans: dict[int, Span] = field(default_factory=dict)
+    # the lazy split (``LAZY_MODES``): this kernel records the pixels that
+    # sample a jump (``records_edges``) and ``edges`` computes their Aδ
+    # gradient over the compacted list
+    records_edges: bool = False
+    edges: "KernelSource | None" = None
 
     def source_line(self, line: int) -> str:
         lines = self.text.splitlines()
@@ -114,13 +148,39 @@ def value_classes(program: Program) -> list[int]:
     return classes
 
 
+def gathered_classes(program: Program) -> list[int]:
+    """The edge kernel's classes, where every lane is its own pixel:
+    INVARIANT, ROW (y only), COLUMN (x only) or LANE (both); all but
+    invariants are vectors, and a value is computed once per distinct
+    offset along the axes it depends on."""
+    x_of = {INVARIANT: False, ROW: False, COLUMN: True, LANE: True}
+    y_of = {INVARIANT: False, ROW: True, COLUMN: False, LANE: True}
+    classes: list[int] = []
+    for ins in program.instrs:
+        if ins.op is Op.COORD:
+            c = COLUMN if ins.attr == 0 else ROW
+        elif ins.op in (Op.NOISE, Op.SEED):
+            c = LANE
+        elif ins.op in LEAVES:
+            c = INVARIANT
+        else:
+            x = any(x_of[classes[a]] for a in ins.args)
+            y = any(y_of[classes[a]] for a in ins.args)
+            c = LANE if x and y else COLUMN if x else ROW if y else INVARIANT
+        classes.append(c)
+    return classes
+
+
 def place_of(value_class: int, site):
     """Where a value of this class must be computed for a pixel offset
-    ``site`` = (dx, dy): invariants once (None), row values per row only."""
+    ``site`` = (dx, dy): invariants once (None), row values per row only
+    (column values, in the edge kernel, per column offset only)."""
     if value_class == INVARIANT or site is None:
         return None
     if value_class == ROW:
         return (0, site[1])
+    if value_class == COLUMN:
+        return (site[0], 0)
     return site
 
 
@@ -162,6 +222,17 @@ def sharing_possible(program: Program) -> bool:
             return False
         tainted.append(ins.op in (Op.NB, Op.SEED) or any(tainted[a] for a in ins.args))
     return True
+
+
+def lazy_selects(program: Program, wanted) -> tuple[int | None, list[int]]:
+    """(flag, outputs) of the outputs ``select(flag, Aδ, AD)`` marked LAZY
+    (the gradient transform's choice), when they share one flag."""
+    outs = list(dict.fromkeys(v for _, v in wanted
+                              if program.instrs[v].op is Op.SELECT and program.instrs[v].attr == LAZY))
+    flags = {program.instrs[v].args[0] for v in outs}
+    if len(flags) != 1:
+        return None, []
+    return flags.pop(), outs
 
 
 # ---------------------------------------------------------------- spellings
@@ -263,15 +334,19 @@ class OpenCLEmitter(CLikeEmitter):
     STRUCTURAL_OPS = frozenset({Op.NB})
 
     def __init__(self, fp64: bool = False, vector_width: int = 16,
-                 local_size: tuple[int, int] = (8, 1), strategy: str = "shared"):
+                 local_size: tuple[int, int] = (8, 1), strategy: str = "shared",
+                 lazy: str = "split"):
         super().__init__(fp64)
         if vector_width not in VECTOR_WIDTHS:
             raise ValueError(f"vector width must be one of {VECTOR_WIDTHS}, not {vector_width}")
         if strategy not in STRATEGIES:
             raise ValueError(f"nb strategy must be one of {STRATEGIES}, not {strategy!r}")
+        if lazy not in LAZY_MODES:
+            raise ValueError(f"lazy mode must be one of {LAZY_MODES}, not {lazy!r}")
         self.vector_width = vector_width
         self.local_size = tuple(local_size)
         self.strategy = strategy
+        self.lazy = lazy
 
     @classmethod
     def handled_ops(cls) -> frozenset[Op]:
@@ -304,25 +379,42 @@ class OpenCLEmitter(CLikeEmitter):
         if kind == "forward" and has_gradient_ops:
             raise ValueError("a program that reads seeds or nb needs a gradient kernel")
         wanted = [(n, v) for n, v in program.outputs if outputs is None or n in outputs]
+        if self.lazy == "split" and lazy_selects(program, wanted)[0] is not None:
+            edges = _KernelWriter(self, program, kind, reduce, wanted, part="edges")
+            if edges.recomputed_share() <= MAX_RECOMPUTED_SHARE:
+                source = _KernelWriter(self, program, kind, reduce, wanted, part="eager").write()
+                source.edges = edges.write()
+                return source
         return _KernelWriter(self, program, kind, reduce, wanted).write()
 
 
 def emit_source(program: Program, kind: str | None = None, *, fp64: bool = False,
-                vector_width: int = 16, reduce: bool = False, strategy: str = "shared") -> str:
-    """Readable OpenCL C for ``program`` (``adelta compile --emit opencl``)."""
-    emitter = OpenCLEmitter(fp64=fp64, vector_width=vector_width, strategy=strategy)
-    return emitter.emit(program, kind, reduce=reduce).text
+                vector_width: int = 16, reduce: bool = False, strategy: str = "shared",
+                lazy: str = "split") -> str:
+    """Readable OpenCL C for ``program`` (``adelta compile --emit opencl``):
+    a split gradient's two kernels one after the other (two programs)."""
+    emitter = OpenCLEmitter(fp64=fp64, vector_width=vector_width, strategy=strategy, lazy=lazy)
+    source = emitter.emit(program, kind, reduce=reduce)
+    if source.edges is None:
+        return source.text
+    rule = "// " + "-" * 74
+    return (f"{source.text}\n{rule}\n// The second kernel (its own OpenCL program): the Aδ gradient of the\n"
+            f"// pixels the first recorded.\n{rule}\n{source.edges.text}")
 
 
 # ---------------------------------------------------------------- helpers
 
-def _helper_source(fp64: bool, vw: int, margin: int) -> str:
+def _helper_source(fp64: bool, vw: int, margin: int, part: str = "whole") -> str:
     """Helper functions with the reference semantics, scalar and vector."""
     parts = ["#pragma OPENCL EXTENSION cl_khr_fp64 : enable"] if fp64 else []
     parts += ["#pragma OPENCL FP_CONTRACT OFF", NOISE_SOURCE.strip("\n")]
     real = "double" if fp64 else "float"
     parts += [_scalar_helpers(real), _vector_helpers(real, vw, fp64),
               _pocl_workarounds(real, vw, fp64), _memory_helpers(real, vw, margin)]
+    if part == "eager":
+        parts.append(_record_helper(vw, margin))
+    elif part == "edges":
+        parts.append(_gather_helpers(real, vw))
     return "\n".join(parts) + "\n"
 
 
@@ -477,6 +569,43 @@ inline {real} adelta_hsum{w}({real}{w} v) {{
     return "\n".join(out)
 
 
+def _record_helper(w: int, margin: int) -> str:
+    """Appends the output lanes whose flag is set to a pixel list."""
+    return f"""
+inline int adelta_record{w}(int{w} flag, int lanes, int first, __global int* list, int n) {{
+    int t[{w}];
+    vstore{w}(flag, 0, t);
+    for (int l = 0; l < lanes; ++l)
+        if (t[l + {margin}]) list[n++] = first + l;
+    return n;
+}}"""
+
+
+def _gather_helpers(real: str, w: int) -> str:
+    """The edge kernel's loads and stores at listed pixels."""
+    return f"""
+inline int{w} adelta_load_index{w}(__global const int* list, int i0, int lanes) {{
+    if (lanes >= {w}) return vload{w}(0, list + i0);
+    int t[{w}];
+    for (int l = 0; l < {w}; ++l) t[l] = list[i0 + min(l, lanes - 1)];
+    return vload{w}(0, t);
+}}
+inline {real}{w} adelta_gather_{real}{w}(__global const {real}* p, int{w} pixel) {{
+    int at[{w}];
+    {real} t[{w}];
+    vstore{w}(pixel, 0, at);
+    for (int l = 0; l < {w}; ++l) t[l] = p[at[l]];
+    return vload{w}(0, t);
+}}
+inline void adelta_scatter_{real}{w}({real}{w} v, int lanes, int{w} pixel, __global {real}* p) {{
+    int at[{w}];
+    {real} t[{w}];
+    vstore{w}(pixel, 0, at);
+    vstore{w}(v, 0, t);
+    for (int l = 0; l < lanes; ++l) p[at[l]] = t[l];
+}}"""
+
+
 def _hsum_body(real: str, w: int) -> str:
     lines, name, width = [], "v", w
     while width > 1:
@@ -512,20 +641,42 @@ class _Place:
 
 
 class _KernelWriter:
-    """Writes one kernel; holds the analysis of the program it prints."""
+    """Writes one kernel; holds the analysis of the program it prints.
+
+    ``part`` is ``whole`` (the program's outputs), or one of the two
+    kernels of a lazy split: ``eager`` (the AD side of the lazy outputs
+    and the other outputs, and the list of pixels whose flag is set) and
+    ``edges`` (the Aδ side of the lazy outputs at those pixels, one pixel
+    a lane, gathered from the list)."""
 
     def __init__(self, emitter: "OpenCLEmitter", program: Program, kind: str, reduce: bool,
-                 wanted: list[tuple[str, int]]):
+                 wanted: list[tuple[str, int]], part: str = "whole"):
         self.em = emitter
         self.program = program
         self.kind = kind
         self.reduce = reduce
-        self.wanted = wanted
+        self.part = part
+        self.gathered = part == "edges"
         self.vw = emitter.vector_width
         self.real = "double" if emitter.fp64 else "float"
-        self.classes = value_classes(program)
-        roots = [v for _, v in wanted]
-        self.strategy = emitter.strategy
+        # the edge kernel's lanes lie anywhere: everything but invariants is a vector
+        self.classes = gathered_classes(program) if self.gathered else value_classes(program)
+        self.split_flag, self.masked = None, set()
+        if part != "whole":
+            flag, outs = lazy_selects(program, wanted)
+            if flag is None:
+                raise ValueError("a lazy split needs outputs select(flag, Aδ, AD) marked LAZY")
+            side = 1 if self.gathered else 2
+            self.split_flag = flag
+            self.masked = {name for name, v in wanted if v in outs} if reduce and not self.gathered else set()
+            wanted = [(name, program.instrs[v].args[side] if v in outs else v)
+                      for name, v in wanted if v in outs or not self.gathered]
+            for name, v in wanted:
+                if self.gathered and program.instrs[v].type != "f":
+                    raise ValueError(f"lazy output {name!r} is not a float")
+        self.wanted = wanted
+        roots = [v for _, v in wanted] + ([self.split_flag] if part == "eager" else [])
+        self.strategy = "recompute" if self.gathered else emitter.strategy
         if self.strategy == "shared" and not sharing_possible(program):
             self.strategy = "recompute"
         self.shared = self.strategy == "shared"
@@ -537,15 +688,22 @@ class _KernelWriter:
         self.lazy_flag, self.lazy_outputs, self.lazy = self._lazy_split()
         # PoCL runs a work-group's work-items in lock step through a branch
         # (a group of 8 takes the Aδ side if any one of them needs it, which
-        # lost most of the lazy blocks' gain): kernels with lazy blocks run
-        # one work-item per group
-        self.local_size = (1, 1) if self.lazy_outputs else tuple(emitter.local_size)
+        # lost most of the lazy blocks' gain): kernels with lazy blocks, and
+        # the edge kernel, whose lanes all take it, run one work-item per group
+        self.local_size = (1, 1) if self.lazy_outputs or self.gathered else tuple(emitter.local_size)
         used = [ins for k, ins in enumerate(program.instrs) if self.need[k]]
         self.uniforms = sorted({ins.attr for ins in used if ins.op is Op.UNIFORM})
         self.seeds = sorted({ins.attr for ins in used if ins.op is Op.SEED})
         self.w = SourceWriter()
 
     # ------------------------------------------------------------ analysis
+
+    def recomputed_share(self) -> float:
+        """Values computed at a neighbouring offset per value computed at
+        the pixel itself."""
+        sites = [site for _, site in self.emitted() if site is not None]
+        centre = sum(1 for site in sites if site == CENTRE)
+        return (len(sites) - centre) / max(1, centre)
 
     def _check_seeds(self) -> None:
         for k, ins in enumerate(self.program.instrs):
@@ -589,6 +747,8 @@ class _KernelWriter:
                 elif place == CENTRE:
                     current.add(a)
         current.update(v for _, v in self.wanted)
+        if self.split_flag is not None:
+            current.add(self.split_flag)
         previous &= self.rolling
         return previous, (current & self.rolling) | previous
 
@@ -599,12 +759,9 @@ class _KernelWriter:
         of which samples a jump skips them.  Returns (flag, those outputs,
         the values that wait)."""
         prog = self.program
-        outs = list(dict.fromkeys(v for _, v in self.wanted
-                                  if prog.instrs[v].op is Op.SELECT and prog.instrs[v].attr == LAZY))
-        flags = {prog.instrs[v].args[0] for v in outs}
-        if len(flags) != 1:
+        flag, outs = lazy_selects(prog, self.wanted)
+        if flag is None or self.part != "whole":
             return None, [], set()
-        flag = flags.pop()
         eager_roots = [flag] + [prog.instrs[v].args[2] for v in outs] + \
             [v for _, v in self.wanted if v not in outs]
         eager = live_values(prog, eager_roots)
@@ -655,6 +812,8 @@ class _KernelWriter:
         return f"c_v{k}" if k in self.rolling else f"v{k}"
 
     def width_of(self, k: int) -> int:
+        if self.gathered:
+            return self.vw if self.classes[k] != INVARIANT else 1
         return self.vw if self.classes[k] == LANE else 1
 
     def ref(self, a: int, site, width: int) -> str:
@@ -714,6 +873,8 @@ class _KernelWriter:
         if op is Op.COORD and ins.attr == 0:
             return f"(convert_{real}({place.px}) + {half})"
         if op is Op.COORD:
+            if self.gathered:
+                return f"(convert_{real}({place.py}) + {half})"
             return f"(({self.real})({place.py}) + {half})"
         if op is Op.NOISE:
             noise = (f"adelta_noise{width}(seed, iteration, {int(ins.attr)}u, {place.px}, "
@@ -721,6 +882,8 @@ class _KernelWriter:
             return f"convert_{real}({noise})" if self.em.fp64 else noise
         if op is Op.SEED:
             j = self.seeds.index(ins.attr)
+            if self.gathered:
+                return f"adelta_gather_{self.real}{self.vw}(seed{j}, pix)"
             return f"adelta_load_{self.real}{self.vw}(lanes, seed{j} + {place.py} * W + x0)"
         raise self.em.unsupported(self.program, k, "is not a leaf the OpenCL backend knows")
 
@@ -731,7 +894,7 @@ class _KernelWriter:
             return _Place(None, "px", "y")
         if self.shared:       # shared values are named by site but computed at the next row
             return _Place(site, "px", "y + 1" if site == (0, 1) else "y")
-        return _Place(site, _offset("px", site[0]), _offset("y", site[1]))
+        return _Place(site, _offset("px", site[0]), _offset("py" if self.gathered else "y", site[1]))
 
     def write_rows(self) -> None:
         w = self.w
@@ -743,6 +906,11 @@ class _KernelWriter:
                 self.emit_value(k, self.place(None))
         w.forget_source()
         rows = [(k, site) for k, site in emitted if site is not None]
+        if self.gathered:
+            w.line("// the listed pixels, one a lane")
+            self.emit_centre_values(rows, every_site=True)
+            self.emit_outputs()
+            return
         if self.shared and self.rolling:
             self.write_rolling_rows(rows)
             return
@@ -779,18 +947,34 @@ class _KernelWriter:
     def emit_outputs(self) -> None:
         w = self.w
         w.line("// outputs")
-        if not self.reduce:
+        if not self.reduce and not self.gathered:
             w.line("const int pixel = y * W + x0;")
+        if self.split_flag is not None and not self.gathered:
+            flag = self.ref(self.split_flag, CENTRE, self.vw)
+            w.line(f"const int{self.vw} edge = {flag};  // pixels whose Aδ gradient the edge kernel computes")
+            if self.masked:
+                mask = "convert_long{0}(edge)" if self.em.fp64 else "edge"
+                w.line(f"const {self.em.mask_type(self.vw)} away = lane_ok & ~{mask.format(self.vw)};")
         for j, (name, v) in enumerate(self.wanted):
             t = self.program.instrs[v].type
             value = self.ref(v, CENTRE, self.vw)
             if self.reduce:
+                ins = self.program.instrs[v]
+                if ins.op is Op.CONST and const_attr_value(ins) == 0:
+                    continue   # acc + 0 is not folded (it would turn -0 into +0)
+                mask = "away" if name in self.masked else "lane_ok"
                 w.line(f"acc{j} += select(({self.real}{self.vw})(0), "
-                       f"{self._as_real(value, t)}, lane_ok);  // {name}")
+                       f"{self._as_real(value, t)}, {mask});  // {name}")
+                continue
+            if self.gathered:
+                w.line(f"adelta_scatter_{self.real}{self.vw}({value}, lanes, pix, out{j});  // {name}")
                 continue
             elem, stored = {"f": (self.real, value), "i": ("int", value),
                             "b": ("uchar", f"convert_uchar{self.vw}({value} & 1)")}[t]
             w.line(f"adelta_store_{elem}{self.vw}({stored}, lanes, out{j} + pixel);  // {name}")
+        if self.split_flag is not None and not self.gathered:
+            w.line("if (any(edge)) n_edges = "
+                   f"adelta_record{self.vw}(edge, lanes, y * W + x0, edge_pixels + edge_base, n_edges);")
 
     def _as_real(self, value: str, ir_type: str) -> str:
         if ir_type == "f":
@@ -801,7 +985,8 @@ class _KernelWriter:
     # ------------------------------------------------------------ kernel
 
     def kernel_name(self) -> str:
-        return f"adelta_{self.kind}" + ("_sum" if self.reduce else "")
+        part = {"whole": "", "eager": "_eager", "edges": "_edges"}[self.part]
+        return f"adelta_{self.kind}{part}" + ("_sum" if self.reduce else "")
 
     def signature(self) -> list[str]:
         r = self.real
@@ -810,6 +995,11 @@ class _KernelWriter:
                 "const uint seed", "const uint iteration"]
         args += [f"const {r} u{j} /* {name} */" for j, name in enumerate(self.uniforms)]
         args += [f"__global const {r}* seed{j} /* {name} */" for j, name in enumerate(self.seeds)]
+        if self.part == "eager":
+            args += ["__global int* edge_count /* [work-item] */",
+                     "__global int* edge_pixels /* [work-item][pixels per work-item] */"]
+        elif self.gathered:
+            args += ["const int n_edges", "__global const int* edge_pixels /* y * W + x */"]
         if self.reduce:
             args.append(f"__global {r}* partial /* [group][{len(self.wanted)} outputs] */")
         else:
@@ -820,7 +1010,7 @@ class _KernelWriter:
 
     def write(self) -> KernelSource:
         self.w.lines_from(self._header())
-        self.w.lines_from(_helper_source(self.em.fp64, self.vw, self.margin))
+        self.w.lines_from(_helper_source(self.em.fp64, self.vw, self.margin, self.part))
         l0, l1 = self.local_size
         self.w.line("")
         self.w.line(f"__kernel __attribute__((reqd_work_group_size({l0}, {l1}, 1)))")
@@ -833,7 +1023,7 @@ class _KernelWriter:
         return KernelSource(
             text=self.w.text(), name=self.kernel_name(), kind=self.kind, reduce=self.reduce,
             fp64=self.em.fp64, vector_width=self.vw, pixels_per_item=self.vw - 2 * self.margin,
-            local_size=self.local_size, strategy=self.strategy,
+            local_size=self.local_size, strategy=self.strategy, records_edges=self.part == "eager",
             n_params=self._leaf_count(Op.PARAM), n_scales=self._leaf_count(Op.SCALE),
             uniforms=list(self.uniforms), seeds=list(self.seeds),
             outputs=[(n, self.program.instrs[v].type) for n, v in self.wanted],
@@ -844,7 +1034,11 @@ class _KernelWriter:
         where = ", ".join(p.rsplit("/", 1)[-1] for p in sources) or "an IR program"
         layout = (f"{self.vw - 2 * self.margin} pixels per work-item, lanes overlap by "
                   f"{self.margin}" if self.margin else f"{self.vw} pixels per work-item")
-        return (f"// Generated by adelta from {where}: {self.kind} kernel, "
+        if self.gathered:
+            layout = f"{self.vw} listed pixels per work-item"
+        part = {"whole": "", "eager": " (AD side; records the pixels that sample a jump)",
+                "edges": " (Aδ side of the recorded pixels)"}[self.part]
+        return (f"// Generated by adelta from {where}: {self.kind} kernel{part}, "
                 f"{self.real}{self.vw} ({layout}), "
                 f"{'sums per work-group' if self.reduce else 'planar outputs'}"
                 + (f", nb strategy: {self.strategy}." if self.kind == "gradient" else "."))
@@ -856,15 +1050,27 @@ class _KernelWriter:
         if self.reduce:
             l0, l1 = self.local_size
             w.line(f"__local {self.real} scratch[{l0 * l1 * max(1, n_out)}];")
+        if self.gathered:
+            self.write_edges_body(n_out)
+            return
         w.line(f"const int x0 = (int)get_global_id(0) * {stride};   // first pixel written")
         w.line("const int y0 = (int)get_global_id(1) * rows_per_item;")
         iota = ", ".join(str(i - m) for i in range(vw))
         w.line(f"const int{vw} px = x0 + (int{vw})({iota});")
         w.line(f"const int lanes = min({stride}, W - x0);")
         w.line("const int y_end = min(y0 + rows_per_item, H);")
+        if self.part == "eager":
+            w.line("// this work-item's pixels that sample a jump, in raster order")
+            w.line("const int item = (int)(get_global_id(1) * get_global_size(0) + get_global_id(0));")
+            w.line(f"const int edge_base = item * {stride} * rows_per_item;")
+            w.line("int n_edges = 0;")
         if not self.reduce:
+            if self.part == "eager":
+                w.line("edge_count[item] = 0;")
             w.line("if (x0 >= W || y0 >= H) return;")
             self.write_rows()
+            if self.part == "eager":
+                w.line("edge_count[item] = n_edges;")
             return
         ok = f"(px >= x0) & (px < x0 + lanes)" if m else "px < x0 + lanes"
         mask = f"convert_long{vw}({ok})" if self.em.fp64 else f"({ok})"
@@ -872,6 +1078,34 @@ class _KernelWriter:
         for j in range(n_out):
             w.line(f"{self.real}{vw} acc{j} = ({self.real}{vw})(0);")
         with w.block("if (x0 < W && y0 < H) {"):
+            self.write_rows()
+        if self.part == "eager":
+            w.line("edge_count[item] = n_edges;")
+        self.write_group_sum(n_out)
+
+    def write_edges_body(self, n_out: int) -> None:
+        """The edge kernel: lane l of work-item i is pixel
+        ``edge_pixels[i * VW + l]`` (the last one repeated past the list's
+        end, never written); every site is computed from the lane's own
+        coordinates."""
+        w, vw = self.w, self.vw
+        w.line(f"const int i0 = (int)get_global_id(0) * {vw};")
+        w.line(f"const int lanes = min({vw}, n_edges - i0);")
+        if not self.reduce:
+            w.line("if (lanes <= 0) return;")
+        w.line(f"const int{vw} pix = adelta_load_index{vw}(edge_pixels, i0, lanes);")
+        w.line(f"const int{vw} px = pix % W;")
+        w.line(f"const int{vw} py = pix / W;")
+        if not self.reduce:
+            self.write_rows()
+            return
+        iota = ", ".join(str(i) for i in range(vw))
+        ok = f"(int{vw})({iota}) < lanes"
+        mask = f"convert_long{vw}({ok})" if self.em.fp64 else f"({ok})"
+        w.line(f"const {self.em.mask_type(vw)} lane_ok = {mask};")
+        for j in range(n_out):
+            w.line(f"{self.real}{vw} acc{j} = ({self.real}{vw})(0);")
+        with w.block("if (lanes > 0) {"):
             self.write_rows()
         self.write_group_sum(n_out)
 

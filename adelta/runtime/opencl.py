@@ -125,6 +125,22 @@ def build_error(source: KernelSource, log: str) -> AdeltaError:
 class _Compiled:
     source: KernelSource
     kernel: object            # cl.Kernel
+    edges: object = None      # cl.Kernel of source.edges (a lazy split's second kernel)
+
+
+# Copies each work-item's recorded pixels into one list (offsets from the host).
+_COMPACT_SOURCE = """
+__kernel void adelta_compact(__global const int* count, __global const int* offset,
+                             __global const int* recorded, const int capacity, const int items,
+                             __global int* list) {
+    const int item = (int)get_global_id(0);
+    if (item >= items) return;
+    const int n = count[item];
+    __global const int* from = recorded + item * capacity;
+    __global int* to = list + offset[item];
+    for (int i = 0; i < n; ++i) to[i] = from[i];
+}
+"""
 
 
 @dataclass
@@ -144,7 +160,7 @@ class OpenCLRuntime:
 
     def __init__(self, platform_name: str = PLATFORM_NAME, vector_width: int = 16,
                  strategy: str = "shared", local_size: tuple[int, int] = (8, 1),
-                 rows_per_item: int = 16):
+                 rows_per_item: int = 16, lazy: str = "split"):
         configure_pocl_cache()
         check_linker()
         import pyopencl as cl
@@ -161,7 +177,7 @@ class OpenCLRuntime:
         # double16 kernels of long programs (a 64-step ray march) crash PoCL 3.0
         # at run time (segmentation fault); double8 is one AVX-512 register anyway
         self._emitters = {fp64: OpenCLEmitter(fp64, min(vector_width, FP64_MAX_WIDTH) if fp64 else vector_width,
-                                              self.local_size, strategy)
+                                              self.local_size, strategy, lazy)
                           for fp64 in (False, True)}
         self._kernels: dict[tuple, object] = {}
         self._seen: dict[int, _ProgramEntry] = {}
@@ -207,7 +223,8 @@ class OpenCLRuntime:
             if fp64 and not self.supports_fp64:
                 raise AdeltaError(f"the OpenCL device {self.device.name!r} has no fp64 support")
             source = self._emitters[fp64].emit(program, reduce=reduce, outputs=outputs)
-            compiled = _Compiled(source, self.build(source))
+            edges = self.build(source.edges) if source.edges is not None else None
+            compiled = _Compiled(source, self.build(source), edges)
             entry.kernels[key] = compiled
         return compiled
 
@@ -262,14 +279,73 @@ class OpenCLRuntime:
         if width <= 0 or height <= 0 or not source.outputs:
             return self._empty_result(source, width, height, dtype, reduce)
         launch = self._launch_shape(width, height, source.pixels_per_item, source.local_size)
-        args = self._arguments(source, width, height, inputs, dtype, launch)
+        uploaded: dict = {}
+        args = self._arguments(source, width, height, inputs, dtype, launch, uploaded)
+        recording = self._edge_buffers(source, launch)
+        edge_args = None
+        if recording:
+            edge_args = self._arguments(source.edges, width, height, inputs, dtype, launch, uploaded)
         if reduce:
             partial = self._buffer("partial", launch.groups * len(source.outputs) * dtype.itemsize)
-            self._run(compiled.kernel, args + [partial], launch)
-            return self._read_sums(source, launch, dtype)
+            self._run(compiled.kernel, args + recording + [partial], launch)
+            sums = self._read_sums(source, launch.groups, "partial", dtype)
+            if recording:
+                for name, s in self._run_edges(compiled, edge_args, recording, launch, dtype, None).items():
+                    sums[name] += s
+            return sums
         images = self._output_images(source, width, height, dtype)
-        self._run(compiled.kernel, args + [buf for _, buf in images], launch)
+        self._run(compiled.kernel, args + recording + [buf for _, buf in images], launch)
+        if recording:
+            self._run_edges(compiled, edge_args, recording, launch, dtype, images)
         return self._finish_images(source, images)
+
+    def _edge_buffers(self, source: KernelSource, launch: "_Launch") -> list:
+        """A lazy split's recording buffers: a pixel count per work-item and
+        room for each work-item's pixels."""
+        if not source.records_edges:
+            return []
+        items = launch.global_size[0] * launch.global_size[1]
+        capacity = source.pixels_per_item * launch.rows_per_item
+        return [self._buffer("edge_count", items * 4), self._buffer("edge_pixels", items * capacity * 4)]
+
+    def _run_edges(self, compiled: _Compiled, args: list, recording: list, launch: "_Launch",
+                   dtype, images) -> dict:
+        """The second kernel of a lazy split over the pixels the first
+        recorded (compacted in work-item order, so results do not depend on
+        scheduling): scatters into ``images``, or returns its sums."""
+        cl, source, edges = self._cl, compiled.source, compiled.source.edges
+        items = launch.global_size[0] * launch.global_size[1]
+        counts = np.empty(items, dtype=np.int32)
+        cl.enqueue_copy(self.queue, counts, recording[0])
+        total = int(counts.sum())
+        if total == 0:
+            return {name: 0.0 for name, _ in edges.outputs}
+        offsets = np.zeros(items, dtype=np.int32)
+        np.cumsum(counts[:-1], out=offsets[1:])
+        capacity = source.pixels_per_item * launch.rows_per_item
+        listed = self._buffer("edge_list", items * capacity * 4)   # sized for every pixel: reused
+        compact = self._compact_kernel()
+        compact.set_args(recording[0], self._upload("edge_offsets", offsets, np.int32), recording[1],
+                         np.int32(capacity), np.int32(items), listed)
+        cl.enqueue_nd_range_kernel(self.queue, compact, (-(-items // 64) * 64,), (64,))
+        n_items = -(-total // edges.vector_width)
+        edge_launch = _Launch(1, (n_items, 1), (1, 1), n_items)
+        head = args + [np.int32(total), listed]
+        if images is None:
+            most = -(-items * capacity // edges.vector_width)
+            partial = self._buffer("edge_partial", most * len(edges.outputs) * dtype.itemsize)
+            self._run(compiled.edges, head + [partial], edge_launch)
+            return self._read_sums(edges, n_items, "edge_partial", dtype, most)
+        by_name = {name: buf for (name, _), (_, buf) in zip(source.outputs, images)}
+        self._run(compiled.edges, head + [by_name[name] for name, _ in edges.outputs], edge_launch)
+        return {}
+
+    def _compact_kernel(self):
+        kernel = self._kernels.get("compact")
+        if kernel is None:
+            program = self._cl.Program(self.context, _COMPACT_SOURCE).build()
+            kernel = self._kernels["compact"] = self._cl.Kernel(program, "adelta_compact")
+        return kernel
 
     def _run(self, kernel, args: list, launch: "_Launch") -> None:
         kernel.set_args(*args)
@@ -287,15 +363,28 @@ class OpenCLRuntime:
         g0, g1 = -(-segments // l0) * l0, -(-bands // l1) * l1
         return _Launch(rows, (g0, g1), (l0, l1), (g0 // l0) * (g1 // l1))
 
-    def _arguments(self, source: KernelSource, width, height, inputs: EvalInputs, dtype, launch):
+    def _arguments(self, source: KernelSource, width, height, inputs: EvalInputs, dtype, launch,
+                   uploaded: dict | None = None):
+        """The kernel's leading arguments; ``uploaded`` (per evaluation)
+        keeps the buffers already uploaded for another kernel of the call."""
         real = dtype.type
+        uploaded = {} if uploaded is None else uploaded
+
+        def upload(role, values, key=None):
+            key = role if key is None else (role, key)
+            if key not in uploaded:
+                uploaded[key] = self._upload(role, values(), dtype)
+            return uploaded[key]
+
         args = [np.int32(width), np.int32(height), np.int32(launch.rows_per_item),
-                self._upload("params", _leaf_values(inputs.params, source.n_params, "params"), dtype),
-                self._upload("scales", _leaf_values(inputs.scales, source.n_scales, "scales"), dtype),
+                upload("params", lambda: _leaf_values(inputs.params, source.n_params, "params"),
+                       source.n_params),
+                upload("scales", lambda: _leaf_values(inputs.scales, source.n_scales, "scales"),
+                       source.n_scales),
                 np.uint32(inputs.seed & 0xFFFFFFFF), np.uint32(inputs.iteration & 0xFFFFFFFF)]
         args += [real(inputs.uniforms.get(name, 0.0)) for name in source.uniforms]
-        for j, name in enumerate(source.seeds):
-            args.append(self._upload(f"seed{j}", _seed_plane(inputs, name, width, height), dtype))
+        for name in source.seeds:
+            args.append(upload(f"seed {name}", lambda: _seed_plane(inputs, name, width, height)))
         return args
 
     def _output_images(self, source: KernelSource, width, height, dtype) -> list[tuple]:
@@ -341,10 +430,15 @@ class OpenCLRuntime:
         return {name: _ir_array(host, ir_type)
                 for (name, ir_type), (host, _) in zip(source.outputs, images)}
 
-    def _read_sums(self, source: KernelSource, launch, dtype) -> dict:
+    def _read_sums(self, source: KernelSource, groups: int, role: str, dtype,
+                   allocated: int | None = None) -> dict:
+        """Each output's sum over the first ``groups`` per-group partial sums
+        of buffer ``role`` (allocated for ``allocated`` groups, default
+        ``groups``)."""
         n_out = len(source.outputs)
-        partial = np.empty((launch.groups, n_out), dtype=dtype)
-        self._cl.enqueue_copy(self.queue, partial, self._buffer("partial", partial.nbytes))
+        partial = np.empty((groups, n_out), dtype=dtype)
+        nbytes = (groups if allocated is None else allocated) * n_out * dtype.itemsize
+        self._cl.enqueue_copy(self.queue, partial, self._buffer(role, nbytes))
         sums = partial.astype(np.float64).sum(axis=0)
         return {name: float(s) for (name, _), s in zip(source.outputs, sums)}
 

@@ -367,20 +367,43 @@ def may_be_nonfinite(program: Program) -> list[bool]:
     return out
 
 
+PACK_BITS = 31  # Boolean values packed into one int word by ``sampled_anything``
+
+
 def sampled_anything(b: Builder, forward: Program, kernels: list[KernelContext]) -> int:
     """Whether any kernel of the pixel samples a jump of any operation
     (liveness aside): where none does, the Aδ gradient is the AD gradient
-    (up to the difference quotients of its rules)."""
+    (up to the difference quotients of its rules).
+
+    The Boolean results (the comparisons) are packed into int words, 31
+    to a word, so that one neighbour read and one test per word and kernel
+    cover them all: the test runs at every pixel, and a neighbour read of
+    each comparison would cost more than the forward pass."""
     out = b.b(False)
+    packed = []
     for k, ins in enumerate(forward.instrs):
         rule = FLIP_RULES.get(ins.op)
         if rule is None or not _receives_adjoint(forward, k):
             continue
-        for ctx in kernels:
-            flip = rule(ctx, k)
-            if flip is not None:
-                jumped = flip[0] if ins.op is Op.ATAN2 else b.op(Op.NE, k, ctx.nb(k))
-                out = b.or_(out, jumped)
+        flips = [(ctx, rule(ctx, k)) for ctx in kernels]
+        flips = [(ctx, flip) for ctx, flip in flips if flip is not None]
+        if not flips:
+            continue
+        if ins.op is Op.ATAN2:
+            for _, flip in flips:
+                out = b.or_(out, flip[0])
+        elif ins.type == "b":
+            packed.append(k)
+        else:
+            for ctx, _ in flips:
+                out = b.or_(out, b.op(Op.NE, k, ctx.nb(k)))
+    zero = b.i(0)
+    for start in range(0, len(packed), PACK_BITS):
+        word = zero
+        for bit, k in enumerate(packed[start:start + PACK_BITS]):
+            word = b.add(word, b.select(k, b.i(1 << bit), zero))
+        for d in range(len(kernels)):
+            out = b.or_(out, b.op(Op.NE, word, b.op(Op.NB, word, attr=kernels[d].direction)))
     return out
 
 
