@@ -155,10 +155,20 @@ class _ProgramEntry:
 FP64_MAX_WIDTH = 8
 
 
+def native_vector_width(device) -> int:
+    """The kernels' lanes per work-item on ``device``: its native float
+    vector width (one SIMD register: 16 with AVX-512, 8 with AVX2), at
+    least 4.  Measured on an AVX2 CPU (2026-12-17): float8 kernels ran
+    1.5-1.9x faster than float16 ones, render and gradient alike; on an
+    AVX-512 CPU float16 was the fastest (BENCHMARKS.md)."""
+    native = int(getattr(device, "native_vector_width_float", 0) or 0)
+    return 16 if native >= 16 else 8 if native >= 8 else 4
+
+
 class OpenCLRuntime:
     """Builds and runs adelta kernels on one PoCL device."""
 
-    def __init__(self, platform_name: str = PLATFORM_NAME, vector_width: int = 16,
+    def __init__(self, platform_name: str = PLATFORM_NAME, vector_width: int | None = None,
                  strategy: str = "shared", local_size: tuple[int, int] = (8, 1),
                  rows_per_item: int = 16, lazy: str = "split"):
         configure_pocl_cache()
@@ -170,13 +180,18 @@ class OpenCLRuntime:
         self.device = self.platform.get_devices()[0]
         self.context = cl.Context([self.device])
         self.queue = cl.CommandQueue(self.context)
+        if vector_width is None:
+            vector_width = native_vector_width(self.device)
+            fp64_width = max(4, vector_width // 2)
+        else:
+            fp64_width = vector_width
         self.vector_width = vector_width
         self.strategy = strategy
         self.local_size = tuple(local_size)
         self.rows_per_item = rows_per_item
         # double16 kernels of long programs (a 64-step ray march) crash PoCL 3.0
         # at run time (segmentation fault); double8 is one AVX-512 register anyway
-        self._emitters = {fp64: OpenCLEmitter(fp64, min(vector_width, FP64_MAX_WIDTH) if fp64 else vector_width,
+        self._emitters = {fp64: OpenCLEmitter(fp64, min(fp64_width, FP64_MAX_WIDTH) if fp64 else vector_width,
                                               self.local_size, strategy, lazy)
                           for fp64 in (False, True)}
         self._kernels: dict[tuple, object] = {}
@@ -384,8 +399,22 @@ class OpenCLRuntime:
                 np.uint32(inputs.seed & 0xFFFFFFFF), np.uint32(inputs.iteration & 0xFFFFFFFF)]
         args += [real(inputs.uniforms.get(name, 0.0)) for name in source.uniforms]
         for name in source.seeds:
-            args.append(upload(f"seed {name}", lambda: _seed_plane(inputs, name, width, height)))
+            key = ("seed", name)
+            if key not in uploaded:
+                uploaded[key] = self._host_buffer(_seed_plane(inputs, name, width, height), dtype)
+            args.append(uploaded[key][1])
         return args
+
+    def _host_buffer(self, values: np.ndarray, dtype) -> tuple:
+        """(host array, buffer over it): a read-only input the kernel reads
+        in place (``USE_HOST_PTR``; no copy on a CPU device: three seed
+        planes at 512x512 took 0.35-0.45 ms to copy).  The caller keeps the
+        pair until the kernels that read it have finished."""
+        host = np.ascontiguousarray(values, dtype=dtype)
+        if not host.size:
+            host = np.zeros(1, dtype=dtype)
+        flags = self._cl.mem_flags.READ_ONLY | self._cl.mem_flags.USE_HOST_PTR
+        return host, self._cl.Buffer(self.context, flags, hostbuf=host)
 
     def _output_images(self, source: KernelSource, width, height, dtype) -> list[tuple]:
         """The arrays evaluate returns, each wrapped as the device buffer the

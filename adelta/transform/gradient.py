@@ -335,7 +335,9 @@ def may_be_nonfinite(program: Program) -> list[bool]:
     """Values that may be infinite or NaN for finite inputs (where an
     untaken branch may hold a NaN that a zero adjoint must not pick up).
     A small sign analysis keeps ``sqrt`` of a sum of squares (a length)
-    finite, so that the guards stay where they are needed."""
+    finite, and Boolean and int values are finite whatever they were
+    computed from (a comparison with a NaN is false; ``ftoi`` of a NaN is
+    0), so that the guards stay where they are needed."""
     n = len(program.instrs)
     out = [False] * n
     nonneg = [False] * n
@@ -356,7 +358,9 @@ def may_be_nonfinite(program: Program) -> list[bool]:
             nonneg[k] = nonneg[args[0]] or nonneg[args[1]]
         elif ins.op is Op.SELECT:
             nonneg[k] = nonneg[args[1]] and nonneg[args[2]]
-        if ins.op is Op.SQRT:
+        if ins.type != "f":
+            out[k] = False      # Booleans and ints are always finite (a NaN compares false)
+        elif ins.op is Op.SQRT:
             out[k] = out[args[0]] or not nonneg[args[0]]
         elif ins.op is Op.DIV and _nonzero_divisor(program.instrs[args[1]]):
             out[k] = out[args[0]]
