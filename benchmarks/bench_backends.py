@@ -16,6 +16,8 @@ numpy:
 * ``grad``    the Aδ gradient of all parameter components on OpenCL in the
               fitting form: one program with every ``Wrt(Op.PARAM, i)``,
               seeds of ones, ``evaluate(..., reduce=True)`` (sums only)
+* ``grad_block``  the same gradient with the one-kernel lazy blocks
+              (``OpenCLRuntime(lazy="block")``), the split's predecessor
 * ``gmap``    ``shader.grad(size, comp, backend="opencl")``: the per-pixel
               map of one component (the first geometric one)
 * ``cl_eval`` / ``cl_sums``  diagnostics: ``get_backend("opencl").evaluate``

@@ -396,6 +396,21 @@ def test_programs_and_buffers_are_reused(runtime):
     assert (len(runtime._kernels), len(runtime._buffers)) == (kernels, buffers)
 
 
+def test_only_changed_arguments_are_set_and_every_call_is_right(runtime):
+    """The runtime re-sets only the kernel arguments that changed since the
+    last launch: alternating sizes and parameters, every call
+    still equals the reference, and the forward and sums kernels of one
+    program keep their own arguments."""
+    program = disk_program()
+    for (w, h), scale in [((40, 8), 1.0), ((17, 5), 1.0), ((40, 8), 0.5), ((40, 8), 0.5), ((17, 5), 1.25)]:
+        inputs = EvalInputs(DISK_PARAMS * scale)
+        want = evaluate(program, w, h, inputs)
+        assert_matches(want, runtime.evaluate(program, w, h, inputs), np.float32, exact=True)
+        sums = runtime.evaluate(program, w, h, inputs, reduce=True)
+        for name, plane in want.items():
+            assert sums[name] == pytest.approx(float(plane.astype(np.float64).sum()), rel=1e-5, abs=1e-5)
+
+
 def test_missing_params_are_an_error(runtime):
     with pytest.raises(ValueError, match="5 params"):
         runtime.evaluate(disk_program(), 8, 8, EvalInputs(np.zeros(2)))

@@ -197,6 +197,7 @@ class OpenCLRuntime:
         self._kernels: dict[tuple, object] = {}
         self._seen: dict[int, _ProgramEntry] = {}
         self._buffers: dict[tuple, object] = {}
+        self._last_args: dict = {}   # kernel -> its arguments at the last launch
 
     # ------------------------------------------------------------ building
 
@@ -363,7 +364,18 @@ class OpenCLRuntime:
         return kernel
 
     def _run(self, kernel, args: list, launch: "_Launch") -> None:
-        kernel.set_args(*args)
+        """Set the arguments that changed since the kernel's last launch
+        (pyopencl takes ~5 us an argument; most of a fit's stay the same)
+        and enqueue it."""
+        last = self._last_args.get(kernel)
+        if last is None or len(last) != len(args):
+            kernel.set_args(*args)
+        else:
+            for j, (old, new) in enumerate(zip(last, args)):
+                if old is not new and not (isinstance(new, np.generic) and type(old) is type(new)
+                                           and old == new):
+                    kernel.set_arg(j, new)
+        self._last_args[kernel] = list(args)
         self._cl.enqueue_nd_range_kernel(self.queue, kernel, launch.global_size, launch.local_size)
 
     def _launch_shape(self, width: int, height: int, pixels_per_item: int,
@@ -388,27 +400,25 @@ class OpenCLRuntime:
         def upload(role, values, key=None):
             key = role if key is None else (role, key)
             if key not in uploaded:
-                uploaded[key] = self._upload(role, values(), dtype)
+                uploaded[key] = self._host_buffer(values(), dtype)
             return uploaded[key]
 
         args = [np.int32(width), np.int32(height), np.int32(launch.rows_per_item),
                 upload("params", lambda: _leaf_values(inputs.params, source.n_params, "params"),
-                       source.n_params),
+                       source.n_params)[1],
                 upload("scales", lambda: _leaf_values(inputs.scales, source.n_scales, "scales"),
-                       source.n_scales),
+                       source.n_scales)[1],
                 np.uint32(inputs.seed & 0xFFFFFFFF), np.uint32(inputs.iteration & 0xFFFFFFFF)]
         args += [real(inputs.uniforms.get(name, 0.0)) for name in source.uniforms]
         for name in source.seeds:
-            key = ("seed", name)
-            if key not in uploaded:
-                uploaded[key] = self._host_buffer(_seed_plane(inputs, name, width, height), dtype)
-            args.append(uploaded[key][1])
+            args.append(upload("seed", lambda: _seed_plane(inputs, name, width, height), name)[1])
         return args
 
     def _host_buffer(self, values: np.ndarray, dtype) -> tuple:
         """(host array, buffer over it): a read-only input the kernel reads
-        in place (``USE_HOST_PTR``; no copy on a CPU device: three seed
-        planes at 512x512 took 0.35-0.45 ms to copy).  The caller keeps the
+        in place (``USE_HOST_PTR``: no copy on a CPU device, and no copy
+        command to wait for: three seed planes at 512x512 took 0.35-0.45 ms
+        to copy, the parameter vectors 40 us each).  The caller keeps the
         pair until the kernels that read it have finished."""
         host = np.ascontiguousarray(values, dtype=dtype)
         if not host.size:
@@ -451,9 +461,9 @@ class OpenCLRuntime:
         """Map each output buffer once (OpenCL's hand-back of a
         ``USE_HOST_PTR`` buffer to the host) and return the arrays."""
         cl = self._cl
-        for host, buf in images:
+        for host, buf in images:   # non-blocking: one wait for the kernels, below
             mapped, _ = cl.enqueue_map_buffer(self.queue, buf, cl.map_flags.READ, 0,
-                                              host.shape, host.dtype)
+                                              host.shape, host.dtype, is_blocking=False)
             mapped.base.release(self.queue)
         self.queue.finish()
         return {name: _ir_array(host, ir_type)
