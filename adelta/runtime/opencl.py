@@ -170,7 +170,7 @@ class OpenCLRuntime:
 
     def __init__(self, platform_name: str = PLATFORM_NAME, vector_width: int | None = None,
                  strategy: str = "shared", local_size: tuple[int, int] = (8, 1),
-                 rows_per_item: int = 16, lazy: str = "split"):
+                 rows_per_item: int = 32, lazy: str = "split"):
         configure_pocl_cache()
         check_linker()
         import pyopencl as cl
