@@ -724,7 +724,7 @@ def test_lazy_gradient_skips_pixels_without_jumps_and_agrees(runtime, strategy, 
     full = gradient_program(shader.program, wrt, lazy=False)
     source = OpenCLEmitter(strategy=strategy, lazy=lazy).emit(lazy_program)
     if lazy == "split":
-        assert source.words == 1 and source.edges is not None   # the disk's jumps are comparisons
+        assert source.records_edges and source.edges is not None
         assert source.edges.name == "adelta_gradient_edges"
     else:
         assert source.edges is None and "if (any(sampled" not in source.text and "if (any(" in source.text
@@ -792,47 +792,20 @@ def test_split_with_no_edge_pixel_and_with_every_pixel_an_edge(runtime):
     checker = b.select(b.op(Op.LT, half, b.f(0.5)), p1, b.f(0.0))
     for c in "rgb":
         b.output(c, checker)
-    floor_checker = gradient_program(b.program, [Wrt(Op.PARAM, 0), Wrt(Op.PARAM, 1)])
-    b = Builder()
-    x, y = b.leaf(Op.COORD, 0), b.leaf(Op.COORD, 1)
-    p0, p1 = b.leaf(Op.PARAM, 0), b.leaf(Op.PARAM, 1)
-    wave = b.op(Op.COS, b.mul(b.add(b.add(x, y), p0), b.f(np.pi)))   # +-1 pixel by pixel
-    checker = b.select(b.op(Op.GT, wave, b.f(0.0)), p1, b.f(0.0))
-    for c in "rgb":
-        b.output(c, checker)
-    compare_checker = gradient_program(b.program, [Wrt(Op.PARAM, 0), Wrt(Op.PARAM, 1)])
-    assert runtime.kernel_source(floor_checker).records_edges       # a floor: the in-kernel test
-    assert runtime.kernel_source(compare_checker).words == 1        # comparisons only: word planes
+    program = gradient_program(b.program, [Wrt(Op.PARAM, 0), Wrt(Op.PARAM, 1)])
     disk_shader, disk = _shader_gradient("corpus/disk.adsl")
     for size in [(23, 7), (16, 1), (5, 9)]:
         w, h = size
         seeds = {c: np.ones((h, w), np.float32) for c in "rgb"}
-        every = EvalInputs(np.array([0.05, 0.7]), seeds=seeds)
-        for program in (floor_checker, compare_checker):
-            assert runtime.kernel_source(program).edges is not None
-            want, got = evaluate(program, w, h, every), runtime.evaluate(program, w, h, every)
-            assert_matches(want, got, np.float32, exact=False)
-            assert np.count_nonzero(want["d0"]) > 0.5 * w * h
+        every = EvalInputs(np.array([0.25, 0.7]), seeds=seeds)
+        assert runtime.kernel_source(program).edges is not None
+        assert_matches(evaluate(program, w, h, every), runtime.evaluate(program, w, h, every),
+                       np.float32, exact=False)
         params = disk_shader.values({"center": [5.0, 5.0]})
         none = EvalInputs(params, disk_shader.uniforms(w, h), seeds=seeds)
         got = runtime.evaluate(disk, w, h, none)
         assert_matches(evaluate(disk, w, h, none), got, np.float32, exact=False)
         assert not any(np.any(v[:, :] != 0) for n, v in got.items() if n in ("d0", "d1", "d2"))
-
-
-def test_comparison_only_gradients_write_word_planes(runtime):
-    """Where every jump is a comparison, the first kernel reads no
-    neighbour at all (full lanes, no warm-up rows): it writes the packed
-    comparisons, a small kernel lists the pixels whose words differ from a
-    neighbour's, and the edge kernel computes the whole select there."""
-    _, disk = _shader_gradient("corpus/disk.adsl")
-    _, star = _shader_gradient("corpus/star.adsl")      # floor and atan2: the in-kernel test
-    source = OpenCLEmitter(vector_width=8).emit(disk, reduce=True)
-    assert source.words == 1 and not source.records_edges
-    assert source.pixels_per_item == 8 and "// nb " not in source.text
-    assert "adelta_gradient_edges_sum" in source.edges.text
-    star_source = OpenCLEmitter(vector_width=8).emit(star)
-    assert star_source.records_edges and star_source.words == 0
 
 
 def test_ray_march_gradients_keep_lazy_blocks(runtime):

@@ -54,28 +54,18 @@ A gradient program's outputs are ``select(sampled, Aδ, AD)`` (marked
 LAZY): only pixels near an edge need the Aδ side, which is 5-20x the
 forward program.  Two ways to skip it elsewhere (``LAZY_MODES``):
 
-``split``      (default) the Aδ side in a second kernel (``edges``) over a
-               list of the pixels that need it, one pixel a lane, every
-               neighbour recomputed from the lane's own coordinates
-               (``gathered_classes``); it overwrites the AD value (or adds
-               its sums to those of the other pixels).  It pays for the Aδ
-               side at the edge pixels only: 3-11% of a corpus image at
-               512x512 against 18-39% of 16-pixel blocks.  The list is made
-               per work-item in raster order and compacted by the host in
-               work-item order (deterministic, unlike atomics), by one of:
-
-               ``words``: where every jump the flag tests is a comparison
-               (the flag is then an OR of ``w != nb(w)`` over int words of
-               packed comparisons, ``jump_words``), the first kernel reads
-               no neighbour at all (full lanes, no warm-up rows): it
-               computes the AD side and writes the words, and a small
-               kernel (``edge_flag_source``) lists the pixels whose words
-               differ from a neighbour's, and every border pixel; the edge
-               kernel computes the whole select there, so a listed pixel
-               that samples no jump still gets the reference's value;
-               ``eager``: otherwise (floor, atan2...) the first kernel
-               computes the flag itself, with the neighbours shared as
-               above, and lists the flagged pixels.
+``split``      (default) two kernels.  The first (``eager``) computes the
+               flag, the AD side and the other outputs over the image, and
+               appends the pixels whose flag is set to a per-work-item list
+               (raster order); the host compacts the lists in work-item
+               order (deterministic, unlike atomics) and the second
+               (``edges``) computes the Aδ side at the listed pixels, one
+               pixel a lane, every neighbour recomputed from the lane's own
+               coordinates (``gathered_classes``), and overwrites the AD
+               value (or adds its sums to those of the pixels away from
+               edges).  It pays for the Aδ side at the edge pixels only:
+               3-11% of a corpus image at 512x512 against 18-39% of 16-pixel
+               blocks.
 ``block``      one kernel that computes the Aδ side inside
                ``if (any(flag))`` for each 16-pixel block, sharing the
                neighbours' values as above.  The split falls back to it
@@ -134,7 +124,6 @@ class KernelSource:
     # gradient over the compacted list
     records_edges: bool = False
     edges: "KernelSource | None" = None
-    words: int = 0                  # int planes of packed comparisons written (part "words")
 
     def source_line(self, line: int) -> str:
         lines = self.text.splitlines()
@@ -244,31 +233,6 @@ def lazy_selects(program: Program, wanted) -> tuple[int | None, list[int]]:
     if len(flags) != 1:
         return None, []
     return flags.pop(), outs
-
-
-def jump_words(program: Program, flag: int) -> list[int] | None:
-    """The int words whose change to a neighbour makes up ``flag`` (an OR
-    of ``w != nb(w)``: ``sampled_anything`` packs the comparisons so), or
-    None where the flag has other terms (jumps of floor, atan2...)."""
-    words, stack, seen = set(), [flag], set()
-    while stack:
-        k = stack.pop()
-        if k in seen:
-            continue
-        seen.add(k)
-        ins = program.instrs[k]
-        if ins.op is Op.OR:
-            stack.extend(ins.args)
-        elif ins.op is Op.NE:
-            a, c = ins.args
-            pair = [(w, n) for w, n in ((a, c), (c, a))
-                    if program.instrs[n].op is Op.NB and program.instrs[n].args[0] == w]
-            if not pair or program.instrs[pair[0][0]].type != "i":
-                return None
-            words.add(pair[0][0])
-        elif not (ins.op is Op.CONST and not const_attr_value(ins)):
-            return None
-    return sorted(words)
 
 
 # ---------------------------------------------------------------- spellings
@@ -415,17 +379,9 @@ class OpenCLEmitter(CLikeEmitter):
         if kind == "forward" and has_gradient_ops:
             raise ValueError("a program that reads seeds or nb needs a gradient kernel")
         wanted = [(n, v) for n, v in program.outputs if outputs is None or n in outputs]
-        flag = lazy_selects(program, wanted)[0] if self.lazy == "split" else None
-        if flag is not None:
+        if self.lazy == "split" and lazy_selects(program, wanted)[0] is not None:
             edges = _KernelWriter(self, program, kind, reduce, wanted, part="edges")
             if edges.recomputed_share() <= MAX_RECOMPUTED_SHARE:
-                words = jump_words(program, flag)
-                if words is not None:
-                    source = _KernelWriter(self, program, kind, reduce, wanted, part="words",
-                                           words=words).write()
-                    source.edges = _KernelWriter(self, program, kind, reduce, wanted, part="edges",
-                                                 exact=True).write()
-                    return source
                 source = _KernelWriter(self, program, kind, reduce, wanted, part="eager").write()
                 source.edges = edges.write()
                 return source
@@ -625,61 +581,6 @@ inline int adelta_record{w}(int{w} flag, int lanes, int first, __global int* lis
 }}"""
 
 
-def edge_flag_source(n_words: int, w: int) -> str:
-    """The kernel between a ``words`` kernel and the edge kernel: lists the
-    pixels whose packed comparisons differ from a neighbour's, in raster
-    order per work-item (``w`` pixels wide, ``rows_per_item`` rows), and
-    every border pixel (its neighbours lie outside the image, where no
-    words were computed; the edge kernel's exact select decides them)."""
-    return f"""// Generated by adelta: the edge test over {n_words} plane(s) of packed comparisons, int{w}.
-{_record_helper(w, 0)}
-
-__kernel void adelta_flag_edges(const int W, const int H, const int rows_per_item,
-                                __global const int* words, __global int* edge_count,
-                                __global int* edge_pixels)
-{{
-    const int x0 = (int)get_global_id(0) * {w};
-    const int y0 = (int)get_global_id(1) * rows_per_item;
-    const int item = (int)(get_global_id(1) * get_global_size(0) + get_global_id(0));
-    __global int* list = edge_pixels + item * {w} * rows_per_item;
-    int n = 0;
-    if (x0 >= W || y0 >= H) {{
-        edge_count[item] = 0;
-        return;
-    }}
-    const int lanes = min({w}, W - x0);
-    const int y_end = min(y0 + rows_per_item, H);
-    const int plane = W * H;
-    for (int y = y0; y < y_end; ++y) {{
-        const int row = y * W + x0;
-        int{w} flag = (int{w})(0);
-        if (x0 > 0 && x0 + {w} < W && y > 0 && y + 1 < H) {{
-            for (int j = 0; j < {n_words}; ++j) {{
-                __global const int* p = words + j * plane + row;
-                const int{w} c = vload{w}(0, p);
-                flag |= (c != vload{w}(0, p - 1)) | (c != vload{w}(0, p + 1)) |
-                        (c != vload{w}(0, p - W)) | (c != vload{w}(0, p + W));
-            }}
-        }} else {{
-            int t[{w}];
-            for (int l = 0; l < {w}; ++l) {{
-                const int x = x0 + l;
-                int f = (x == 0) | (x + 1 >= W) | (y == 0) | (y + 1 >= H);
-                for (int j = 0; j < {n_words} && !f; ++j) {{
-                    __global const int* q = words + j * plane + y * W + x;
-                    f = (q[0] != q[-1]) | (q[0] != q[1]) | (q[0] != q[-W]) | (q[0] != q[W]);
-                }}
-                t[l] = f ? -1 : 0;
-            }}
-            flag = vload{w}(0, t);
-        }}
-        if (any(flag)) n = adelta_record{w}(flag, lanes, row, list, n);
-    }}
-    edge_count[item] = n;
-}}
-"""
-
-
 def _gather_helpers(real: str, w: int) -> str:
     """The edge kernel's loads and stores at listed pixels."""
     return f"""
@@ -749,7 +650,7 @@ class _KernelWriter:
     a lane, gathered from the list)."""
 
     def __init__(self, emitter: "OpenCLEmitter", program: Program, kind: str, reduce: bool,
-                 wanted: list[tuple[str, int]], part: str = "whole", words=(), exact: bool = False):
+                 wanted: list[tuple[str, int]], part: str = "whole"):
         self.em = emitter
         self.program = program
         self.kind = kind
@@ -760,31 +661,21 @@ class _KernelWriter:
         self.real = "double" if emitter.fp64 else "float"
         # the edge kernel's lanes lie anywhere: everything but invariants is a vector
         self.classes = gathered_classes(program) if self.gathered else value_classes(program)
-        self.split_flag, self.masked, self.minus = None, set(), {}
-        self.planes = [] if part != "words" else list(words)
+        self.split_flag, self.masked = None, set()
         if part != "whole":
             flag, outs = lazy_selects(program, wanted)
             if flag is None:
                 raise ValueError("a lazy split needs outputs select(flag, Aδ, AD) marked LAZY")
-            self.split_flag = flag if part == "eager" else None
-            if part == "eager" and reduce:
-                self.masked = {name for name, v in wanted if v in outs}
-            if exact:
-                # the whole select at listed pixels (the list may hold more
-                # pixels than sample a jump); sums add (select - AD)
-                if reduce:
-                    self.minus = {name: program.instrs[v].args[2] for name, v in wanted if v in outs}
-                wanted = [(name, v) for name, v in wanted if v in outs]
-            else:
-                side = 1 if self.gathered else 2
-                wanted = [(name, program.instrs[v].args[side] if v in outs else v)
-                          for name, v in wanted if v in outs or not self.gathered]
+            side = 1 if self.gathered else 2
+            self.split_flag = flag
+            self.masked = {name for name, v in wanted if v in outs} if reduce and not self.gathered else set()
+            wanted = [(name, program.instrs[v].args[side] if v in outs else v)
+                      for name, v in wanted if v in outs or not self.gathered]
             for name, v in wanted:
                 if self.gathered and program.instrs[v].type != "f":
                     raise ValueError(f"lazy output {name!r} is not a float")
         self.wanted = wanted
-        roots = [v for _, v in wanted] + ([self.split_flag] if part == "eager" else []) + \
-            self.planes + list(self.minus.values())
+        roots = [v for _, v in wanted] + ([self.split_flag] if part == "eager" else [])
         self.strategy = "recompute" if self.gathered else emitter.strategy
         if self.strategy == "shared" and not sharing_possible(program):
             self.strategy = "recompute"
@@ -858,7 +749,6 @@ class _KernelWriter:
         current.update(v for _, v in self.wanted)
         if self.split_flag is not None:
             current.add(self.split_flag)
-        current.update(self.planes)
         previous &= self.rolling
         return previous, (current & self.rolling) | previous
 
@@ -1057,7 +947,7 @@ class _KernelWriter:
     def emit_outputs(self) -> None:
         w = self.w
         w.line("// outputs")
-        if (not self.reduce or self.planes) and not self.gathered:
+        if not self.reduce and not self.gathered:
             w.line("const int pixel = y * W + x0;")
         if self.split_flag is not None and not self.gathered:
             flag = self.ref(self.split_flag, CENTRE, self.vw)
@@ -1072,8 +962,6 @@ class _KernelWriter:
                 ins = self.program.instrs[v]
                 if ins.op is Op.CONST and const_attr_value(ins) == 0:
                     continue   # acc + 0 is not folded (it would turn -0 into +0)
-                if name in self.minus:
-                    value = f"({value} - {self.ref(self.minus[name], CENTRE, self.vw)})"
                 mask = "away" if name in self.masked else "lane_ok"
                 w.line(f"acc{j} += select(({self.real}{self.vw})(0), "
                        f"{self._as_real(value, t)}, {mask});  // {name}")
@@ -1084,9 +972,6 @@ class _KernelWriter:
             elem, stored = {"f": (self.real, value), "i": ("int", value),
                             "b": ("uchar", f"convert_uchar{self.vw}({value} & 1)")}[t]
             w.line(f"adelta_store_{elem}{self.vw}({stored}, lanes, out{j} + pixel);  // {name}")
-        for j, v in enumerate(self.planes):
-            w.line(f"adelta_store_int{self.vw}({self.ref(v, CENTRE, self.vw)}, lanes, "
-                   f"words + {j} * W * H + pixel);  // packed comparisons {j}")
         if self.split_flag is not None and not self.gathered:
             w.line("if (any(edge)) n_edges = "
                    f"adelta_record{self.vw}(edge, lanes, y * W + x0, edge_pixels + edge_base, n_edges);")
@@ -1100,7 +985,7 @@ class _KernelWriter:
     # ------------------------------------------------------------ kernel
 
     def kernel_name(self) -> str:
-        part = {"whole": "", "eager": "_eager", "words": "_words", "edges": "_edges"}[self.part]
+        part = {"whole": "", "eager": "_eager", "edges": "_edges"}[self.part]
         return f"adelta_{self.kind}{part}" + ("_sum" if self.reduce else "")
 
     def signature(self) -> list[str]:
@@ -1113,8 +998,6 @@ class _KernelWriter:
         if self.part == "eager":
             args += ["__global int* edge_count /* [work-item] */",
                      "__global int* edge_pixels /* [work-item][pixels per work-item] */"]
-        elif self.part == "words":
-            args += [f"__global int* words /* [{len(self.planes)} words][pixel] */"]
         elif self.gathered:
             args += ["const int n_edges", "__global const int* edge_pixels /* y * W + x */"]
         if self.reduce:
@@ -1141,7 +1024,6 @@ class _KernelWriter:
             text=self.w.text(), name=self.kernel_name(), kind=self.kind, reduce=self.reduce,
             fp64=self.em.fp64, vector_width=self.vw, pixels_per_item=self.vw - 2 * self.margin,
             local_size=self.local_size, strategy=self.strategy, records_edges=self.part == "eager",
-            words=len(self.planes),
             n_params=self._leaf_count(Op.PARAM), n_scales=self._leaf_count(Op.SCALE),
             uniforms=list(self.uniforms), seeds=list(self.seeds),
             outputs=[(n, self.program.instrs[v].type) for n, v in self.wanted],
@@ -1155,7 +1037,6 @@ class _KernelWriter:
         if self.gathered:
             layout = f"{self.vw} listed pixels per work-item"
         part = {"whole": "", "eager": " (AD side; records the pixels that sample a jump)",
-                "words": " (AD side; writes the packed comparisons for the edge test)",
                 "edges": " (Aδ side of the recorded pixels)"}[self.part]
         return (f"// Generated by adelta from {where}: {self.kind} kernel{part}, "
                 f"{self.real}{self.vw} ({layout}), "

@@ -39,7 +39,7 @@ import numpy as np
 
 from adelta.diagnostics import AdeltaError, Diagnostic
 from adelta.emit.numpy import EvalInputs
-from adelta.emit.opencl import KernelSource, OpenCLEmitter, edge_flag_source
+from adelta.emit.opencl import KernelSource, OpenCLEmitter
 from adelta.ir.program import Program
 
 PLATFORM_NAME = "Portable Computing Language"
@@ -301,42 +301,24 @@ class OpenCLRuntime:
         edge_args = None
         if recording:
             edge_args = self._arguments(source.edges, width, height, inputs, dtype, launch, uploaded)
-        # a words kernel writes the packed comparisons; the flag kernel lists the edge pixels
-        words = [self._buffer("jump words", source.words * width * height * 4)] if source.words else []
-        first = recording if source.records_edges else words
         if reduce:
             partial = self._buffer("partial", launch.groups * len(source.outputs) * dtype.itemsize)
-            self._run(compiled.kernel, args + first + [partial], launch)
-            self._flag_edges(source, width, height, launch, words, recording)
+            self._run(compiled.kernel, args + recording + [partial], launch)
             sums = self._read_sums(source, launch.groups, "partial", dtype)
             if recording:
                 for name, s in self._run_edges(compiled, edge_args, recording, launch, dtype, None).items():
                     sums[name] += s
             return sums
         images = self._output_images(source, width, height, dtype)
-        self._run(compiled.kernel, args + first + [buf for _, buf in images], launch)
-        self._flag_edges(source, width, height, launch, words, recording)
+        self._run(compiled.kernel, args + recording + [buf for _, buf in images], launch)
         if recording:
             self._run_edges(compiled, edge_args, recording, launch, dtype, images)
         return self._finish_images(source, images)
 
-    def _flag_edges(self, source: KernelSource, width, height, launch: "_Launch", words, recording) -> None:
-        """After a words kernel: the flag kernel fills the recording buffers."""
-        if not source.words:
-            return
-        key = ("flag", source.words, source.vector_width)
-        kernel = self._kernels.get(key)
-        if kernel is None:
-            text = edge_flag_source(source.words, source.vector_width)
-            program = self._cl.Program(self.context, text).build(options=list(BUILD_OPTIONS))
-            kernel = self._kernels[key] = self._cl.Kernel(program, "adelta_flag_edges")
-        self._run(kernel, [np.int32(width), np.int32(height), np.int32(launch.rows_per_item)] + words
-                  + recording, launch)
-
     def _edge_buffers(self, source: KernelSource, launch: "_Launch") -> list:
         """A lazy split's recording buffers: a pixel count per work-item and
         room for each work-item's pixels."""
-        if not (source.records_edges or source.words):
+        if not source.records_edges:
             return []
         items = launch.global_size[0] * launch.global_size[1]
         capacity = source.pixels_per_item * launch.rows_per_item
