@@ -3,8 +3,10 @@
 PoCL on a CPU does not vectorise scalar code across work-items (see
 ``notes/stack.md``: scalar trig is ~8x slower than explicit ``float8``), so
 the emitted kernels vectorise by hand: each work-item computes ``VW``
-horizontally adjacent pixels (``VW`` = 16 by default, or 8 or 4) for a band
-of rows, looping over the rows.  Every IR value falls in one of three
+horizontally adjacent pixels (``VW`` = 4, 8 or 16: the runtime picks the
+device's native float width, ``runtime.opencl.native_vector_width``; the
+emitter's default and ``adelta compile``'s is 16) for a band of rows,
+looping over the rows.  Every IR value falls in one of three
 classes:
 
 ``invariant``  reads no pixel coordinate (constants, params, uniforms,
