@@ -16,10 +16,17 @@ Facts about PoCL this module is built around (``notes/stack.md``):
 * PoCL's on-disk kernel cache is pointed at ``~/.cache/adelta/pocl`` (unless
   ``POCL_CACHE_DIR`` is already set) before the platform is first touched;
 * programs are built once per (source, options) per runtime and kernels are
-  created once with ``cl.Kernel``; input and partial-sum buffers are reused
-  across calls of the same size, since a fit evaluates the same program
-  thousands of times, and per-pixel outputs are written in place into the
-  arrays ``evaluate`` returns (``USE_HOST_PTR``: no copy on a CPU device).
+  created once with ``cl.Kernel``; a fit evaluates the same program
+  thousands of times, so each launch re-sets only the arguments that
+  changed, inputs (parameters, seed planes) are read by the kernel in place
+  and per-pixel outputs written in place into the arrays ``evaluate``
+  returns (``USE_HOST_PTR``: no copy on a CPU device, no copy command to
+  wait for), and work buffers (partial sums, a lazy split's pixel lists)
+  are reused across calls of the same size;
+* a gradient program split in two kernels (``adelta.emit.opencl``, lazy
+  mode ``split``) runs as: the first kernel, a read of its per-work-item
+  pixel counts, a compaction of the pixel lists in work-item order
+  (``_COMPACT_SOURCE``) and the edge kernel over the compacted list.
 
 Build failures become an ``AdeltaError`` pointing at the generated line
 and at the ``.adsl`` line behind it.
