@@ -843,3 +843,32 @@ def test_lazy_outputs_shared_by_several_parameters(runtime):
     want = evaluate(g, w, h, inputs)
     for name in ("d0", "d1"):
         np.testing.assert_allclose(got[name], want[name], rtol=1e-5, atol=1e-6)
+
+
+CORPUS_2D = sorted(p for p in os.listdir("corpus") if p.endswith(".adsl"))
+
+
+@pytest.mark.parametrize("name", CORPUS_2D + ["raymarch/sphere_march.adsl"])
+def test_corpus_gradient_maps_match_numpy(runtime, name):
+    """Every corpus shader's Aδ gradient of every component (one program, as
+    ``adelta fit`` evaluates it), per pixel, against the numpy reference:
+    equal within fp32 rounding except at the odd edge pixel where a
+    comparison decided within rounding goes the other way (at most 1% of
+    the pixels), and the image sums agree."""
+    shader, program = _shader_gradient(f"corpus/{name}")
+    w, h = 41, 29
+    rng = np.random.default_rng(7)
+    seeds = {c: rng.uniform(0.5, 1.5, (h, w)).astype(np.float32) for c in "rgb"}
+    inputs = EvalInputs(shader.values(), shader.uniforms(w, h), seeds=seeds)
+    want = evaluate(program, w, h, inputs)
+    got = runtime.evaluate(program, w, h, inputs)
+    sums = runtime.evaluate(program, w, h, inputs, reduce=True)
+    scale = max(float(np.abs(v).max()) for v in want.values()) or 1.0
+    for key, reference in want.items():
+        off = np.abs(got[key].astype(np.float64) - reference) > 1e-4 * (scale + np.abs(reference))
+        assert off.mean() <= 0.01, (name, key, int(off.sum()))
+        mine = got[key].astype(np.float64)
+        absum = float(np.abs(reference).sum())
+        assert abs(sums[key] - mine.sum()) <= 1e-5 * absum + 1e-6, key
+        flipped = float(np.abs(mine - reference)[off].sum())
+        assert abs(sums[key] - float(reference.sum())) <= 1e-5 * absum + flipped + 1e-6, key
