@@ -411,6 +411,20 @@ def test_only_changed_arguments_are_set_and_every_call_is_right(runtime):
             assert sums[name] == pytest.approx(float(plane.astype(np.float64).sum()), rel=1e-5, abs=1e-5)
 
 
+def test_results_are_not_kept_alive_by_the_runtime(runtime):
+    """The arrays ``evaluate`` returns (the kernel wrote into them in place)
+    are freed when the caller drops them: the runtime remembers the last
+    arguments of a kernel only for its own buffers."""
+    import gc
+    import weakref
+    out = runtime.evaluate(disk_program(), 40, 8, EvalInputs(DISK_PARAMS))
+    block = out["grey"].base if out["grey"].base is not None else out["grey"]
+    ref = weakref.ref(block)
+    del out, block
+    gc.collect()
+    assert ref() is None
+
+
 def test_missing_params_are_an_error(runtime):
     with pytest.raises(ValueError, match="5 params"):
         runtime.evaluate(disk_program(), 8, 8, EvalInputs(np.zeros(2)))

@@ -205,6 +205,7 @@ class OpenCLRuntime:
         self._seen: dict[int, _ProgramEntry] = {}
         self._buffers: dict[tuple, object] = {}
         self._last_args: dict = {}   # kernel -> its arguments at the last launch
+        self._persistent: set = set()  # ids of the buffers in self._buffers
 
     # ------------------------------------------------------------ building
 
@@ -379,11 +380,21 @@ class OpenCLRuntime:
             kernel.set_args(*args)
         else:
             for j, (old, new) in enumerate(zip(last, args)):
-                if old is not new and not (isinstance(new, np.generic) and type(old) is type(new)
-                                           and old == new):
+                if old is None or (old is not new and not (isinstance(new, np.generic)
+                                                           and type(old) is type(new) and old == new)):
                     kernel.set_arg(j, new)
-        self._last_args[kernel] = list(args)
+        # remembered: scalars, and the runtime's own buffers (alive as long as
+        # it is, so identity is safe); a per-call buffer (inputs and outputs
+        # over host arrays) is set every time and not kept alive here
+        persistent = self._persistent_ids()
+        self._last_args[kernel] = [a if isinstance(a, np.generic) or id(a) in persistent else None
+                                   for a in args]
         self._cl.enqueue_nd_range_kernel(self.queue, kernel, launch.global_size, launch.local_size)
+
+    def _persistent_ids(self) -> set:
+        if len(self._persistent) != len(self._buffers):
+            self._persistent = {id(buf) for buf in self._buffers.values()}
+        return self._persistent
 
     def _launch_shape(self, width: int, height: int, pixels_per_item: int,
                       local_size: tuple[int, int]) -> "_Launch":
