@@ -135,19 +135,9 @@ class KernelSource:
 # ---------------------------------------------------------------- analysis
 
 def value_classes(program: Program) -> list[int]:
-    """INVARIANT, ROW or LANE for every value (see the module docstring)."""
-    classes: list[int] = []
-    for ins in program.instrs:
-        if ins.op is Op.COORD:
-            c = LANE if ins.attr == 0 else ROW
-        elif ins.op in (Op.NOISE, Op.SEED):
-            c = LANE
-        elif ins.op in LEAVES:
-            c = INVARIANT
-        else:
-            c = max(classes[a] for a in ins.args)
-        classes.append(c)
-    return classes
+    """INVARIANT, ROW or LANE for every value (see the module docstring):
+    a value that depends on x is a vector, whatever else it depends on."""
+    return [LANE if c == COLUMN else c for c in gathered_classes(program)]
 
 
 def gathered_classes(program: Program) -> list[int]:
@@ -668,16 +658,17 @@ class _KernelWriter:
             flag, outs = lazy_selects(program, wanted)
             if flag is None:
                 raise ValueError("a lazy split needs outputs select(flag, Aδ, AD) marked LAZY")
-            side = 1 if self.gathered else 2
-            self.split_flag = flag
-            self.masked = {name for name, v in wanted if v in outs} if reduce and not self.gathered else set()
-            wanted = [(name, program.instrs[v].args[side] if v in outs else v)
-                      for name, v in wanted if v in outs or not self.gathered]
-            for name, v in wanted:
-                if self.gathered and program.instrs[v].type != "f":
-                    raise ValueError(f"lazy output {name!r} is not a float")
+            if self.gathered:   # the Aδ side of the lazy outputs only
+                wanted = [(name, program.instrs[v].args[1]) for name, v in wanted if v in outs]
+                for name, v in wanted:
+                    if program.instrs[v].type != "f":
+                        raise ValueError(f"lazy output {name!r} is not a float")
+            else:               # the AD side, and the flag that lists the edge pixels
+                self.split_flag = flag
+                self.masked = {name for name, v in wanted if v in outs} if reduce else set()
+                wanted = [(name, program.instrs[v].args[2] if v in outs else v) for name, v in wanted]
         self.wanted = wanted
-        roots = [v for _, v in wanted] + ([self.split_flag] if part == "eager" else [])
+        roots = [v for _, v in wanted] + ([self.split_flag] if self.split_flag is not None else [])
         self.strategy = "recompute" if self.gathered else emitter.strategy
         if self.strategy == "shared" and not sharing_possible(program):
             self.strategy = "recompute"
@@ -951,12 +942,11 @@ class _KernelWriter:
         w.line("// outputs")
         if not self.reduce and not self.gathered:
             w.line("const int pixel = y * W + x0;")
-        if self.split_flag is not None and not self.gathered:
+        if self.split_flag is not None:
             flag = self.ref(self.split_flag, CENTRE, self.vw)
             w.line(f"const int{self.vw} edge = {flag};  // pixels whose Aδ gradient the edge kernel computes")
             if self.masked:
-                mask = "convert_long{0}(edge)" if self.em.fp64 else "edge"
-                w.line(f"const {self.em.mask_type(self.vw)} away = lane_ok & ~{mask.format(self.vw)};")
+                w.line(f"const {self.em.mask_type(self.vw)} away = lane_ok & ~{self._as_mask('edge')};")
         for j, (name, v) in enumerate(self.wanted):
             t = self.program.instrs[v].type
             value = self.ref(v, CENTRE, self.vw)
@@ -974,7 +964,7 @@ class _KernelWriter:
             elem, stored = {"f": (self.real, value), "i": ("int", value),
                             "b": ("uchar", f"convert_uchar{self.vw}({value} & 1)")}[t]
             w.line(f"adelta_store_{elem}{self.vw}({stored}, lanes, out{j} + pixel);  // {name}")
-        if self.split_flag is not None and not self.gathered:
+        if self.split_flag is not None:
             w.line("if (any(edge)) n_edges = "
                    f"adelta_record{self.vw}(edge, lanes, y * W + x0, edge_pixels + edge_base, n_edges);")
 
@@ -1074,11 +1064,7 @@ class _KernelWriter:
             if self.part == "eager":
                 w.line("edge_count[item] = n_edges;")
             return
-        ok = f"(px >= x0) & (px < x0 + lanes)" if m else "px < x0 + lanes"
-        mask = f"convert_long{vw}({ok})" if self.em.fp64 else f"({ok})"
-        w.line(f"const {self.em.mask_type(vw)} lane_ok = {mask};")
-        for j in range(n_out):
-            w.line(f"{self.real}{vw} acc{j} = ({self.real}{vw})(0);")
+        self.write_accumulators("(px >= x0) & (px < x0 + lanes)" if m else "px < x0 + lanes", n_out)
         with w.block("if (x0 < W && y0 < H) {"):
             self.write_rows()
         if self.part == "eager":
@@ -1102,14 +1088,21 @@ class _KernelWriter:
             self.write_rows()
             return
         iota = ", ".join(str(i) for i in range(vw))
-        ok = f"(int{vw})({iota}) < lanes"
-        mask = f"convert_long{vw}({ok})" if self.em.fp64 else f"({ok})"
-        w.line(f"const {self.em.mask_type(vw)} lane_ok = {mask};")
-        for j in range(n_out):
-            w.line(f"{self.real}{vw} acc{j} = ({self.real}{vw})(0);")
+        self.write_accumulators(f"(int{vw})({iota}) < lanes", n_out)
         with w.block("if (lanes > 0) {"):
             self.write_rows()
         self.write_group_sum(n_out)
+
+    def _as_mask(self, ints: str) -> str:
+        """An int-mask vector expression as the mask ``select`` takes for
+        this kernel's reals."""
+        return f"convert_long{self.vw}({ints})" if self.em.fp64 else f"({ints})"
+
+    def write_accumulators(self, lane_ok: str, n_out: int) -> None:
+        """The reduce kernels' lane mask and per-output vector sums."""
+        self.w.line(f"const {self.em.mask_type(self.vw)} lane_ok = {self._as_mask(lane_ok)};")
+        for j in range(n_out):
+            self.w.line(f"{self.real}{self.vw} acc{j} = ({self.real}{self.vw})(0);")
 
     def write_group_sum(self, n_out: int) -> None:
         w = self.w

@@ -328,8 +328,7 @@ class OpenCLRuntime:
         room for each work-item's pixels."""
         if not source.records_edges:
             return []
-        items = launch.global_size[0] * launch.global_size[1]
-        capacity = source.pixels_per_item * launch.rows_per_item
+        items, capacity = _edge_list_shape(source, launch)
         return [self._buffer("edge_count", items * 4), self._buffer("edge_pixels", items * capacity * 4)]
 
     def _run_edges(self, compiled: _Compiled, args: list, recording: list, launch: "_Launch",
@@ -338,7 +337,7 @@ class OpenCLRuntime:
         recorded (compacted in work-item order, so results do not depend on
         scheduling): scatters into ``images``, or returns its sums."""
         cl, source, edges = self._cl, compiled.source, compiled.source.edges
-        items = launch.global_size[0] * launch.global_size[1]
+        items, capacity = _edge_list_shape(source, launch)
         counts = np.empty(items, dtype=np.int32)
         cl.enqueue_copy(self.queue, counts, recording[0])
         total = int(counts.sum())
@@ -346,7 +345,6 @@ class OpenCLRuntime:
             return {name: 0.0 for name, _ in edges.outputs}
         offsets = np.zeros(items, dtype=np.int32)
         np.cumsum(counts[:-1], out=offsets[1:])
-        capacity = source.pixels_per_item * launch.rows_per_item
         listed = self._buffer("edge_list", items * capacity * 4)   # sized for every pixel: reused
         compact = self._compact_kernel()
         compact.set_args(recording[0], self._upload("edge_offsets", offsets, np.int32), recording[1],
@@ -532,6 +530,11 @@ class _Launch:
     global_size: tuple[int, int]
     local_size: tuple[int, int]
     groups: int
+
+
+def _edge_list_shape(source: KernelSource, launch: _Launch) -> tuple[int, int]:
+    """(work-items, room for pixels per work-item) of a lazy split's lists."""
+    return launch.global_size[0] * launch.global_size[1], source.pixels_per_item * launch.rows_per_item
 
 
 def _host_dtype(ir_type: str, dtype) -> np.dtype:
