@@ -133,6 +133,34 @@ def test_crease_silhouette_of_a_box(comp):
     assert abs(g.sum() - want) <= 0.3 * abs(want), (comp, g.sum(), want)
 
 
+@pytest.mark.parametrize("comp", ["yaw", "center.x", "size.x"])
+def test_interior_crease_of_a_shaded_box(comp):
+    """Two visible faces of a box meet at an interior crease, where the
+    shading (through the automatic normal) jumps (appendix D.2, D.3): the
+    gradient map correlates with an 8x8-supersampled central difference,
+    and away from the silhouette (the crease and the faces) its sum matches
+    (measured: corr 0.94-0.98, interior sums 0.76-0.98x; without crease
+    terms yaw's correlation was 0.66)."""
+    s = Shader.from_source(open("corpus/raymarch/box_march.adsl").read(), "box_march.adsl")
+    size, k, h = (96, 96), 8, 0.04
+    base = s.layout.init_vector()
+    e = np.zeros_like(base)
+    e[s.layout.component(comp)] = h
+
+    def image(v):
+        im = s.render((size[0] * k, size[1] * k), v, backend="opencl").astype(np.float64)
+        return im.reshape(size[1], k, size[0], k, -1).mean(axis=(1, 3)).sum(-1)
+    fd = (image(base + e) - image(base - e)) / (2 * h)
+    g = s.grad(size, comp, backend="opencl").astype(np.float64)
+    background = s.render(size, base, backend="opencl")[..., 0] == 1.0
+    padded = np.pad(background, 1, constant_values=True)
+    interior = ~np.any([padded[i:i + size[1], j:j + size[0]] for i in range(3) for j in range(3)], axis=0)
+    corr = np.corrcoef(box3(fd).ravel(), box3(g).ravel())[0, 1]
+    assert corr > 0.9, (comp, corr)
+    assert abs(g[interior].sum() - fd[interior].sum()) <= 0.3 * abs(fd[interior].sum()), \
+        (comp, g[interior].sum(), fd[interior].sum())
+
+
 def box3(a):
     """3x3 box blur (edges repeated), numpy only."""
     p = np.pad(a, 1, mode="edge")

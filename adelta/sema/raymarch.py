@@ -26,31 +26,36 @@ silhouettes):
   between sub-surfaces (D.2) alike;
 - the normal is the gradient of the SDF at the hit point, differentiated
   automatically from the user's function (no hand-written normals), and
-  itself differentiable.
+  itself differentiable;
+- the normal's masks (which sub-surface of a CSG shape is nearest, the
+  signs of a box's local coordinates) are interior creases (appendix D.2):
+  they take the Heaviside rule where both rays of a pair hit, neither is
+  tangent to its surface and the depth is continuous across the pair
+  (D.3's classification; ``KernelContext.crease_gate``), with the
+  comparison's analytic change along the axis for its difference
+  (``rules._crease_samples``): with the marched distance's implicit
+  derivative this is eq. 20, the other sub-surface being the comparison's
+  other operand, so every min/max is tried once (linear in their number,
+  D.3).  At a silhouette the neighbour's ray reaches another part of the
+  shape and those masks flip too: gated off there, they leave the hit
+  flag's kernel valid.
 
 Parameters the primitive depends on are excluded from random variables
 (appendix D.4): ``Program.meta["raymarch_params"]``.
 
-The normal's own discontinuities (which sub-surface of a CSG shape is
-nearest, the signs of a box's local coordinates) carry no Dirac terms: its
-masks are gradient-stopped.  At a silhouette the neighbour's ray reaches
-another part of the shape, so those masks flip there too, and counted as
-discontinuities they nullified the hit side's kernel (half of every marched
-silhouette's gradient was lost; with the masks stopped, the TF logo fit from
-a 2% perturbation reaches L2 4.5e-3 instead of 6.2e-3).  The price: an
-interior crease (two visible faces meeting, where the shading jumps) has no
-gradient of its own; moving it is seen only through the silhouettes.
+Not sampled: an occluding contour of one part of the scene over another
+(both rays hit, the depth jumps): it has no gradient of its own.
 """
 
 from __future__ import annotations
 
 from adelta.diagnostics import AdeltaError
-from adelta.ir.ops import Op
-from adelta.ir.program import stop_gradient, tag
+from adelta.ir.ops import COMPARES, JUMPS, Op
+from adelta.ir.program import Instr, stop_gradient, tag
 from adelta.parser import ast as A
 from adelta.sema.types import BOOL, FLOAT, INT, ScalarType, StructType, VectorType
 from adelta.sema.values import Val
-from adelta.transform.rules import NO_DIRAC, RAYMARCH_HIT as HIT, reverse_ad
+from adelta.transform.rules import CREASE, NO_DIRAC, RAYMARCH_HIT as HIT, reverse_ad
 
 VEC3 = VectorType("float", 3)
 HIT_TYPE = StructType("RaymarchHit", (("hit", BOOL), ("t", FLOAT), ("pos", VEC3), ("normal", VEC3)))
@@ -60,6 +65,8 @@ INTERIOR_STEPS = 24  # steps marching on inside the shape to find a hitting ray'
 INTERIOR_MIN_STEP = 1e-3  # their least length, as a fraction of the hit distance
 DEFAULT_FAR = 1e4
 HIT_MARGIN = 1e-6
+CLOSEST_REFINE = 10  # golden-section steps refining a missing ray's closest approach (bracket x 0.618^11)
+GOLDEN = 0.6180339887
 NORMAL_INSET = 1e-3  # the normal is evaluated this fraction of t inside the surface
 
 
@@ -108,13 +115,17 @@ def _march(el, sdf, ro: Val, rd: Val, n_iter: int, far, e) -> Val:
     hit = b.b(False)
     t_close = zero
     d_close = b.f(CLOSEST_START)
+    t_before = zero  # the sample before the closest one
+    t_last = zero
     for _ in range(n_iter):
         p = [b.add(o, b.mul(t, d)) for o, d in zip(ro.comps, rd.comps)]
         dist = _call_sdf(el, sdf, p, e)
         active = b.and_(b.not_(hit), b.op(Op.LT, t, far_v))
         closer = b.and_(active, b.op(Op.LT, dist, d_close))
         d_close = b.select(closer, dist, d_close)
+        t_before = b.select(closer, t_last, t_before)
         t_close = b.select(closer, t, t_close)
+        t_last = t
         converged = b.and_(active, b.op(Op.LT, dist, b.mul(b.f(CONVERGENCE), t)))
         hit = b.or_(hit, converged)
         t = b.select(b.and_(active, b.not_(converged)), b.add(t, dist), t)
@@ -126,12 +137,21 @@ def _march(el, sdf, ro: Val, rd: Val, n_iter: int, far, e) -> Val:
     f_star = _call_sdf(el, sdf, p_star, e)
     grad = sdf_gradient(b, f_star, p_star)
     den = _dot(b, grad, rd.comps)
-    usable = b.and_(hit, b.op(Op.GT, b.op(Op.ABS, den), b.f(1e-6)))
-    # selects inside the primitive carry no Dirac terms: its one
-    # discontinuity is the hit flag below
-    newton = b.div(f_star, b.op(Op.SELECT, usable, den, one, attr=NO_DIRAC))
-    t_out = b.op(Op.SELECT, usable, b.sub(T, newton), T, attr=NO_DIRAC)
+    t_close = _closest_approach(el, sdf, ro, rd, t_before, t_close, d_close, e)
     hit_out = _hit_flag(el, sdf, ro, rd, t, hit, t_close, e)
+    hit_label = b.program.instrs[hit_out].attr[1]
+    # the crease gate's per-pixel parts (``_mark_creases``): the cosine
+    # between the ray and the surface, the depth
+    scale = b.op(Op.SQRT, b.mul(_dot(b, grad, grad), _dot(b, rd.comps, rd.comps)))
+    cosine = tag(b, stop_gradient(b, b.div(den, b.op(Op.MAX, scale, b.f(1e-30)))), (hit_label, "cos"))
+    T = tag(b, T, (hit_label, "depth"))
+    usable = b.and_(hit, b.op(Op.GT, b.op(Op.ABS, cosine), b.f(1e-6)))
+    # selects inside the primitive carry no Dirac terms: its discontinuities
+    # are the hit flag below and the normal's creases
+    # dt/dθ = -(df/dθ)/den at f = 0 (eq. 14): den's own derivative meets
+    # f's value, zero up to the convergence tolerance
+    newton = b.div(f_star, b.op(Op.SELECT, usable, stop_gradient(b, den), one, attr=NO_DIRAC))
+    t_out = b.op(Op.SELECT, usable, b.sub(T, newton), T, attr=NO_DIRAC)
     pos = [b.add(o, b.mul(t_out, d)) for o, d in zip(ro.comps, rd.comps)]
     # the normal at the differentiable hit point, so that it follows the
     # surface as parameters move it; taken a hair inside the surface, where
@@ -142,12 +162,41 @@ def _march(el, sdf, ro: Val, rd: Val, n_iter: int, far, e) -> Val:
     inside = b.mul(b.f(NORMAL_INSET), T)
     label = len(b.program.instrs)
     pos_tagged = [tag(b, b.add(q, b.mul(inside, d)), (label, j)) for j, (q, d) in enumerate(zip(pos, rd.comps))]
-    grad_at_pos = sdf_gradient(b, _call_sdf(el, sdf, pos_tagged, e), pos_tagged)
+    grad_at_pos = sdf_gradient(b, _call_sdf(el, sdf, pos_tagged, e), pos_tagged, creases=True)
+    _mark_creases(b, label, hit_label)
     length = b.op(Op.SQRT, _dot(b, grad_at_pos, grad_at_pos))
     inv = b.div(one, b.op(Op.SELECT, b.op(Op.GT, length, b.f(1e-30)), length, one, attr=NO_DIRAC))
     normal = [b.mul(g, inv) for g in grad_at_pos]
     el.raymarch_roots.append(f_star)
     return Val(HIT_TYPE, [hit_out, t_out] + pos + normal)
+
+
+def _closest_approach(el, sdf, ro: Val, rd: Val, t_before, t_close, d_close, e) -> int:
+    """A missing ray's closest approach to the surface, refined from the
+    march's closest sample by golden-section search between its
+    neighbouring samples: the envelope theorem's point must be the
+    minimum itself (sampled before it, near a box's edge, the nearest
+    feature is a face, whose motion along the ray counts wrongly)."""
+    b = el.b
+    lo, hi = t_before, b.add(t_close, d_close)
+    ratio = b.f(GOLDEN)
+
+    def at(t):
+        return _call_sdf(el, sdf, [b.add(o, b.mul(t, d)) for o, d in zip(ro.comps, rd.comps)], e)
+
+    x1 = b.sub(hi, b.mul(ratio, b.sub(hi, lo)))
+    x2 = b.add(lo, b.mul(ratio, b.sub(hi, lo)))
+    f1, f2 = at(x1), at(x2)
+    for _ in range(CLOSEST_REFINE):
+        left = b.op(Op.LT, f1, f2)  # the minimum is in [lo, x2]
+        lo, hi = b.select(left, lo, x1), b.select(left, x2, hi)
+        new = b.select(left, b.sub(hi, b.mul(ratio, b.sub(hi, lo))), b.add(lo, b.mul(ratio, b.sub(hi, lo))))
+        f_new = at(new)
+        x1, x2, f1, f2 = (b.select(left, new, x2), b.select(left, x1, new),
+                          b.select(left, f_new, f2), b.select(left, f1, f_new))
+    best = b.select(b.op(Op.LT, f1, f2), x1, x2)
+    f_best = b.op(Op.MIN, f1, f2)
+    return b.select(b.op(Op.LT, f_best, d_close), best, t_close)
 
 
 def _hit_flag(el, sdf, ro: Val, rd: Val, t_hit, hit, t_close, e) -> int:
@@ -194,6 +243,25 @@ def _hit_flag(el, sdf, ro: Val, rd: Val, t_hit, hit, t_close, e) -> int:
     return b.op(Op.LT, s, zero, attr=(HIT, label))
 
 
+def _mark_creases(b, start: int, hit_label) -> None:
+    """Mark the comparisons and jumps of the SDF's evaluation at the hit
+    point (instructions from ``start`` on: the normal's masks) as interior
+    creases of march ``hit_label``: the gradient transform gives them the
+    ordinary Heaviside rule only where the crease gate holds
+    (``adelta.transform.gradient.KernelContext.crease_gate``)."""
+    instrs = b.program.instrs
+    for k in range(start, len(instrs)):
+        ins = instrs[k]
+        if ins.attr is not None or not (ins.op in COMPARES or ins.op in JUMPS):
+            continue
+        if ins.op in COMPARES and any(b.type_of(a) != "f" for a in ins.args):
+            continue
+        marked = Instr(ins.op, ins.args, ins.type, (CREASE, hit_label))
+        del b._index[ins.key()]
+        instrs[k] = marked
+        b._index[marked.key()] = k
+
+
 def _dot(b, xs, ys):
     acc = b.mul(xs[0], ys[0])
     for x, y in zip(xs[1:], ys[1:]):
@@ -201,12 +269,13 @@ def _dot(b, xs, ys):
     return acc
 
 
-def sdf_gradient(b, root: int, points: list[int]) -> list[int]:
+def sdf_gradient(b, root: int, points: list[int], creases: bool = False) -> list[int]:
     """∂root/∂points[j] as IR, by reverse-mode AD over the instructions
     between the points and the root (the taken branch of each select; no
     gradient through comparisons, as for min and max).  The result's
     piecewise-constant parts (the selects' and min/max/abs masks) carry no
-    Dirac terms of their own (see the module docstring)."""
+    Dirac terms of their own, unless ``creases`` (the normal: its masks are
+    then marked by ``_mark_creases``)."""
     program = b.program
     lo = min(points)
     targets = set(points)
@@ -215,5 +284,5 @@ def sdf_gradient(b, root: int, points: list[int]) -> list[int]:
         ins = program.instrs[k]
         reaches[k] = k in targets or any(reaches.get(a, False) for a in ins.args if a >= lo)
     adj = reverse_ad(b, root, lambda k: k not in targets,
-                     lambda x: x >= lo and reaches.get(x, False), dirac_free=True)
+                     lambda x: x >= lo and reaches.get(x, False), dirac_free=not creases)
     return [adj.get(p, b.f(0.0)) for p in points]

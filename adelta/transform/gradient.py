@@ -41,10 +41,12 @@ from dataclasses import dataclass
 from adelta.ir.ops import Op
 from adelta.ir.passes import eliminate_dead_code, instantiate, rebuild
 from adelta.ir.program import LAZY, STOPGRAD, Builder, Instr, Program, const_attr_value, stop_gradient
-from adelta.sema.continuity import Continuity, analyse
-from adelta.transform.rules import FLIP_RULES, GRAD_RULES, MissingGradientRule, live_operands, \
+from adelta.sema.continuity import DISCONTINUITY_SOURCES, Continuity, analyse
+from adelta.transform.rules import FLIP_RULES, GRAD_RULES, RAYMARCH_HIT, MissingGradientRule, live_operands, \
     reads_neighbours, reverse_ad
 
+TANGENT = 0.1  # a ray is tangent to a surface where |cos(ray, normal)| <= TANGENT (appendix D.3)
+CREASE_DEPTH_SLOPE = 20.0  # most depth change per lateral distance across a crease (tangent rays excluded)
 NO_FLIP = 1e8  # sentinel |Δc| of a kernel that sampled no discontinuity
 LINEAR_OPS = frozenset({Op.ADD, Op.SUB, Op.NEG, Op.ITOF, Op.BTOF, Op.BTOI, Op.SELECT})
 METHODS = ("adelta", "ad")
@@ -89,6 +91,19 @@ class KernelContext:
         take the two-sided rules."""
         return self.adelta and self.disc(k) and self.x_dependent(k)
 
+    def sampled_jump(self, k: int) -> bool:
+        """Sampled, and discontinuous through a path the gradient follows
+        (not only through gradient-stopped values, such as a marched
+        depth): a continuous function of such a value jumps with it, and
+        takes the difference quotient rather than its derivative."""
+        if not self.sampled(k):
+            return False
+        b = self.b
+        live = b.__dict__.get("_live_disc")
+        if live is None:
+            live = b.__dict__["_live_disc"] = _live_discontinuity(b.program, self.n_forward)
+        return live[k]
+
     def pairwise(self, k: int) -> tuple[int, int, int]:
         """(Δg, g here, g of the neighbour at its own depth) of a
         ray-marched hit flag ``g < 0`` (appendix D.1): Δg is the SDF at both
@@ -113,6 +128,52 @@ class KernelContext:
             g_own = instantiate(b, parts["g"], parts["p"], own)
             cache[key] = (b.sub(g_there, g_here), g_here, g_own)
         return cache[key]
+
+    def crease_gate(self, label) -> int:
+        """Where an interior crease of march ``label``'s normal (a flip of
+        one of its masks, appendix D.2) is sampled by this kernel: both rays
+        hit a surface they are not tangent to (the paper's classification,
+        D.3; tangent rays and silhouettes are the hit flag's) at depths no
+        further apart than a continuous surface allows across the pair,
+        CREASE_DEPTH_SLOPE times the rays' distance apart (an occluding
+        contour, where the depth jumps, is no crease)."""
+        b = self.b
+        cache = b.__dict__.setdefault("_crease_gate", {})
+        key = (label, self.direction)
+        if key not in cache:
+            parts = _hit_parts(b.program, self.n_forward, label)
+            depth, cosine = parts["depth"], parts["cos"]
+            tangent = b.f(TANGENT)
+            facing = b.and_(b.op(Op.GT, b.op(Op.ABS, cosine), tangent),
+                            b.op(Op.GT, b.op(Op.ABS, self.nb(cosine)), tangent))
+            hits = b.and_(parts["hit"], self.nb(parts["hit"]))
+            # the two rays' lateral distance at this depth
+            apart = [b.add(b.sub(self.nb(o), o), b.mul(depth, b.sub(self.nb(d), d)))
+                     for o, d in zip(parts["ro"], parts["rd"])]
+            jump = b.sub(self.nb(depth), depth)
+            allowed = b.mul(b.f(CREASE_DEPTH_SLOPE ** 2), _dot(b, apart, apart))
+            continuous = b.op(Op.LE, b.mul(b.mul(jump, jump), _dot(b, parts["rd"], parts["rd"])), allowed)
+            cache[key] = b.and_(b.and_(hits, facing), continuous)
+        return cache[key]
+
+    def axis_step(self, v: int) -> int:
+        """v's first-order change from this pixel to the neighbour: its
+        analytic derivative along the kernel's axis (reverse AD from v down
+        to fragCoord, through the marched distance's implicit derivative),
+        signed by the kernel's side."""
+        b = self.b
+        cache = b.__dict__.setdefault("_axis_slope", {})
+        if v not in cache:
+            coords = {ins.attr: k for k, ins in enumerate(b.program.instrs[:self.n_forward]) if ins.op is Op.COORD}
+            slopes = reverse_ad(b, v, lambda k: b.program.instrs[k].op is not Op.COORD, lambda x: True)
+            cache[v] = [slopes.get(coords.get(axis), b.f(0.0)) for axis in (0, 1)]
+        dx, dy = cache[v]
+        if isinstance(self.direction, tuple):
+            on_x, plus_x, _ = self.direction
+            slope = b.select(on_x, dx, dy)
+            return slope if plus_x == 0 else b.neg(slope)
+        slope = dx if self.direction in (0, 1) else dy
+        return slope if self.direction in (0, 2) else b.neg(slope)
 
     def pairwise_delta(self, k: int) -> int:
         return self.pairwise(k)[0]
@@ -140,13 +201,36 @@ class KernelContext:
         return self.b.op(Op.NB, k, attr=self.direction)
 
 
+def _live_discontinuity(program: Program, n_forward: int) -> list[bool]:
+    """Per forward value: depends on a discontinuity source other than
+    through a gradient stop."""
+    out = [False] * n_forward
+    for k in range(n_forward):
+        ins = program.instrs[k]
+        if ins.attr == STOPGRAD:
+            continue
+        out[k] = (ins.op in DISCONTINUITY_SOURCES and bool(ins.args)) or any(out[a] for a in ins.args)
+    return out
+
+
+def _dot(b: Builder, xs: list[int], ys: list[int]) -> int:
+    acc = b.mul(xs[0], ys[0])
+    for x, y in zip(xs[1:], ys[1:]):
+        acc = b.add(acc, b.mul(x, y))
+    return acc
+
+
 def _hit_parts(program: Program, n_forward: int, label) -> dict:
     """The tagged values of ray-march ``label``'s hit flag: ray origin and
     direction components, reference depth T, the points ro + T rd and the
-    SDF's value there (``raymarch._hit_flag``)."""
+    SDF's value there (``raymarch._hit_flag``); the hit flag itself, the
+    depth and the ray-surface cosine of the converged point (the crease
+    gate's parts, ``raymarch._march``)."""
     parts: dict = {"ro": [None] * 3, "rd": [None] * 3, "p": [None] * 3}
     for k in range(n_forward):
         attr = program.instrs[k].attr
+        if attr == (RAYMARCH_HIT, label):
+            parts["hit"] = k
         if not (isinstance(attr, tuple) and len(attr) == 2 and attr[0] == "tag"):
             continue
         key = attr[1]

@@ -255,7 +255,8 @@ def rule_composition(ctx, k, adj):
     take the quotient operand by operand (continuous operands first, by
     AD), which reduces to Eq. 12 for multiplication."""
     ins = ctx.ins(k)
-    if not ctx.adelta or not any(ctx.sampled(a) for a in ins.args):
+    sampled = _composed_operands(ctx, ins)
+    if not ctx.adelta or not any(sampled):
         return rule_ad(ctx, k, adj)
     b = ctx.b
     args = list(ins.args)
@@ -263,10 +264,10 @@ def rule_composition(ctx, k, adj):
     ad_parts = PARTIALS[ins.op](b, *args)
     point = list(args)
     for i, a in enumerate(args):
-        if not ctx.sampled(a):
+        if not sampled[i]:
             out.append((a, b.mul(adj, ad_parts[i])))
     for i, a in enumerate(args):
-        if not ctx.sampled(a):
+        if not sampled[i]:
             continue
         moved = list(point)
         moved[i] = ctx.nb(a)
@@ -279,6 +280,18 @@ def rule_composition(ctx, k, adj):
         out.append((a, b.mul(adj, d)))
         point = moved
     return out
+
+
+def _composed_operands(ctx, ins) -> list[bool]:
+    """Which operands of a continuous function take the difference
+    quotient: the sampled ones; for min, max and abs (continuous, but
+    kinked) only those whose jumps the gradient follows
+    (``KernelContext.sampled_jump``): where an operand jumps only through
+    a gradient-stopped value (the SDF at a marched depth) its derivative is
+    the function's own."""
+    if OPS[ins.op].kind == "c0":
+        return [ctx.sampled_jump(a) for a in ins.args]
+    return [ctx.sampled(a) for a in ins.args]
 
 
 def atan2_flip(ctx, k):
@@ -339,7 +352,27 @@ def _compare_samples(ctx, k):
         d = b.sub(fl(b, a), fl(b, c))
         dn = b.sub(fl(b, ctx.nb(a)), fl(b, ctx.nb(c)))
         delta = b.sub(dn, d)
+        if _is_crease(ins):
+            return _crease_samples(ctx, k, d, delta)
     return _sampled_jump(ctx, k, delta), delta
+
+
+def _is_crease(ins) -> bool:
+    return isinstance(ins.attr, tuple) and ins.attr[:1] == (CREASE,)
+
+
+def _crease_samples(ctx, k, g, delta):
+    """An interior crease of a marched surface (appendix D.2): sampled only
+    where the crease gate holds (``KernelContext.crease_gate``), and with
+    g's analytic change along the axis in place of the difference: g is
+    continuous across the crease but kinked (each side's surface point
+    moves differently with the pixel), so the difference would pair one
+    side's dg/dθ with the average of both sides' slopes."""
+    b = ctx.b
+    step = ctx.axis_step(g)
+    agrees = b.op(Op.GT, b.mul(step, delta), b.f(0.0))
+    valid = b.and_(b.and_(_sampled_jump(ctx, k, step), agrees), ctx.crease_gate(ctx.ins(k).attr[1]))
+    return valid, step
 
 
 def _sampled_jump(ctx, k, delta):
@@ -387,6 +420,7 @@ def _is_raymarch_hit(ins) -> bool:
 
 
 NO_DIRAC = ("no-dirac",)  # attr of a select whose condition's jump is accounted for elsewhere
+CREASE = "crease"  # attr (CREASE, label) of a comparison or jump of march label's normal: an interior crease
 RAYMARCH_HIT = "raymarch-hit"  # attr (RAYMARCH_HIT, label) of a ray-marched hit flag's comparison
 
 
@@ -399,6 +433,8 @@ def _jump_samples(ctx, k):
     (g,) = ctx.ins(k).args
     b = ctx.b
     delta = b.sub(fl(b, ctx.nb(g)), fl(b, g))
+    if _is_crease(ctx.ins(k)):
+        return _crease_samples(ctx, k, fl(b, g), delta)
     return _sampled_jump(ctx, k, delta), delta
 
 
@@ -475,7 +511,7 @@ for _op, _info in OPS.items():
     elif _info.kind == "smooth":
         GRAD_RULES[_op] = rule_composition
     elif _info.kind == "c0":
-        GRAD_RULES[_op] = rule_ad
+        GRAD_RULES[_op] = rule_composition
     elif _info.kind == "jump":
         GRAD_RULES[_op] = rule_jump
     elif _info.kind == "compare":
@@ -521,6 +557,8 @@ def reads_neighbours(ctx, k) -> bool:
         return ctx.x_dependent(ins.args[0]) and ctx.disc(ins.args[0])
     if ins.op in (Op.MUL, Op.DIV) or kind == "smooth":
         return any(ctx.sampled(a) for a in ins.args)
+    if kind == "c0":
+        return any(_composed_operands(ctx, ins))
     return False
 
 
@@ -562,6 +600,8 @@ def live_operands(ctx, k, live):
         x, y = ins.args
         x_seen = ctx.nb(x) if ctx.adelta and ctx.sampled(x) and ctx.sampled(y) else x  # rule_mul
         return [(x, _and_nonzero(ctx, live, y)), (y, _and_nonzero(ctx, live, x_seen))]
+    if kind == "c0" and ctx.adelta and any(_composed_operands(ctx, ins)):
+        return [(a, live) for a in ins.args]  # difference quotients (rule_composition)
     if ins.op is Op.ABS:  # d|x|/dx = sign(x) is 0 at 0 (an axis-aligned normal's x)
         (x,) = ins.args
         return [(x, b.and_(live, b.op(Op.NE, fl(b, x), b.f(0.0))))]
