@@ -4,7 +4,7 @@ For the ray-marched (``corpus/raymarch/tf_logo_march.adsl``) and the
 ray-cast (``corpus/tf_logo_cast.adsl``) scene, at 96x96 on OpenCL:
 
 * per parameter component, the correlation and the relative L1 error of
-  the Aδ gradient map (3x3 box-blurred) against a 4x4-supersampled central
+  the Aδ gradient map (3x3 box-blurred) against an 8x8-supersampled central
   difference (step 2e-2) of the ray-cast scene, also blurred: the
   independent reference (the analytic scene renders what the marched one
   approximates);
@@ -44,7 +44,7 @@ def box3(a):
     return sum(p[i:i + h, j:j + w] for i in range(3) for j in range(3)) / 9.0
 
 
-def supersampled_map(shader, comp, size, k=4, h=2e-2):
+def supersampled_map(shader, comp, size, k=8, h=2e-2):
     base = shader.layout.init_vector()
     e = np.zeros_like(base)
     e[shader.layout.component(comp)] = h
@@ -96,7 +96,7 @@ def fit_table(seeds, iters, perturb, size=(160, 160)) -> list[str]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", default="1,2")
+    ap.add_argument("--seeds", default="1,2,3,4")
     ap.add_argument("--iters", type=int, default=1500)
     ap.add_argument("--perturb", type=float, default=0.02)
     ap.add_argument("--no-fit", action="store_true")

@@ -217,3 +217,14 @@ def test_held_out_torus_silhouette_against_supersampled_renders(comp):
     assert corr > 0.9, (comp, corr)
     if comp != "center.x":
         assert abs(g.sum() - fd.sum()) <= 0.1 * abs(fd.sum()), (comp, g.sum(), fd.sum())
+
+
+def test_normal_components_live_together():
+    """The crease gate reads the whole shading normal: a shader that uses
+    one component keeps the other two (dead-code elimination keeps a tagged
+    vector's components together)."""
+    s = Shader.from_source(open("corpus/raymarch/box_march.adsl").read(), "box_march.adsl")
+    tags = [ins.attr[1] for ins in s.forward_program(False).instrs
+            if isinstance(ins.attr, tuple) and len(ins.attr) == 2 and ins.attr[0] == "tag"
+            and isinstance(ins.attr[1], tuple) and len(ins.attr[1]) == 3 and ins.attr[1][1] == "n"]
+    assert sorted(t[2] for t in tags) == [0, 1, 2]

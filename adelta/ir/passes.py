@@ -15,7 +15,16 @@ from adelta.ir.program import Builder, Instr, Program
 
 
 def live_values(program: Program, roots=None) -> list[bool]:
+    """Values the roots (default: the outputs) depend on.  Tagged
+    components ``tag (label, name, j)`` live together: one of them live
+    keeps the whole vector (the ray-marched normal's, which the gradient
+    transform reads whole)."""
     live = [False] * len(program.instrs)
+    groups: dict = {}
+    for k, ins in enumerate(program.instrs):
+        key = _tag_group(ins)
+        if key is not None:
+            groups.setdefault(key, []).append(k)
     stack = list(roots if roots is not None else (v for _, v in program.outputs))
     while stack:
         v = stack.pop()
@@ -23,7 +32,19 @@ def live_values(program: Program, roots=None) -> list[bool]:
             continue
         live[v] = True
         stack.extend(program.instrs[v].args)
+        key = _tag_group(program.instrs[v]) if groups else None
+        if key is not None:
+            stack.extend(groups[key])
     return live
+
+
+def _tag_group(ins: Instr):
+    attr = ins.attr
+    if isinstance(attr, tuple) and len(attr) == 2 and attr[0] == "tag":
+        key = attr[1]
+        if isinstance(key, tuple) and len(key) == 3 and isinstance(key[1], str):
+            return key[:2]
+    return None
 
 
 def eliminate_dead_code(program: Program, keep=()) -> Program:

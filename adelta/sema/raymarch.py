@@ -166,7 +166,8 @@ def _march(el, sdf, ro: Val, rd: Val, n_iter: int, far, e) -> Val:
     _mark_creases(b, label, hit_label)
     length = b.op(Op.SQRT, _dot(b, grad_at_pos, grad_at_pos))
     inv = b.div(one, b.op(Op.SELECT, b.op(Op.GT, length, b.f(1e-30)), length, one, attr=NO_DIRAC))
-    normal = [b.mul(g, inv) for g in grad_at_pos]
+    # tagged: the crease gate's tangent test reads the normal too
+    normal = [tag(b, b.mul(g, inv), (hit_label, "n", j)) for j, g in enumerate(grad_at_pos)]
     el.raymarch_roots.append(f_star)
     return Val(HIT_TYPE, [hit_out, t_out] + pos + normal)
 

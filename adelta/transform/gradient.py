@@ -42,7 +42,8 @@ from adelta.ir.ops import Op
 from adelta.ir.passes import eliminate_dead_code, instantiate, rebuild
 from adelta.ir.program import LAZY, STOPGRAD, Builder, Instr, Program, const_attr_value, stop_gradient
 from adelta.sema.continuity import DISCONTINUITY_SOURCES, Continuity, analyse
-from adelta.transform.rules import FLIP_RULES, GRAD_RULES, RAYMARCH_HIT, MissingGradientRule, live_operands, \
+from adelta.ir.ops import OPS
+from adelta.transform.rules import FLIP_RULES, GRAD_RULES, PARTIALS, RAYMARCH_HIT, MissingGradientRule, live_operands, \
     reads_neighbours, reverse_ad
 
 TANGENT = 0.1  # a ray is tangent to a surface where |cos(ray, normal)| <= TANGENT (appendix D.3)
@@ -143,9 +144,19 @@ class KernelContext:
         if key not in cache:
             parts = _hit_parts(b.program, self.n_forward, label)
             depth, cosine = parts["depth"], parts["cos"]
-            tangent = b.f(TANGENT)
-            facing = b.and_(b.op(Op.GT, b.op(Op.ABS, cosine), tangent),
-                            b.op(Op.GT, b.op(Op.ABS, self.nb(cosine)), tangent))
+            # both rays enter a surface that faces them (cos < -TANGENT; a
+            # surface at a grazing angle is a silhouette's, D.1) ...
+            limit = b.f(-TANGENT)
+            facing = b.and_(b.op(Op.LT, cosine, limit), b.op(Op.LT, self.nb(cosine), limit))
+            if None not in parts["n"]:
+                # ... and so does the shading normal, taken inside the
+                # surface (near an edge it is the other face's, which may
+                # face away)
+                def shading(n, rd):
+                    return b.div(_dot(b, n, rd), b.op(Op.SQRT, _dot(b, rd, rd)))
+                here = shading(parts["n"], parts["rd"])
+                there = shading([self.nb(v) for v in parts["n"]], [self.nb(v) for v in parts["rd"]])
+                facing = b.and_(facing, b.and_(b.op(Op.LT, here, limit), b.op(Op.LT, there, limit)))
             hits = b.and_(parts["hit"], self.nb(parts["hit"]))
             # the two rays' lateral distance at this depth
             apart = [b.add(b.sub(self.nb(o), o), b.mul(depth, b.sub(self.nb(d), d)))
@@ -158,16 +169,12 @@ class KernelContext:
 
     def axis_step(self, v: int) -> int:
         """v's first-order change from this pixel to the neighbour: its
-        analytic derivative along the kernel's axis (reverse AD from v down
-        to fragCoord, through the marched distance's implicit derivative),
-        signed by the kernel's side."""
+        analytic derivative along the kernel's axis (forward-mode AD from
+        fragCoord, through the marched distance's implicit derivative,
+        shared by every value that asks), signed by the kernel's side."""
         b = self.b
-        cache = b.__dict__.setdefault("_axis_slope", {})
-        if v not in cache:
-            coords = {ins.attr: k for k, ins in enumerate(b.program.instrs[:self.n_forward]) if ins.op is Op.COORD}
-            slopes = reverse_ad(b, v, lambda k: b.program.instrs[k].op is not Op.COORD, lambda x: True)
-            cache[v] = [slopes.get(coords.get(axis), b.f(0.0)) for axis in (0, 1)]
-        dx, dy = cache[v]
+        tangents = b.__dict__.setdefault("_axis_tangents", {})
+        dx, dy = _tangents(b, v, tangents)
         if isinstance(self.direction, tuple):
             on_x, plus_x, _ = self.direction
             slope = b.select(on_x, dx, dy)
@@ -201,6 +208,57 @@ class KernelContext:
         return self.b.op(Op.NB, k, attr=self.direction)
 
 
+def _tangents(b: Builder, root: int, memo: dict) -> tuple[int, int]:
+    """(∂root/∂fragCoord.x, ∂root/∂fragCoord.y) by forward-mode AD over the
+    values root depends on (the taken branch of each select, the AD
+    partials of the other float operations, nothing through gradient
+    stops); ``memo`` holds every value's pair, so that values asked for
+    later share the work."""
+    instrs = b.program.instrs
+    order, stack, seen = [], [root], set()
+    while stack:
+        k = stack.pop()
+        if k in memo or k in seen:
+            continue
+        seen.add(k)
+        order.append(k)
+        ins = instrs[k]
+        if ins.type == "f" and ins.attr != STOPGRAD:
+            stack.extend(ins.args)
+    zero = b.f(0.0)
+    for k in sorted(order):
+        ins = instrs[k]
+        if ins.op is Op.COORD:
+            memo[k] = (b.f(1.0), zero) if ins.attr == 0 else (zero, b.f(1.0))
+            continue
+        if ins.type != "f" or ins.attr == STOPGRAD or not ins.args:
+            memo[k] = (zero, zero)
+            continue
+        if ins.op is Op.SELECT:
+            c, l, r = ins.args
+            memo[k] = tuple(b.select(c, tl, tr) if not (b.is_const(tl, 0.0) and b.is_const(tr, 0.0)) else zero
+                            for tl, tr in zip(memo.get(l, (zero, zero)), memo.get(r, (zero, zero))))
+            continue
+        if ins.op not in PARTIALS or OPS[ins.op].kind not in ("smooth", "c0"):
+            memo[k] = (zero, zero)
+            continue
+        args = [a for a in ins.args]
+        ts = [memo.get(a, (zero, zero)) if instrs[a].type == "f" else (zero, zero) for a in args]
+        if all(b.is_const(t, 0.0) for pair in ts for t in pair):
+            memo[k] = (zero, zero)
+            continue
+        parts = PARTIALS[ins.op](b, *args)
+        out = []
+        for axis in (0, 1):
+            acc = zero
+            for p, pair in zip(parts, ts):
+                if not b.is_const(pair[axis], 0.0):
+                    acc = b.add(acc, b.mul(p, pair[axis]))
+            out.append(acc)
+        memo[k] = tuple(out)
+    return memo[root]
+
+
 def _live_discontinuity(program: Program, n_forward: int) -> list[bool]:
     """Per forward value: depends on a discontinuity source other than
     through a gradient stop."""
@@ -226,7 +284,7 @@ def _hit_parts(program: Program, n_forward: int, label) -> dict:
     SDF's value there (``raymarch._hit_flag``); the hit flag itself, the
     depth and the ray-surface cosine of the converged point (the crease
     gate's parts, ``raymarch._march``)."""
-    parts: dict = {"ro": [None] * 3, "rd": [None] * 3, "p": [None] * 3}
+    parts: dict = {"ro": [None] * 3, "rd": [None] * 3, "p": [None] * 3, "n": [None] * 3}
     for k in range(n_forward):
         attr = program.instrs[k].attr
         if attr == (RAYMARCH_HIT, label):

@@ -370,7 +370,14 @@ def _crease_samples(ctx, k, g, delta):
     side's dg/dθ with the average of both sides' slopes."""
     b = ctx.b
     step = ctx.axis_step(g)
-    agrees = b.op(Op.GT, b.mul(step, delta), b.f(0.0))
+    # the two agree within CREASE_SLOPE_RATIO where g is continuous across
+    # the pair; elsewhere (g flipped by the march's tolerance, not by the
+    # pixel's motion: step ~ 0) the flip is no crease
+    ratio = b.f(CREASE_SLOPE_RATIO)
+    agrees = b.and_(b.op(Op.LT, b.op(Op.ABS, delta),
+                         b.mul(ratio, b.op(Op.ABS, step))),
+                    b.op(Op.LT, b.op(Op.ABS, step), b.mul(ratio, b.op(Op.ABS, delta))))
+    agrees = b.and_(agrees, b.op(Op.GT, b.mul(step, delta), b.f(0.0)))
     valid = b.and_(b.and_(_sampled_jump(ctx, k, step), agrees), ctx.crease_gate(ctx.ins(k).attr[1]))
     return valid, step
 
@@ -420,6 +427,7 @@ def _is_raymarch_hit(ins) -> bool:
 
 
 NO_DIRAC = ("no-dirac",)  # attr of a select whose condition's jump is accounted for elsewhere
+CREASE_SLOPE_RATIO = 4.0  # most ratio between a crease comparison's difference and its analytic change
 CREASE = "crease"  # attr (CREASE, label) of a comparison or jump of march label's normal: an interior crease
 RAYMARCH_HIT = "raymarch-hit"  # attr (RAYMARCH_HIT, label) of a ray-marched hit flag's comparison
 
