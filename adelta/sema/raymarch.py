@@ -161,7 +161,7 @@ def _march(el, sdf, ro: Val, rd: Val, n_iter: int, far, e) -> Val:
     # the convergence tolerance
     inside = b.mul(b.f(NORMAL_INSET), T)
     label = len(b.program.instrs)
-    pos_tagged = [tag(b, b.add(q, b.mul(inside, d)), (label, j)) for j, (q, d) in enumerate(zip(pos, rd.comps))]
+    pos_tagged = [tag(b, b.add(q, b.mul(inside, d)), (hit_label, "pos", j)) for j, (q, d) in enumerate(zip(pos, rd.comps))]
     grad_at_pos = sdf_gradient(b, _call_sdf(el, sdf, pos_tagged, e), pos_tagged, creases=True)
     _mark_creases(b, label, hit_label)
     length = b.op(Op.SQRT, _dot(b, grad_at_pos, grad_at_pos))

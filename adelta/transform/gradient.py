@@ -105,6 +105,26 @@ class KernelContext:
             live = b.__dict__["_live_disc"] = _live_discontinuity(b.program, self.n_forward)
         return live[k]
 
+    def nb_value(self, k: int) -> int:
+        """The neighbour's value of k for a difference quotient: where k
+        is computed from a ray-marched hit point (the normal, the shading)
+        and the neighbour's ray misses, its value there is meaningless
+        (that pixel shows the background) and this pixel's own is used,
+        which makes the quotient this pixel's derivative."""
+        b = self.b
+        deps = b.__dict__.get("_march_deps")
+        if deps is None:
+            deps = b.__dict__["_march_deps"] = _march_dependence(b.program, self.n_forward)
+        n = self.nb(k)
+        if k >= self.n_forward or not deps[k] or n == k:
+            return n
+        ok = None
+        for label in sorted(deps[k]):
+            parts = _hit_parts(b.program, self.n_forward, label)
+            both = b.and_(parts["hit"], self.nb(parts["hit"]))
+            ok = both if ok is None else b.and_(ok, both)
+        return b.select(ok, n, k)
+
     def pairwise(self, k: int) -> tuple[int, int, int]:
         """(Δg, g here, g of the neighbour at its own depth) of a
         ray-marched hit flag ``g < 0`` (appendix D.1): Δg is the SDF at both
@@ -231,6 +251,10 @@ def _tangents(b: Builder, root: int, memo: dict) -> tuple[int, int]:
         if ins.op is Op.COORD:
             memo[k] = (b.f(1.0), zero) if ins.attr == 0 else (zero, b.f(1.0))
             continue
+        if ins.op is Op.NB:
+            # the neighbour's value taken to move as this pixel's does
+            memo[k] = memo.get(ins.args[0], (zero, zero))
+            continue
         if ins.type != "f" or ins.attr == STOPGRAD or not ins.args:
             memo[k] = (zero, zero)
             continue
@@ -259,6 +283,27 @@ def _tangents(b: Builder, root: int, memo: dict) -> tuple[int, int]:
     return memo[root]
 
 
+def _march_dependence(program: Program, n_forward: int) -> list[frozenset]:
+    """Per forward value: the ray marches (hit-flag labels) whose hit point
+    it is computed from (their tagged ``pos``), not through gradient
+    stops."""
+    none = frozenset()
+    out = [none] * n_forward
+    for k in range(n_forward):
+        ins = program.instrs[k]
+        if ins.attr == STOPGRAD:
+            continue
+        attr = ins.attr
+        if isinstance(attr, tuple) and len(attr) == 2 and attr[0] == "tag" and isinstance(attr[1], tuple) \
+                and len(attr[1]) == 3 and attr[1][1] == "pos":
+            out[k] = frozenset((attr[1][0],))
+            continue
+        deps = [out[a] for a in ins.args if out[a]]
+        if deps:
+            out[k] = deps[0].union(*deps[1:]) if len(deps) > 1 else deps[0]
+    return out
+
+
 def _live_discontinuity(program: Program, n_forward: int) -> list[bool]:
     """Per forward value: depends on a discontinuity source other than
     through a gradient stop."""
@@ -284,7 +329,7 @@ def _hit_parts(program: Program, n_forward: int, label) -> dict:
     SDF's value there (``raymarch._hit_flag``); the hit flag itself, the
     depth and the ray-surface cosine of the converged point (the crease
     gate's parts, ``raymarch._march``)."""
-    parts: dict = {"ro": [None] * 3, "rd": [None] * 3, "p": [None] * 3, "n": [None] * 3}
+    parts: dict = {"ro": [None] * 3, "rd": [None] * 3, "p": [None] * 3, "n": [None] * 3, "pos": [None] * 3}
     for k in range(n_forward):
         attr = program.instrs[k].attr
         if attr == (RAYMARCH_HIT, label):

@@ -232,7 +232,7 @@ def rule_mul(ctx, k, adj):
     a, c = ctx.ins(k).args
     b = ctx.b
     if ctx.adelta and ctx.sampled(a) and ctx.sampled(c):
-        return [(a, b.mul(adj, fl(b, c))), (c, b.mul(adj, fl(b, ctx.nb(a))))]
+        return [(a, b.mul(adj, fl(b, c))), (c, b.mul(adj, fl(b, ctx.nb_value(a))))]
     return rule_ad(ctx, k, adj)
 
 
@@ -242,9 +242,9 @@ def rule_div(ctx, k, adj):
     b = ctx.b
     if not (ctx.adelta and ctx.sampled(c)):
         return rule_ad(ctx, k, adj)
-    a_at = ctx.nb(a) if ctx.sampled(a) else a
+    a_at = ctx.nb_value(a) if ctx.sampled(a) else a
     da = safe_div(b, b.f(1.0), fl(b, c))
-    dc = b.neg(safe_div(b, fl(b, a_at), b.mul(fl(b, c), fl(b, ctx.nb(c)))))
+    dc = b.neg(safe_div(b, fl(b, a_at), b.mul(fl(b, c), fl(b, ctx.nb_value(c)))))
     return [(a, b.mul(adj, da)), (c, b.mul(adj, finite_or_zero(b, dc)))]
 
 
@@ -270,7 +270,7 @@ def rule_composition(ctx, k, adj):
         if not sampled[i]:
             continue
         moved = list(point)
-        moved[i] = ctx.nb(a)
+        moved[i] = ctx.nb_value(a)
         delta = b.sub(moved[i], point[i])
         quotient = b.div(b.sub(b.op(ins.op, *moved), b.op(ins.op, *point)),
                          b.select(b.op(Op.EQ, delta, b.f(0.0)), b.f(1.0), delta))
@@ -409,16 +409,27 @@ def rule_compare(ctx, k, adj):
     a, c = ctx.ins(k).args
     b = ctx.b
     jump = b.sub(b.op(Op.BTOF, ctx.nb(k)), b.op(Op.BTOF, k))
-    g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
     if _is_raymarch_hit(ctx.ins(k)):
         # dg/dθ on the missing ray's side, at its closest approach (the
         # envelope theorem's point; inside a CSG shape g has creases): this
-        # pixel's own g where it misses, the neighbour's where it hits
+        # pixel's own g where it misses, the neighbour's where it hits;
+        # divided by the same side's slope of g along the axis (g is
+        # kinked at the silhouette: outside it grows with the distance to
+        # the edge, inside with the depth reached, often much slower, and
+        # the difference across the pair would pair one side's dg/dθ with
+        # the average slope), where that slope agrees with the difference
         zero = b.f(0.0)
+        g_own = ctx.pairwise(k)[2]
+        slope = ctx.axis_step(b.select(k, g_own, fl(b, a)))
+        agrees = b.and_(b.op(Op.GT, b.mul(slope, delta), zero),
+                        b.op(Op.GT, b.op(Op.ABS, slope), b.f(HEAVISIDE_GUARD)))
+        denominator = b.select(agrees, slope, delta)
+        g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, denominator, b.f(1.0))), zero)
         g_miss = b.select(k, zero, g)
-        partials = ctx.copy_partials(ctx.pairwise(k)[2])
+        partials = ctx.copy_partials(g_own)
         return [(a, g_miss), (c, b.neg(g_miss))] + \
             [(v, b.mul(b.select(k, g, zero), p)) for v, p in partials]
+    g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
     return [(a, g), (c, b.neg(g))]
 
 
@@ -606,7 +617,7 @@ def live_operands(ctx, k, live):
         return []
     if ins.op is Op.MUL:
         x, y = ins.args
-        x_seen = ctx.nb(x) if ctx.adelta and ctx.sampled(x) and ctx.sampled(y) else x  # rule_mul
+        x_seen = ctx.nb_value(x) if ctx.adelta and ctx.sampled(x) and ctx.sampled(y) else x  # rule_mul
         return [(x, _and_nonzero(ctx, live, y)), (y, _and_nonzero(ctx, live, x_seen))]
     if kind == "c0" and ctx.adelta and any(_composed_operands(ctx, ins)):
         return [(a, live) for a in ins.args]  # difference quotients (rule_composition)
