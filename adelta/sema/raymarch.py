@@ -23,14 +23,20 @@ silhouettes):
   ray inside the shape, the closest approach of a missing one); the
   Heaviside rule samples it pairwise (appendix D.1: both rays of a pair at
   the common depth max(T, T_n)), for smooth silhouettes and creases
-  between sub-surfaces (D.2) alike;
+  between sub-surfaces (D.2) alike; dg/dθ is the missing ray's, at its
+  closest approach, refined by golden-section search;
+- values computed from the hit point (normal, shading) take difference
+  quotients only where the neighbour's ray hits too
+  (``KernelContext.nb_value``): a missing ray's normal is meaningless;
 - the normal is the gradient of the SDF at the hit point, differentiated
   automatically from the user's function (no hand-written normals), and
   itself differentiable;
 - the normal's masks (which sub-surface of a CSG shape is nearest, the
   signs of a box's local coordinates) are interior creases (appendix D.2):
   they take the Heaviside rule where both rays of a pair hit, neither is
-  tangent to its surface and the depth is continuous across the pair
+  tangent to its surface (the converged point's and the shading normal's
+  cosines below -0.1: facing the ray) and the depth is continuous across
+  the pair
   (D.3's classification; ``KernelContext.crease_gate``), with the
   comparison's analytic change along the axis for its difference
   (``rules._crease_samples``): with the marched distance's implicit

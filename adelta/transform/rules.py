@@ -412,21 +412,11 @@ def rule_compare(ctx, k, adj):
     if _is_raymarch_hit(ctx.ins(k)):
         # dg/dθ on the missing ray's side, at its closest approach (the
         # envelope theorem's point; inside a CSG shape g has creases): this
-        # pixel's own g where it misses, the neighbour's where it hits;
-        # divided by the same side's slope of g along the axis (g is
-        # kinked at the silhouette: outside it grows with the distance to
-        # the edge, inside with the depth reached, often much slower, and
-        # the difference across the pair would pair one side's dg/dθ with
-        # the average slope), where that slope agrees with the difference
+        # pixel's own g where it misses, the neighbour's where it hits
         zero = b.f(0.0)
-        g_own = ctx.pairwise(k)[2]
-        slope = ctx.axis_step(b.select(k, g_own, fl(b, a)))
-        agrees = b.and_(b.op(Op.GT, b.mul(slope, delta), zero),
-                        b.op(Op.GT, b.op(Op.ABS, slope), b.f(HEAVISIDE_GUARD)))
-        denominator = b.select(agrees, slope, delta)
-        g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, denominator, b.f(1.0))), zero)
+        g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), zero)
         g_miss = b.select(k, zero, g)
-        partials = ctx.copy_partials(g_own)
+        partials = ctx.copy_partials(ctx.pairwise(k)[2])
         return [(a, g_miss), (c, b.neg(g_miss))] + \
             [(v, b.mul(b.select(k, g, zero), p)) for v, p in partials]
     g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
