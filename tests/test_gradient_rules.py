@@ -109,13 +109,19 @@ def test_select_dirac_term_matches_jump_times_edge_speed():
     t = b.leaf(Op.PARAM, 0)
     edge = b.mul(b.f(3.0), t)  # edge at x = 3t
     out = b.select(b.op(Op.GT, x, edge), b.f(0.8), b.f(0.2))
+    np.testing.assert_allclose(_row_totals(b, out), -(0.8 - 0.2) * 3.0, rtol=1e-6)
+
+
+def _row_totals(b, out, t=3.37):
+    """Per-row sums of the Aδ gradient of the red output ``out`` (built in
+    ``b`` from fragCoord.x and parameter 0, set to ``t``)."""
     b.output("r", out)
     b.output("g", b.f(0.0))
     b.output("b", b.f(0.0))
     g = gradient_program(b.program, [Wrt(Op.PARAM, 0)], "adelta")
     seeds = {c: np.ones((H, W)) for c in "rgb"}
-    d = evaluate(g, W, H, EvalInputs(np.array([3.37]), seeds=seeds), dtype=np.float64)["d0"]
-    np.testing.assert_allclose(d.sum(axis=1), -(0.8 - 0.2) * 3.0, rtol=1e-6)
+    d = evaluate(g, W, H, EvalInputs(np.array([t]), seeds=seeds), dtype=np.float64)["d0"]
+    return d.sum(axis=1)
 
 
 @pytest.mark.parametrize("op", [Op.ABS, Op.MIN, Op.MAX])
@@ -130,14 +136,8 @@ def test_kinked_function_of_a_jump_takes_its_jump(op):
     inner = b.select(b.op(Op.GT, x, b.mul(b.f(3.0), t)), b.f(-0.5), b.f(1.0))
     out = {Op.ABS: lambda: b.op(Op.ABS, inner), Op.MIN: lambda: b.op(Op.MIN, inner, b.f(0.25)),
            Op.MAX: lambda: b.op(Op.MAX, inner, b.f(0.25))}[op]()
-    b.output("r", out)
-    b.output("g", b.f(0.0))
-    b.output("b", b.f(0.0))
-    g = gradient_program(b.program, [Wrt(Op.PARAM, 0)], "adelta")
-    seeds = {c: np.ones((H, W)) for c in "rgb"}
-    d = evaluate(g, W, H, EvalInputs(np.array([3.37]), seeds=seeds), dtype=np.float64)["d0"]
     jump = {Op.ABS: 0.5 - 1.0, Op.MIN: -0.5 - 0.25, Op.MAX: 0.25 - 1.0}[op]  # right side minus left
-    np.testing.assert_allclose(d.sum(axis=1), -jump * 3.0, rtol=1e-6)
+    np.testing.assert_allclose(_row_totals(b, out), -jump * 3.0, rtol=1e-6)
 
 
 def test_two_discontinuities_in_one_kernel_are_nullified():

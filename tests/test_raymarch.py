@@ -142,23 +142,29 @@ def test_interior_crease_of_a_shaded_box(comp):
     (measured: corr 0.94-0.98, interior sums 0.76-0.98x; without crease
     terms yaw's correlation was 0.66)."""
     s = Shader.from_source(open("corpus/raymarch/box_march.adsl").read(), "box_march.adsl")
-    size, k, h = (96, 96), 8, 0.04
-    base = s.layout.init_vector()
-    e = np.zeros_like(base)
-    e[s.layout.component(comp)] = h
-
-    def image(v):
-        im = s.render((size[0] * k, size[1] * k), v, backend="opencl").astype(np.float64)
-        return im.reshape(size[1], k, size[0], k, -1).mean(axis=(1, 3)).sum(-1)
-    fd = (image(base + e) - image(base - e)) / (2 * h)
+    size = (96, 96)
+    fd = _supersampled_map(s, comp, size, k=8, h=0.04)
     g = s.grad(size, comp, backend="opencl").astype(np.float64)
-    background = s.render(size, base, backend="opencl")[..., 0] == 1.0
+    background = s.render(size, s.layout.init_vector(), backend="opencl")[..., 0] == 1.0
     padded = np.pad(background, 1, constant_values=True)
     interior = ~np.any([padded[i:i + size[1], j:j + size[0]] for i in range(3) for j in range(3)], axis=0)
     corr = np.corrcoef(box3(fd).ravel(), box3(g).ravel())[0, 1]
     assert corr > 0.9, (comp, corr)
     assert abs(g[interior].sum() - fd[interior].sum()) <= 0.3 * abs(fd[interior].sum()), \
         (comp, g[interior].sum(), fd[interior].sum())
+
+
+def _supersampled_map(shader, comp, size, k, h):
+    """Central difference (step h) of the k x k-supersampled render,
+    R+G+B, per pixel."""
+    base = shader.layout.init_vector()
+    e = np.zeros_like(base)
+    e[shader.layout.component(comp)] = h
+
+    def image(v):
+        im = shader.render((size[0] * k, size[1] * k), v, backend="opencl").astype(np.float64)
+        return im.reshape(size[1], k, size[0], k, -1).mean(axis=(1, 3)).sum(-1)
+    return (image(base + e) - image(base - e)) / (2 * h)
 
 
 def box3(a):
@@ -203,15 +209,8 @@ def test_held_out_torus_silhouette_against_supersampled_renders(comp):
     opposite edges, matches its sum (measured: corr 0.96-0.98, sums
     0.96-1.01x; center.x 0.86x)."""
     s = Shader.from_source(TORUS, "torus.adsl")
-    size, k = (96, 96), 4
-    base = s.layout.init_vector()
-    e = np.zeros_like(base)
-    e[s.layout.component(comp)] = 1e-2
-
-    def image(v):
-        im = s.render((size[0] * k, size[1] * k), v, backend="opencl").astype(np.float64)
-        return im.reshape(size[1], k, size[0], k, -1).mean(axis=(1, 3)).sum(-1)
-    fd = (image(base + e) - image(base - e)) / 2e-2
+    size = (96, 96)
+    fd = _supersampled_map(s, comp, size, k=4, h=1e-2)
     g = s.grad(size, comp, backend="opencl").astype(np.float64)
     corr = np.corrcoef(box3(fd).ravel(), box3(g).ravel())[0, 1]
     assert corr > 0.9, (comp, corr)

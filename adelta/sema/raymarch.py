@@ -61,7 +61,7 @@ from adelta.ir.program import Instr, stop_gradient, tag
 from adelta.parser import ast as A
 from adelta.sema.types import BOOL, FLOAT, INT, ScalarType, StructType, VectorType
 from adelta.sema.values import Val
-from adelta.transform.rules import CREASE, NO_DIRAC, RAYMARCH_HIT as HIT, reverse_ad
+from adelta.transform.rules import CREASE, NO_DIRAC, RAYMARCH_HIT as HIT, dot, reverse_ad
 
 VEC3 = VectorType("float", 3)
 HIT_TYPE = StructType("RaymarchHit", (("hit", BOOL), ("t", FLOAT), ("pos", VEC3), ("normal", VEC3)))
@@ -142,13 +142,13 @@ def _march(el, sdf, ro: Val, rd: Val, n_iter: int, far, e) -> Val:
     p_star = [tag(b, b.add(o, b.mul(T, d)), (label, j)) for j, (o, d) in enumerate(zip(ro.comps, rd.comps))]
     f_star = _call_sdf(el, sdf, p_star, e)
     grad = sdf_gradient(b, f_star, p_star)
-    den = _dot(b, grad, rd.comps)
+    den = dot(b, grad, rd.comps)
     t_close = _closest_approach(el, sdf, ro, rd, t_before, t_close, d_close, e)
     hit_out = _hit_flag(el, sdf, ro, rd, t, hit, t_close, e)
     hit_label = b.program.instrs[hit_out].attr[1]
     # the crease gate's per-pixel parts (``_mark_creases``): the cosine
     # between the ray and the surface, the depth
-    scale = b.op(Op.SQRT, b.mul(_dot(b, grad, grad), _dot(b, rd.comps, rd.comps)))
+    scale = b.op(Op.SQRT, b.mul(dot(b, grad, grad), dot(b, rd.comps, rd.comps)))
     cosine = tag(b, stop_gradient(b, b.div(den, b.op(Op.MAX, scale, b.f(1e-30)))), (hit_label, "cos"))
     T = tag(b, T, (hit_label, "depth"))
     usable = b.and_(hit, b.op(Op.GT, b.op(Op.ABS, cosine), b.f(1e-6)))
@@ -170,7 +170,7 @@ def _march(el, sdf, ro: Val, rd: Val, n_iter: int, far, e) -> Val:
     pos_tagged = [tag(b, b.add(q, b.mul(inside, d)), (hit_label, "pos", j)) for j, (q, d) in enumerate(zip(pos, rd.comps))]
     grad_at_pos = sdf_gradient(b, _call_sdf(el, sdf, pos_tagged, e), pos_tagged, creases=True)
     _mark_creases(b, label, hit_label)
-    length = b.op(Op.SQRT, _dot(b, grad_at_pos, grad_at_pos))
+    length = b.op(Op.SQRT, dot(b, grad_at_pos, grad_at_pos))
     inv = b.div(one, b.op(Op.SELECT, b.op(Op.GT, length, b.f(1e-30)), length, one, attr=NO_DIRAC))
     # tagged: the crease gate's tangent test reads the normal too
     normal = [tag(b, b.mul(g, inv), (hit_label, "n", j)) for j, g in enumerate(grad_at_pos)]
@@ -267,13 +267,6 @@ def _mark_creases(b, start: int, hit_label) -> None:
         del b._index[ins.key()]
         instrs[k] = marked
         b._index[marked.key()] = k
-
-
-def _dot(b, xs, ys):
-    acc = b.mul(xs[0], ys[0])
-    for x, y in zip(xs[1:], ys[1:]):
-        acc = b.add(acc, b.mul(x, y))
-    return acc
 
 
 def sdf_gradient(b, root: int, points: list[int], creases: bool = False) -> list[int]:

@@ -38,13 +38,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from adelta.ir.ops import Op
+from adelta.ir.ops import OPS, Op
 from adelta.ir.passes import eliminate_dead_code, instantiate, rebuild
 from adelta.ir.program import LAZY, STOPGRAD, Builder, Instr, Program, const_attr_value, stop_gradient
 from adelta.sema.continuity import DISCONTINUITY_SOURCES, Continuity, analyse
-from adelta.ir.ops import OPS
-from adelta.transform.rules import FLIP_RULES, GRAD_RULES, PARTIALS, RAYMARCH_HIT, MissingGradientRule, live_operands, \
-    reads_neighbours, reverse_ad
+from adelta.transform.rules import FLIP_RULES, GRAD_RULES, PARTIALS, RAYMARCH_HIT, MissingGradientRule, dot, \
+    live_operands, reads_neighbours, reverse_ad
 
 TANGENT = 0.1  # a ray is tangent to a surface where |cos(ray, normal)| <= TANGENT (appendix D.3)
 CREASE_DEPTH_SLOPE = 20.0  # most depth change per lateral distance across a crease (tangent rays excluded)
@@ -105,6 +104,13 @@ class KernelContext:
             live = b.__dict__["_live_disc"] = _live_discontinuity(b.program, self.n_forward)
         return live[k]
 
+    def hit_parts(self, label) -> dict:
+        """``_hit_parts`` of march ``label``, found once per gradient program."""
+        cache = self.b.__dict__.setdefault("_hit_parts", {})
+        if label not in cache:
+            cache[label] = _hit_parts(self.b.program, self.n_forward, label)
+        return cache[label]
+
     def nb_value(self, k: int) -> int:
         """The neighbour's value of k for a difference quotient: where k
         is computed from a ray-marched hit point (the normal, the shading)
@@ -120,8 +126,8 @@ class KernelContext:
             return n
         ok = None
         for label in sorted(deps[k]):
-            parts = _hit_parts(b.program, self.n_forward, label)
-            both = b.and_(parts["hit"], self.nb(parts["hit"]))
+            hit = self.hit_parts(label)["hit"]
+            both = b.and_(hit, self.nb(hit))
             ok = both if ok is None else b.and_(ok, both)
         return b.select(ok, n, k)
 
@@ -136,7 +142,7 @@ class KernelContext:
         cache = b.__dict__.setdefault("_pairwise", {})
         key = (k, self.direction)
         if key not in cache:
-            parts = _hit_parts(b.program, self.n_forward, self.ins(k).attr[1])
+            parts = self.hit_parts(self.ins(k).attr[1])
             t_star = stop_gradient(b, b.op(Op.MAX, parts["T"], self.nb(parts["T"])))
             here = [b.add(o, b.mul(t_star, d)) for o, d in zip(parts["ro"], parts["rd"])]
             there = [b.add(self.nb(o), b.mul(t_star, self.nb(d))) for o, d in zip(parts["ro"], parts["rd"])]
@@ -162,7 +168,7 @@ class KernelContext:
         cache = b.__dict__.setdefault("_crease_gate", {})
         key = (label, self.direction)
         if key not in cache:
-            parts = _hit_parts(b.program, self.n_forward, label)
+            parts = self.hit_parts(label)
             depth, cosine = parts["depth"], parts["cos"]
             # both rays enter a surface that faces them (cos < -TANGENT; a
             # surface at a grazing angle is a silhouette's, D.1) ...
@@ -173,7 +179,7 @@ class KernelContext:
                 # surface (near an edge it is the other face's, which may
                 # face away)
                 def shading(n, rd):
-                    return b.div(_dot(b, n, rd), b.op(Op.SQRT, _dot(b, rd, rd)))
+                    return b.div(dot(b, n, rd), b.op(Op.SQRT, dot(b, rd, rd)))
                 here = shading(parts["n"], parts["rd"])
                 there = shading([self.nb(v) for v in parts["n"]], [self.nb(v) for v in parts["rd"]])
                 facing = b.and_(facing, b.and_(b.op(Op.LT, here, limit), b.op(Op.LT, there, limit)))
@@ -182,8 +188,8 @@ class KernelContext:
             apart = [b.add(b.sub(self.nb(o), o), b.mul(depth, b.sub(self.nb(d), d)))
                      for o, d in zip(parts["ro"], parts["rd"])]
             jump = b.sub(self.nb(depth), depth)
-            allowed = b.mul(b.f(CREASE_DEPTH_SLOPE ** 2), _dot(b, apart, apart))
-            continuous = b.op(Op.LE, b.mul(b.mul(jump, jump), _dot(b, parts["rd"], parts["rd"])), allowed)
+            allowed = b.mul(b.f(CREASE_DEPTH_SLOPE ** 2), dot(b, apart, apart))
+            continuous = b.op(Op.LE, b.mul(b.mul(jump, jump), dot(b, parts["rd"], parts["rd"])), allowed)
             cache[key] = b.and_(b.and_(hits, facing), continuous)
         return cache[key]
 
@@ -266,7 +272,7 @@ def _tangents(b: Builder, root: int, memo: dict) -> tuple[int, int]:
         if ins.op not in PARTIALS or OPS[ins.op].kind not in ("smooth", "c0"):
             memo[k] = (zero, zero)
             continue
-        args = [a for a in ins.args]
+        args = ins.args
         ts = [memo.get(a, (zero, zero)) if instrs[a].type == "f" else (zero, zero) for a in args]
         if all(b.is_const(t, 0.0) for pair in ts for t in pair):
             memo[k] = (zero, zero)
@@ -314,13 +320,6 @@ def _live_discontinuity(program: Program, n_forward: int) -> list[bool]:
             continue
         out[k] = (ins.op in DISCONTINUITY_SOURCES and bool(ins.args)) or any(out[a] for a in ins.args)
     return out
-
-
-def _dot(b: Builder, xs: list[int], ys: list[int]) -> int:
-    acc = b.mul(xs[0], ys[0])
-    for x, y in zip(xs[1:], ys[1:]):
-        acc = b.add(acc, b.mul(x, y))
-    return acc
 
 
 def _hit_parts(program: Program, n_forward: int, label) -> dict:

@@ -48,6 +48,14 @@ def fl(b, v):
     return b.op(Op.ITOF, v) if t == "i" else b.op(Op.BTOF, v)
 
 
+def dot(b, xs, ys):
+    """Dot product of two equal-length lists of float IR values."""
+    acc = b.mul(xs[0], ys[0])
+    for x, y in zip(xs[1:], ys[1:]):
+        acc = b.add(acc, b.mul(x, y))
+    return acc
+
+
 def safe_div(b, n, d):
     zero = b.f(0.0)
     is_zero = b.op(Op.EQ, d, zero)
@@ -409,17 +417,16 @@ def rule_compare(ctx, k, adj):
     a, c = ctx.ins(k).args
     b = ctx.b
     jump = b.sub(b.op(Op.BTOF, ctx.nb(k)), b.op(Op.BTOF, k))
+    g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
     if _is_raymarch_hit(ctx.ins(k)):
         # dg/dθ on the missing ray's side, at its closest approach (the
         # envelope theorem's point; inside a CSG shape g has creases): this
         # pixel's own g where it misses, the neighbour's where it hits
         zero = b.f(0.0)
-        g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), zero)
         g_miss = b.select(k, zero, g)
         partials = ctx.copy_partials(ctx.pairwise(k)[2])
         return [(a, g_miss), (c, b.neg(g_miss))] + \
             [(v, b.mul(b.select(k, g, zero), p)) for v, p in partials]
-    g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
     return [(a, g), (c, b.neg(g))]
 
 
