@@ -726,7 +726,7 @@ def test_out_of_memory_is_a_plain_error(runtime, monkeypatch):
 def test_lazy_gradient_skips_pixels_without_jumps_and_agrees(runtime, strategy, lazy):
     """The Aδ part of a gradient is computed only near jumps: by a second
     kernel over the listed edge pixels (``split``) or inside ``if
-    (any(sampled))`` per block (``block``).  Either way the kernels agree
+    (adelta_anyN(sampled))`` per block (``block``).  Either way the kernels agree
     with the numpy reference of the same program and with the program
     built without the lazy choice, on an image where most pixels see no
     edge and some do."""
@@ -741,9 +741,10 @@ def test_lazy_gradient_skips_pixels_without_jumps_and_agrees(runtime, strategy, 
         assert source.records_edges and source.edges is not None
         assert source.edges.name == "adelta_gradient_edges"
     else:
-        assert source.edges is None and "if (any(sampled" not in source.text and "if (any(" in source.text
+        assert source.edges is None and "if (adelta_any16(sampled" not in source.text
+        assert "if (adelta_any16(" in source.text
     assert OpenCLEmitter(strategy=strategy, lazy=lazy).emit(full).edges is None
-    assert "if (any(" not in emit_source(full, strategy=strategy, lazy=lazy)
+    assert "if (adelta_any16(" not in emit_source(full, strategy=strategy, lazy=lazy)
     w, h = 77, 45
     seeds = {c: np.ones((h, w), np.float32) for c in "rgb"}
     inputs = EvalInputs(shader.values(), shader.uniforms(w, h), seeds=seeds)

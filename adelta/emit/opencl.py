@@ -229,13 +229,51 @@ def lazy_selects(program: Program, wanted) -> tuple[int | None, list[int]]:
 
 # ---------------------------------------------------------------- spellings
 
+# PoCL 3.0 (pocl-binary-distribution, LLVM 14) links its kernel library
+# without inlining it: each vector ``select``, ``fabs``, ``sqrt``, ``floor``,
+# ``convert_*``, ``vloadN``/``vstoreN`` and ``any`` is an out-of-line call
+# that passes its vectors through the stack (olympic_rings10's render kernel
+# made 117 ``select``, 30 ``sqrt`` and 30 ``fabs`` calls per row vector).
+# The kernels spell these with what clang compiles inline instead: the
+# vector ``?:`` (each mask lane's most significant bit picks, as in
+# ``select``), ``__builtin_convertvector``, lane-wise ``__builtin_*`` math
+# (``LANEWISE_MATH``, vectorised back by LLVM's SLP pass) and packed-struct
+# loads and stores (``_memory_helpers``).  The heavy functions (sin, exp,
+# atan2, pow, ...) stay library calls: their call costs little beside them.
+
+def vselect(mask: str, if_true: str, if_false: str) -> str:
+    """``select(if_false, if_true, mask)`` for vectors, inline."""
+    return f"(({mask}) ? ({if_true}) : ({if_false}))"
+
+
+def vconvert(value: str, type_name: str) -> str:
+    """``convert_<type_name>(value)`` (non-saturating), inline; a cast for
+    scalar types."""
+    if not type_name[-1].isdigit():
+        return f"(({type_name})({value}))"
+    return f"__builtin_convertvector({value}, {type_name})"
+
+
+# Lane-wise math helpers (name: arity): exact (IEEE) operations that LLVM
+# turns into one vector instruction.
+LANEWISE_MATH = {"sqrt": 1, "fabs": 1, "floor": 1, "ceil": 1, "trunc": 1, "copysign": 2}
+
+
+def _lanewise(name: str):
+    def spell(em: "OpenCLEmitter", args, ctx: SpellContext) -> str:
+        if ctx.width == 1:
+            return f"{em.builtin(name)}({', '.join(args)})"
+        return f"adelta_{name}{ctx.width}({', '.join(args)})"
+    return spell
+
+
 def _compare(symbol: str):
     def spell(em: "OpenCLEmitter", args, ctx: SpellContext) -> str:
         expr = f"{args[0]} {symbol} {args[1]}"
         if ctx.width == 1:
             return f"(-({expr}))"                       # 1/0 -> -1/0 mask
         if ctx.operands[0] == "f" and em.fp64:
-            return f"convert_int{ctx.width}({expr})"    # double compares give long masks
+            return vconvert(f"({expr})", f"int{ctx.width}")   # double compares give long masks
         return f"({expr})"
     return spell
 
@@ -245,8 +283,8 @@ def _select(em: "OpenCLEmitter", args, ctx: SpellContext) -> str:
         return f"({args[0]} ? {args[1]} : {args[2]})"
     mask = args[0]
     if ctx.result == "f" and em.fp64:
-        mask = f"convert_long{ctx.width}({mask})"
-    return f"select({args[2]}, {args[1]}, {mask})"
+        mask = vconvert(mask, f"long{ctx.width}")
+    return vselect(mask, args[1], args[2])
 
 
 def _to_float(masked: bool):
@@ -254,8 +292,15 @@ def _to_float(masked: bool):
         x = f"{args[0]} & 1" if masked else args[0]
         if ctx.width == 1:
             return f"(({ctx.fields['float']})({x}))"
-        return f"convert_{ctx.fields['float']}({x})"
+        return vconvert(f"({x})", ctx.fields['float'])
     return spell
+
+
+def _round(em: "OpenCLEmitter", args, ctx: SpellContext) -> str:
+    """Half away from zero, as the reference (not OpenCL's rint)."""
+    def call(name, *operands):
+        return _lanewise(name)(em, list(operands), ctx)
+    return call("copysign", call("floor", f"({call('fabs', args[0])} + {ctx.fields['half']})"), args[0])
 
 
 def _wrapping(symbol: str) -> str:
@@ -293,14 +338,19 @@ class OpenCLEmitter(CLikeEmitter):
         Op.MUL: {"f": "({0} * {1})", "i": _wrapping("*")},
         Op.DIV: {"f": "({0} / {1})", "i": "adelta_idiv{n}({0}, {1})"},
         Op.NEG: {"f": "(-{0})", "i": "as_int{n}(-as_uint{n}({0}))"},
-        Op.ABS: {"f": "fabs({0})", "i": "as_int{n}(abs({0}))"},
-        Op.MIN: {"f": "adelta_fmin{n}({0}, {1})", "i": "min({0}, {1})"},
-        Op.MAX: {"f": "adelta_fmax{n}({0}, {1})", "i": "max({0}, {1})"},
+        Op.ABS: {"f": _lanewise("fabs"), "i": "as_int{n}(abs({0}))"},
+        Op.MIN: {"f": "adelta_fmin{n}({0}, {1})", "i": "(({0} < {1}) ? {0} : {1})"},
+        Op.MAX: {"f": "adelta_fmax{n}({0}, {1})", "i": "(({0} > {1}) ? {0} : {1})"},
+        Op.SQRT: _lanewise("sqrt"),
+        Op.RSQRT: lambda em, args, ctx: f"({ctx.fields['one']} / {_lanewise('sqrt')(em, args, ctx)})",
+        Op.FLOOR: _lanewise("floor"),
+        Op.CEIL: _lanewise("ceil"),
+        Op.TRUNC: _lanewise("trunc"),
         Op.SIN: _guarded_trig("sin"),
         Op.COS: _guarded_trig("cos"),
         Op.TAN: _guarded_trig("tan"),
         Op.POW: _guarded_pow,
-        Op.ROUND: "copysign(floor(fabs({0}) + {half}), {0})",
+        Op.ROUND: _round,
         Op.SIGN: {"f": "adelta_fsign{n}({0})", "i": "adelta_isign{n}({0})"},
         Op.FTOI: "adelta_ftoi{n}({0})",
         Op.LT: _compare("<"),
@@ -352,6 +402,10 @@ class OpenCLEmitter(CLikeEmitter):
     def inf_literal(self, negative: bool) -> str:
         inf = "INFINITY" if not self.fp64 else "(double)INFINITY"
         return f"(-{inf})" if negative else inf
+
+    def builtin(self, name: str) -> str:
+        """The clang builtin of a scalar math function of this kernel's reals."""
+        return f"__builtin_{name}" + ("" if self.fp64 else "f")
 
     def mask_type(self, width: int) -> str:
         """The mask type ``select`` needs for float vectors of this width."""
@@ -424,34 +478,44 @@ inline int adelta_isign(int x) {{ return (x > 0) - (x < 0); }}
 inline {real} adelta_fsign({real} x) {{          /* numpy: sign(-0) = +0, sign(nan) = nan */
     return x > 0 ? 1 : (x < 0 ? -1 : (x == 0 ? 0 : x));
 }}
-inline {real} adelta_fmin({real} a, {real} b) {{ return (a < b || isnan(a)) ? a : b; }}
-inline {real} adelta_fmax({real} a, {real} b) {{ return (a > b || isnan(a)) ? a : b; }}
-inline int adelta_ftoi({real} x) {{ return isnan(x) ? 0 : convert_int_sat_rtz(x); }}"""
+inline {real} adelta_fmin({real} a, {real} b) {{ return (a < b || a != a) ? a : b; }}
+inline {real} adelta_fmax({real} a, {real} b) {{ return (a > b || a != a) ? a : b; }}
+inline int adelta_ftoi({real} x) {{ return x != x ? 0 : convert_int_sat_rtz(x); }}"""
 
 
 def _vector_helpers(real: str, w: int, fp64: bool) -> str:
     f, i, u = f"{real}{w}", f"int{w}", f"uint{w}"
-    nan_mask = f"convert_int{w}(isnan(x))" if fp64 else "isnan(x)"
-    return f"""
+    nan_mask = vconvert("(x != x)", f"int{w}") if fp64 else "(x != x)"
+    suffix = "" if fp64 else "f"
+    lanewise = []
+    for name, arity in LANEWISE_MATH.items():
+        operands = "xy"[:arity]
+        lanes = ", ".join(f"__builtin_{name}{suffix}({', '.join(f'{a}.s{_SWIZZLE[l]}' for a in operands)})"
+                          for l in range(w))
+        lanewise.append(f"inline {f} adelta_{name}{w}({', '.join(f'{f} {a}' for a in operands)}) "
+                        f"{{\n    return ({f})({lanes});\n}}")
+    any_lanes = " | ".join(f"m.s{_SWIZZLE[l]}" for l in range(w))
+    return "\n" + "\n".join(lanewise) + f"""
+inline int adelta_any{w}({i} m) {{ return ({any_lanes}) < 0; }}
 inline {i} adelta_idiv{w}({i} a, {i} b) {{
     const {i} by_zero = b == 0;
     const {i} wraps = (a == INT_MIN) & (b == -1);
-    const {i} q = a / select(b, ({i})(1), by_zero | wraps);
-    return select(q, ({i})(0), by_zero);
+    const {i} q = a / {vselect("by_zero | wraps", f"({i})(1)", "b")};
+    return {vselect("by_zero", f"({i})(0)", "q")};
 }}
 inline {i} adelta_imod{w}({i} a, {i} b) {{
     return as_int{w}(as_uint{w}(a) - as_uint{w}(adelta_idiv{w}(a, b)) * as_uint{w}(b));
 }}
 inline {i} adelta_isign{w}({i} x) {{ return (x < 0) - (x > 0); }}
 inline {f} adelta_fsign{w}({f} x) {{
-    {f} r = select(x, ({f})(0), x == 0);
-    r = select(r, ({f})(-1), x < 0);
-    return select(r, ({f})(1), x > 0);
+    {f} r = {vselect("x == 0", f"({f})(0)", "x")};
+    r = {vselect("x < 0", f"({f})(-1)", "r")};
+    return {vselect("x > 0", f"({f})(1)", "r")};
 }}
-inline {f} adelta_fmin{w}({f} a, {f} b) {{ return select(b, a, (a < b) | isnan(a)); }}
-inline {f} adelta_fmax{w}({f} a, {f} b) {{ return select(b, a, (a > b) | isnan(a)); }}
+inline {f} adelta_fmin{w}({f} a, {f} b) {{ return {vselect("(a < b) | (a != a)", "a", "b")}; }}
+inline {f} adelta_fmax{w}({f} a, {f} b) {{ return {vselect("(a > b) | (a != a)", "a", "b")}; }}
 inline {i} adelta_ftoi{w}({f} x) {{
-    return select(convert_int{w}_sat_rtz(x), ({i})(0), {nan_mask});
+    return {vselect(nan_mask, f"({i})(0)", f"convert_int{w}_sat_rtz(x)")};
 }}
 inline {u} adelta_pcg{w}({u} v) {{
     const {u} state = v * 747796405u + 2891336453u;
@@ -462,7 +526,7 @@ inline float{w} adelta_noise{w}(uint seed, uint iteration, uint component, {i} p
     const uint h0 = adelta_pcg(seed ^ adelta_pcg(iteration + component * 0x9E3779B9u));
     {u} h = adelta_pcg{w}(({u})(h0) ^ as_uint{w}(px));
     h = adelta_pcg{w}(h ^ (as_uint{w}(py) * 0x85EBCA6Bu));
-    return convert_float{w}(h >> 8u) * (1.0f / 16777216.0f) - 0.5f;
+    return {vconvert("(h >> 8u)", f"float{w}")} * (1.0f / 16777216.0f) - 0.5f;
 }}"""
 
 
@@ -484,7 +548,7 @@ def _pocl_workarounds(real: str, w: int, fp64: bool) -> str:
         for name in ("sin", "cos", "tan"):
             out.append(f"""
 inline {f} adelta_{name}{w}({f} x) {{
-    if (!any(fabs(x) >= 0x1p23f)) return {name}(x);
+    if (!adelta_any{w}(adelta_fabs{w}(x) >= 0x1p23f)) return {name}(x);
     {real} t[{w}];
     vstore{w}(x, 0, t);
     for (int l = 0; l < {w}; ++l) t[l] = {name}(t[l]);
@@ -524,36 +588,55 @@ def _lanes(first: int, size: int) -> str:
     return "s" + "".join(_SWIZZLE[first + j] for j in range(size))
 
 
+def _packed_types(real: str, w: int) -> str:
+    """Structs of one vector with byte alignment: loads and stores through
+    them are unaligned vector moves, inline (``vloadN``/``vstoreN`` are
+    library calls in PoCL 3.0)."""
+    sizes = [n for n in (2, 4, 8, 16) if n <= w]
+    return "\n".join(f"typedef struct __attribute__((packed)) {{ {elem}{n} v; }} adelta_packed_{elem}{n};"
+                     for elem in (real, "int", "uchar") for n in sizes)
+
+
+def _load(elem: str, size: int, pointer: str) -> str:
+    if size == 1:
+        return f"({pointer})[0]"
+    return f"((__global const adelta_packed_{elem}{size}*)({pointer}))->v"
+
+
+def _store(elem: str, size: int, pointer: str, value: str) -> str:
+    if size == 1:
+        return f"({pointer})[0] = {value};"
+    return f"((__global adelta_packed_{elem}{size}*)({pointer}))->v = {value};"
+
+
 def _memory_helpers(real: str, w: int, margin: int) -> str:
     """Loads and stores of a row segment's output lanes (lanes margin ..
     w - 1 - margin), stopping at the image's right edge."""
     n = w - 2 * margin
-    out = []
+    out = [_packed_types(real, w)]
     for elem in (real, "int", "uchar"):
-        full = "\n".join(f"        vstore{size}(v.{_lanes(lane, size)}, 0, p + {lane - margin});"
-                         if size > 1 else f"        p[{lane - margin}] = v.s{_SWIZZLE[lane]};"
+        full = "\n".join("        " + _store(elem, size, f"p + {lane - margin}",
+                                              f"v.{_lanes(lane, size)}" if size > 1 else f"v.s{_SWIZZLE[lane]}")
                          for lane, size in _chunks(margin, n))
+        partial = "\n".join(f"    if (lanes > {lane - margin}) p[{lane - margin}] = v.s{_SWIZZLE[lane]};"
+                            for lane in range(margin, w - margin))
         out.append(f"""
 inline void adelta_store_{elem}{w}({elem}{w} v, int lanes, __global {elem}* p) {{
     if (lanes >= {n}) {{
 {full}
         return;
     }}
-    {elem} t[{w}];
-    vstore{w}(v, 0, t);
-    for (int l = 0; l < lanes; ++l) p[l] = t[l + {margin}];
+{partial}
 }}""")
     zero = "0.0" if real == "double" else "0.0f"
-    pieces = [zero] * margin + [f"vload{size}(0, p + {lane - margin})" if size > 1 else
-                                f"p[{lane - margin}]" for lane, size in _chunks(margin, n)]
+    pieces = [zero] * margin + [_load(real, size, f"p + {lane - margin}") for lane, size in _chunks(margin, n)]
     pieces += [zero] * margin
+    partial = ", ".join(zero if not margin <= lane < w - margin else
+                        f"(lanes > {lane - margin} ? p[{lane - margin}] : {zero})" for lane in range(w))
     out.append(f"""
 inline {real}{w} adelta_load_{real}{w}(int lanes, __global const {real}* p) {{
     if (lanes >= {n}) return ({real}{w})({", ".join(pieces)});
-    {real} t[{w}];
-    for (int l = 0; l < {w}; ++l) t[l] = 0;
-    for (int l = 0; l < lanes; ++l) t[l + {margin}] = p[l];
-    return vload{w}(0, t);
+    return ({real}{w})({partial});
 }}
 inline {real} adelta_hsum{w}({real}{w} v) {{
 {_hsum_body(real, w)}
@@ -563,38 +646,30 @@ inline {real} adelta_hsum{w}({real}{w} v) {{
 
 def _record_helper(w: int, margin: int) -> str:
     """Appends the output lanes whose flag is set to a pixel list."""
+    lanes = "\n".join(f"    if (lanes > {lane - margin} && flag.s{_SWIZZLE[lane]}) list[n++] = first + {lane - margin};"
+                      for lane in range(margin, w - margin))
     return f"""
 inline int adelta_record{w}(int{w} flag, int lanes, int first, __global int* list, int n) {{
-    int t[{w}];
-    vstore{w}(flag, 0, t);
-    for (int l = 0; l < lanes; ++l)
-        if (t[l + {margin}]) list[n++] = first + l;
+{lanes}
     return n;
 }}"""
 
 
 def _gather_helpers(real: str, w: int) -> str:
     """The edge kernel's loads and stores at listed pixels."""
+    clamped = ", ".join(f"list[i0 + ({l} < lanes ? {l} : lanes - 1)]" for l in range(w))
+    gathered = ", ".join(f"p[pixel.s{_SWIZZLE[l]}]" for l in range(w))
+    scatter = "\n".join(f"    if (lanes > {l}) p[pixel.s{_SWIZZLE[l]}] = v.s{_SWIZZLE[l]};" for l in range(w))
     return f"""
 inline int{w} adelta_load_index{w}(__global const int* list, int i0, int lanes) {{
-    if (lanes >= {w}) return vload{w}(0, list + i0);
-    int t[{w}];
-    for (int l = 0; l < {w}; ++l) t[l] = list[i0 + min(l, lanes - 1)];
-    return vload{w}(0, t);
+    if (lanes >= {w}) return {_load("int", w, "list + i0")};
+    return (int{w})({clamped});
 }}
 inline {real}{w} adelta_gather_{real}{w}(__global const {real}* p, int{w} pixel) {{
-    int at[{w}];
-    {real} t[{w}];
-    vstore{w}(pixel, 0, at);
-    for (int l = 0; l < {w}; ++l) t[l] = p[at[l]];
-    return vload{w}(0, t);
+    return ({real}{w})({gathered});
 }}
 inline void adelta_scatter_{real}{w}({real}{w} v, int lanes, int{w} pixel, __global {real}* p) {{
-    int at[{w}];
-    {real} t[{w}];
-    vstore{w}(pixel, 0, at);
-    vstore{w}(v, 0, t);
-    for (int l = 0; l < lanes; ++l) p[at[l]] = t[l];
+{scatter}
 }}"""
 
 
@@ -776,7 +851,7 @@ class _KernelWriter:
             t = self.em.type_name(prog.instrs[v].type, self.width_of(v))
             w.line(f"{t} {self.name(v, CENTRE)} = {self.ref(prog.instrs[v].args[2], CENTRE, self.width_of(v))};")
         flag = self.ref(self.lazy_flag, CENTRE, self.width_of(self.lazy_flag))
-        test = f"any({flag})" if self.width_of(self.lazy_flag) > 1 else flag
+        test = f"adelta_any{self.vw}({flag})" if self.width_of(self.lazy_flag) > 1 else flag
         with w.block(f"if ({test}) {{  // some pixel samples a jump: the Aδ gradient"):
             for k, site in rows:
                 if site == CENTRE and k in self.lazy:
@@ -864,15 +939,15 @@ class _KernelWriter:
         if op is Op.UNIFORM:
             return f"u{self.uniforms.index(ins.attr)}"
         if op is Op.COORD and ins.attr == 0:
-            return f"(convert_{real}({place.px}) + {half})"
+            return f"({vconvert(place.px, real)} + {half})"
         if op is Op.COORD:
             if self.gathered:
-                return f"(convert_{real}({place.py}) + {half})"
+                return f"({vconvert(place.py, real)} + {half})"
             return f"(({self.real})({place.py}) + {half})"
         if op is Op.NOISE:
             noise = (f"adelta_noise{width}(seed, iteration, {int(ins.attr)}u, {place.px}, "
                      f"(int{width})({place.py}))")
-            return f"convert_{real}({noise})" if self.em.fp64 else noise
+            return vconvert(noise, real) if self.em.fp64 else noise
         if op is Op.SEED:
             j = self.seeds.index(ins.attr)
             if self.gathered:
@@ -955,24 +1030,24 @@ class _KernelWriter:
                 if ins.op is Op.CONST and const_attr_value(ins) == 0:
                     continue   # acc + 0 is not folded (it would turn -0 into +0)
                 mask = "away" if name in self.masked else "lane_ok"
-                w.line(f"acc{j} += select(({self.real}{self.vw})(0), "
-                       f"{self._as_real(value, t)}, {mask});  // {name}")
+                w.line(f"acc{j} += {vselect(mask, self._as_real(value, t), f'({self.real}{self.vw})(0)')};"
+                       f"  // {name}")
                 continue
             if self.gathered:
                 w.line(f"adelta_scatter_{self.real}{self.vw}({value}, lanes, pix, out{j});  // {name}")
                 continue
             elem, stored = {"f": (self.real, value), "i": ("int", value),
-                            "b": ("uchar", f"convert_uchar{self.vw}({value} & 1)")}[t]
+                            "b": ("uchar", vconvert(f"({value} & 1)", f"uchar{self.vw}"))}[t]
             w.line(f"adelta_store_{elem}{self.vw}({stored}, lanes, out{j} + pixel);  // {name}")
         if self.split_flag is not None:
-            w.line("if (any(edge)) n_edges = "
+            w.line(f"if (adelta_any{self.vw}(edge)) n_edges = "
                    f"adelta_record{self.vw}(edge, lanes, y * W + x0, edge_pixels + edge_base, n_edges);")
 
     def _as_real(self, value: str, ir_type: str) -> str:
         if ir_type == "f":
             return value
         masked = f"{value} & 1" if ir_type == "b" else value
-        return f"convert_{self.real}{self.vw}({masked})"
+        return vconvert(f"({masked})", f"{self.real}{self.vw}")
 
     # ------------------------------------------------------------ kernel
 
@@ -1049,8 +1124,8 @@ class _KernelWriter:
         w.line("const int y0 = (int)get_global_id(1) * rows_per_item;")
         iota = ", ".join(str(i - m) for i in range(vw))
         w.line(f"const int{vw} px = x0 + (int{vw})({iota});")
-        w.line(f"const int lanes = min({stride}, W - x0);")
-        w.line("const int y_end = min(y0 + rows_per_item, H);")
+        w.line(f"const int lanes = W - x0 < {stride} ? W - x0 : {stride};")
+        w.line("const int y_end = y0 + rows_per_item < H ? y0 + rows_per_item : H;")
         if self.part == "eager":
             w.line("// this work-item's pixels that sample a jump, in raster order")
             w.line("const int item = (int)(get_global_id(1) * get_global_size(0) + get_global_id(0));")
@@ -1078,7 +1153,7 @@ class _KernelWriter:
         coordinates."""
         w, vw = self.w, self.vw
         w.line(f"const int i0 = (int)get_global_id(0) * {vw};")
-        w.line(f"const int lanes = min({vw}, n_edges - i0);")
+        w.line(f"const int lanes = n_edges - i0 < {vw} ? n_edges - i0 : {vw};")
         if not self.reduce:
             w.line("if (lanes <= 0) return;")
         w.line(f"const int{vw} pix = adelta_load_index{vw}(edge_pixels, i0, lanes);")
@@ -1096,7 +1171,7 @@ class _KernelWriter:
     def _as_mask(self, ints: str) -> str:
         """An int-mask vector expression as the mask ``select`` takes for
         this kernel's reals."""
-        return f"convert_long{self.vw}({ints})" if self.em.fp64 else f"({ints})"
+        return vconvert(f"({ints})", f"long{self.vw}") if self.em.fp64 else f"({ints})"
 
     def write_accumulators(self, lane_ok: str, n_out: int) -> None:
         """The reduce kernels' lane mask and per-output vector sums."""
