@@ -312,10 +312,12 @@ class OpenCLRuntime:
         if reduce:
             partial = self._buffer("partial", launch.groups * len(source.outputs) * dtype.itemsize)
             self._run(compiled.kernel, args + recording + [partial], launch)
+            # the edge kernel's pixel counts are the first wait; the first
+            # kernel's sums are read after the edge kernel's (two waits, not three)
+            edge_sums = self._run_edges(compiled, edge_args, recording, launch, dtype, None) if recording else {}
             sums = self._read_sums(source, launch.groups, "partial", dtype)
-            if recording:
-                for name, s in self._run_edges(compiled, edge_args, recording, launch, dtype, None).items():
-                    sums[name] += s
+            for name, s in edge_sums.items():
+                sums[name] += s
             return sums
         images = self._output_images(source, width, height, dtype)
         self._run(compiled.kernel, args + recording + [buf for _, buf in images], launch)
@@ -346,10 +348,10 @@ class OpenCLRuntime:
         offsets = np.zeros(items, dtype=np.int32)
         np.cumsum(counts[:-1], out=offsets[1:])
         listed = self._buffer("edge_list", items * capacity * 4)   # sized for every pixel: reused
-        compact = self._compact_kernel()
-        compact.set_args(recording[0], self._upload("edge_offsets", offsets, np.int32), recording[1],
-                         np.int32(capacity), np.int32(items), listed)
-        cl.enqueue_nd_range_kernel(self.queue, compact, (-(-items // 64) * 64,), (64,))
+        groups = -(-items // 64)
+        self._run(self._compact_kernel(), [recording[0], self._upload("edge_offsets", offsets, np.int32),
+                                           recording[1], np.int32(capacity), np.int32(items), listed],
+                  _Launch(1, (groups * 64,), (64,), groups))
         n_items = -(-total // edges.vector_width)
         edge_launch = _Launch(1, (n_items, 1), (1, 1), n_items)
         head = args + [np.int32(total), listed]
