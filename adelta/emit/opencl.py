@@ -524,8 +524,8 @@ inline {u} adelta_pcg{w}({u} v) {{
 }}
 inline float{w} adelta_noise{w}(uint seed, uint iteration, uint component, {i} px, {i} py) {{
     const uint h0 = adelta_pcg(seed ^ adelta_pcg(iteration + component * 0x9E3779B9u));
-    {u} h = adelta_pcg{w}(({u})(h0) ^ as_uint{w}(px));
-    h = adelta_pcg{w}(h ^ (as_uint{w}(py) * 0x85EBCA6Bu));
+    const {u} pixel = adelta_pcg{w}(as_uint{w}(px) + adelta_pcg{w}(as_uint{w}(py)));  /* shared by components */
+    const {u} h = adelta_pcg{w}(pixel + h0);
     return {vconvert("(h >> 8u)", f"float{w}")} * (1.0f / 16777216.0f) - 0.5f;
 }}"""
 

@@ -6,6 +6,13 @@ reference and the OpenCL kernels produce bit-identical draws: a fit is
 deterministic for a given seed and iteration, and a backend can be checked
 against the reference with noise switched on.  ``px``, ``py`` are integer
 pixel indices (``fragCoord - 0.5``), including the one-pixel margin (-1).
+
+The permutations nest one dimension at a time, the pixel's innermost
+(``pcg(h_c + pcg(px + pcg(py)))``, the nesting Jarzynski and Olano's
+"Hash Functions for GPU Rendering" (2020) recommend for PCG): the pixel
+part is the same for every component, so a kernel computes it once per
+pixel however many parameters are noisy (the compiler shares the common
+subexpression), and each component costs one permutation.
 """
 
 from __future__ import annotations
@@ -27,10 +34,9 @@ def hash_uniform(seed: int, iteration: int, component: int, px, py) -> np.ndarra
     px = np.asarray(px).astype(np.int64).astype(np.uint32)
     py = np.asarray(py).astype(np.int64).astype(np.uint32)
     with np.errstate(over="ignore"):
-        h = _pcg(np.uint32(seed & 0xFFFFFFFF) ^ _pcg(np.uint32(iteration & 0xFFFFFFFF)
-                                                     + np.uint32(component * 0x9E3779B9 & 0xFFFFFFFF)))
-        h = _pcg(h ^ px)
-        h = _pcg(h ^ (py * np.uint32(0x85EBCA6B)))
+        h0 = _pcg(np.uint32(seed & 0xFFFFFFFF) ^ _pcg(np.uint32(iteration & 0xFFFFFFFF)
+                                                      + np.uint32(component * 0x9E3779B9 & 0xFFFFFFFF)))
+        h = _pcg(h0 + _pcg(px + _pcg(py)))
     return (h >> np.uint32(8)).astype(np.float64) * (1.0 / 16777216.0) - 0.5
 
 
@@ -41,9 +47,8 @@ inline uint adelta_pcg(uint v) {
     return (word >> 22u) ^ word;
 }
 inline float adelta_noise(uint seed, uint iteration, uint component, int px, int py) {
-    uint h = adelta_pcg(seed ^ adelta_pcg(iteration + component * 0x9E3779B9u));
-    h = adelta_pcg(h ^ (uint)px);
-    h = adelta_pcg(h ^ ((uint)py * 0x85EBCA6Bu));
+    const uint h0 = adelta_pcg(seed ^ adelta_pcg(iteration + component * 0x9E3779B9u));
+    const uint h = adelta_pcg(h0 + adelta_pcg((uint)px + adelta_pcg((uint)py)));
     return (float)(h >> 8u) * (1.0f / 16777216.0f) - 0.5f;
 }
 """
