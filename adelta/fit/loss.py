@@ -72,16 +72,22 @@ def _factors(h: int, w: int) -> tuple[int, int, int, int]:
     return fy, fx, h // fy, w // fx
 
 
+def _blocks(img: np.ndarray, fy: int, fx: int, h2: int, w2: int) -> np.ndarray:
+    """The (h2, fy, w2, fx, C) view of the pooled part of ``img``."""
+    return img[:h2 * fy, :w2 * fx].reshape(h2, fy, w2, fx, img.shape[2])
+
+
 def pool2(img: np.ndarray) -> np.ndarray:
     """Average-pool an HxWxC array by 2 on each axis of length >= 2; an odd
     last row/column is cropped."""
     h, w, _ = img.shape
     fy, fx, h2, w2 = _factors(h, w)
+    v = _blocks(img, fy, fx, h2, w2)
     acc = None
-    for dy in range(fy):
+    for dy in range(fy):          # the sources in row-major order, as a loop over them would add
         for dx in range(fx):
-            part = img[dy:h2 * fy:fy, dx:w2 * fx:fx]
-            acc = part.copy() if acc is None else acc + part
+            part = v[:, dy, :, dx]
+            acc = part + 0.0 if acc is None else acc + part
     return acc * (1.0 / (fy * fx))
 
 
@@ -91,11 +97,8 @@ def pool2_adjoint(g: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
     cropped ones."""
     h, w, _ = shape
     fy, fx, h2, w2 = _factors(h, w)
-    out = np.zeros(shape, dtype=np.float64)
-    share = g * (1.0 / (fy * fx))
-    for dy in range(fy):
-        for dx in range(fx):
-            out[dy:h2 * fy:fy, dx:w2 * fx:fx] = share
+    out = np.zeros(shape, dtype=np.float64) if (h2 * fy, w2 * fx) != (h, w) else np.empty(shape, np.float64)
+    _blocks(out, fy, fx, h2, w2)[...] = (g * (1.0 / (fy * fx)))[:, None, :, None, :]
     return out
 
 
