@@ -165,6 +165,33 @@ def test_two_discontinuities_in_one_kernel_are_nullified():
             assert np.all(d == 0)
 
 
+def test_a_flip_caused_by_a_jump_is_not_a_second_discontinuity():
+    """H(mod(x - t, 8) < 3) turns on where the mod jumps (its floor flips)
+    and off where it crosses 3.  At the jump the comparison flips because
+    its operand jumps over 3, not by crossing it: one discontinuity (the
+    paper's Definition 9), whose Dirac term the two rules compose; counting
+    the comparison as a second one nullified every such edge (a wedge's
+    start edge, the boundaries of floor() stripes)."""
+    b = Builder()
+    x = b.leaf(Op.COORD, 0)
+    t = b.leaf(Op.PARAM, 0)
+    u = b.sub(x, t)
+    rel = b.sub(u, b.mul(b.f(8.0), b.op(Op.FLOOR, b.div(u, b.f(8.0)))))
+    out = b.op(Op.BTOF, b.op(Op.LT, rel, b.f(3.0)))
+    b.output("r", out)
+    b.output("g", b.f(0.0))
+    b.output("b", b.f(0.0))
+    g = gradient_program(b.program, [Wrt(Op.PARAM, 0)], "adelta")
+    seeds = {c: np.ones((1, W)) for c in "rgb"}
+    d = evaluate(g, W, 1, EvalInputs(np.array([3.37]), seeds=seeds), dtype=np.float64)["d0"][0]
+    for start in (3.37, 11.37, 19.37):   # the pixel there turns off as t grows
+        window = slice(int(start) - 1, int(start) + 2)
+        assert d[window].sum() == pytest.approx(-1.0, abs=1e-6)
+    for end in (6.37, 14.37, 22.37):      # and the one past the end turns on
+        window = slice(int(end) - 1, int(end) + 2)
+        assert d[window].sum() == pytest.approx(1.0, abs=1e-6)
+
+
 def test_a_hidden_edge_does_not_nullify_a_visible_one():
     """Two edges at the same place, one in each branch of a select on y:
     in each row only the taken branch's edge carries an adjoint, so its

@@ -361,10 +361,19 @@ def _receives_adjoint(forward: Program, k: int) -> bool:
 def kernel_flips(b: Builder, forward: Program, seeds: dict[int, int], ctx: KernelContext):
     """(flip count, smallest |Δc|) of one kernel, from forward values: the
     discontinuities it samples whose adjoint may be non-zero (a backward
-    pass of Booleans mirroring the rules' structural zeros)."""
+    pass of Booleans mirroring the rules' structural zeros).
+
+    A flip whose operand jumps with another flip of the same kernel is that
+    discontinuity's consequence, not a second one (the paper's Definition 9
+    counts the H(g) whose g crosses 0; ``H(rel < sweep)`` with ``rel =
+    mod(angle - start, 2 pi)`` flips at a wedge's start edge because the
+    mod jumps, its g jumping over 0): it is neither counted nor used for
+    the axis choice, and its rule composes with the jump's by the chain
+    rule.  A forward pass after the liveness pass marks the values such
+    flips make jump (from live flips only, so that it reads no neighbour
+    the count did not already need)."""
     live: dict[int, int] = {v: b.b(True) for v in seeds}
-    count = b.f(0.0)
-    smallest = b.f(NO_FLIP)
+    active_flips: dict[int, tuple[int, int]] = {}
     for k in range(len(forward.instrs) - 1, -1, -1):
         here = live.get(k)
         if here is None or b.is_const(here, False) or not _receives_adjoint(forward, k):
@@ -372,14 +381,31 @@ def kernel_flips(b: Builder, forward: Program, seeds: dict[int, int], ctx: Kerne
         flip_rule = FLIP_RULES.get(forward.instrs[k].op)
         flip = flip_rule(ctx, k) if flip_rule else None
         if flip is not None:
-            active = b.and_(flip[0], here)
-            smallest = b.select(active, b.op(Op.MIN, smallest, flip[1]), smallest)
-            count = b.add(count, b.op(Op.BTOF, active))
+            active_flips[k] = (b.and_(flip[0], here), flip[1])
         for operand, alive in live_operands(ctx, k, here):
             if b.is_const(alive, False):
                 continue
             prev = live.get(operand)
             live[operand] = alive if prev is None else b.or_(prev, alive)
+    count = b.f(0.0)
+    smallest = b.f(NO_FLIP)
+    jumped: dict[int, int] = {}
+    for k, ins in enumerate(forward.instrs):
+        if not ctx.sampled(k) or ins.attr == STOPGRAD:
+            continue   # continuous, the same at both samples, or a gradient stop
+        up = None
+        for a in ins.args:
+            u = jumped.get(a)
+            if u is not None:
+                up = u if up is None else b.or_(up, u)
+        if k in active_flips:
+            active, size = active_flips[k]
+            own = active if up is None else b.and_(active, b.not_(up))
+            smallest = b.select(own, b.op(Op.MIN, smallest, size), smallest)
+            count = b.add(count, b.op(Op.BTOF, own))
+            up = active if up is None else b.or_(up, active)
+        if up is not None:
+            jumped[k] = up
     return count, smallest
 
 
