@@ -24,12 +24,14 @@ semantics of ``adelta.ir.ops`` (integer division by zero, wrapping integer
 arithmetic, NaN-propagating ``min``/``max``, ``sign``, ``round``, ``ftoi``
 of NaN), small helper functions with numpy's behaviour are emitted, and
 PoCL 3.0 vector builtins measured to return wrong values are routed around
-(``_pocl_workarounds``).  ``FP_CONTRACT`` is off: one IR instruction is one
+(``_pocl_workarounds``), and the cheap ones, which PoCL 3.0 leaves as
+out-of-line library calls, are spelled inline (``vselect``, ``vconvert``,
+``LANEWISE_MATH``, ``_packed_types``).  ``FP_CONTRACT`` is off: one IR instruction is one
 rounding, as in numpy.
 
 Kernels write each output to its own planar buffer (``out[y*W + x]``,
-bottom row first) with ``vstoreN`` (the last, partial segment of a row
-stores lane by lane), or, with ``reduce=True``, sum each output over the
+bottom row first) with unaligned vector stores (the last, partial segment
+of a row stores lane by lane), or, with ``reduce=True``, sum each output over the
 image into one partial sum per work-group (local-memory reduction; the host
 adds the partial sums in float64).
 
