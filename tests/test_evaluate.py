@@ -175,3 +175,31 @@ def test_axis_program_matches_the_gradient_transform():
         assert np.array_equal(ref[w.name], got[w.name])
     assert set(np.unique(got["axis"])) <= {0.0, 1.0, 2.0}
     assert (got["axis"] != 2.0).any()
+
+
+def test_forced_axis_gradients_agree_with_the_chosen_axis_where_it_is_chosen():
+    """``gradient_program(..., axis=...)`` uses one axis's kernels at every
+    pixel (the metric's LHS evaluates both and combines them by the rule's
+    own choice, made before the jitter): where the per-pixel rule picks x
+    the x-forced map equals its gradient, where it picks y the y-forced
+    one, so the combination is the rule's map.  Alone a forced axis is
+    worse (edges near-parallel to it): the disk's radius total is 6.7% low
+    with x or y only at 64x64."""
+    from adelta.emit.numpy import EvalInputs, evaluate
+    from adelta.ir.ops import Op
+    from adelta.transform.gradient import Wrt, gradient_program
+    shader = Shader.load("corpus/disk.adsl")
+    wrt = [Wrt(Op.PARAM, shader.layout.component("radius"))]
+    w = h = 64
+    seeds = {c: np.ones((h, w)) for c in "rgb"}
+    inputs = EvalInputs(shader.values(), shader.uniforms(w, h), seeds=seeds)
+    chosen = evaluate(gradient_program(shader.program, wrt, axis_output=True), w, h, inputs, dtype=np.float64)
+    forced = {a: evaluate(gradient_program(shader.program, wrt, axis=a), w, h, inputs,
+                          dtype=np.float64)[wrt[0].name] for a in "xy"}
+    axis = chosen["axis"]
+    assert (axis == 1.0).any() and (axis == 0.0).any()
+    combined = np.where(axis == 1.0, forced["x"], np.where(axis == 0.0, forced["y"], 0.5 * (forced["x"] + forced["y"])))
+    np.testing.assert_allclose(combined, chosen[wrt[0].name], rtol=1e-9, atol=1e-9)
+    assert not np.allclose(forced["x"], chosen[wrt[0].name])
+    with pytest.raises(ValueError):
+        gradient_program(shader.program, wrt, axis="z")

@@ -25,14 +25,20 @@ LHS  the integral from a to b of grad(K f) . (b - a) by the midpoint rule
      * FD, SPSA, AD: K = K*, i.e. each point gets a random pixel offset in
        [-1, 1]^2 and a random parameter offset in [-xi, xi]^n.
      * Ours (adelta): our gradient already pre-filters along the sampling
-       axis it picks per pixel (a 1-D box of the same width), so only the
-       orthogonal image axis (and parameter space) is sampled.  Each point
-       is evaluated twice, once jittered in y only and once in x only, with
-       the gradient program also reporting its per-pixel axis choice; a
-       pixel takes the y-jittered value where that evaluation chose x, the
-       x-jittered value where the other chose y (and the mean of both where
-       these choices disagree).  ``lhs_filter="box"`` instead jitters both
-       axes like the other methods (double-filtering along the axis).
+       axis (a 1-D box of the same width), so only the orthogonal image
+       axis (and parameter space) is sampled.  Each point is evaluated
+       twice, with the x-axis kernels at every pixel and y jittered, and
+       with the y-axis kernels and x jittered (each K*-filtered: one axis
+       by the kernels, the other by the jitter), and a pixel takes the one
+       of the axis our rule chooses there, decided once, at the line's
+       centre without jitter (the mean of both where neither axis sees an
+       edge).
+       The axis must not be chosen by the jittered evaluation itself:
+       taking each evaluation's value where it chose its own axis selects
+       samples by their outcome, which biased the estimate along curved
+       edges (+5% of the disk's arc, +13% of a wedge's).
+       ``lhs_filter="box"`` instead jitters both axes like the other
+       methods (double-filtering along the axis).
 
 The image is the sum over channels R+G+B.  Error = pixel mean of
 |LHS - RHS|.  The metric is evaluated without random variables.
@@ -168,6 +174,8 @@ class _Evaluator:
             wrt = [Wrt(Op.PARAM, i) for i in range(self.n)]
             if method == "adelta":
                 prog = adelta_program_with_axis(self.forward, wrt)
+            elif method in ("adelta_x", "adelta_y"):   # one axis's kernels at every pixel
+                prog = gradient_program(self.forward, wrt, "adelta", axis=method[-1])
             else:
                 prog = gradient_program(self.forward, wrt, method)
             self._programs[method] = (prog, [w.name for w in wrt])
@@ -247,17 +255,18 @@ def gradient_error(shader_path_or_shader, size, params=None, method: str = "adel
     steps = _steps_for(method, step)
     lhs_by_step = {s: np.zeros((ev.h, ev.w)) for s in steps}
     lhs = np.zeros((ev.h, ev.w))
+    if method == "adelta" and lhs_filter == "axis":
+        # each pixel's axis, chosen once at the line's centre without jitter
+        _, axis_map = ev.directional("adelta", x0, d_theta, 0.0, 0.0)
+        take_x = np.where(axis_map == 1.0, 1.0, np.where(axis_map == 0.0, 0.0, 0.5))
     for t in ts:
         o = lrng.uniform(-1.0, 1.0, 2)
         jit = lrng.uniform(-xi, xi, n)
         x = xa + t * seg + jit
         if method == "adelta" and lhs_filter == "axis":
-            gy_only, ax_a = ev.directional("adelta", x, d_theta, 0.0, o[1])  # x kernels: jitter y
-            gx_only, ax_b = ev.directional("adelta", x, d_theta, o[0], 0.0)  # y kernels: jitter x
-            only_a = (ax_a == 1.0) & (ax_b != 0.0)   # on x kernels: the y-jittered value
-            only_b = (ax_b == 0.0) & (ax_a != 1.0)   # on y kernels: the x-jittered value
-            val = np.where(only_a, gy_only, np.where(only_b, gx_only, 0.5 * (gy_only + gx_only)))
-            lhs += val
+            g_x, _ = ev.directional("adelta_x", x, d_theta, 0.0, o[1])  # x kernels, y jittered
+            g_y, _ = ev.directional("adelta_y", x, d_theta, o[0], 0.0)  # y kernels, x jittered
+            lhs += take_x * g_x + (1.0 - take_x) * g_y
         elif method in ("adelta", "ad"):
             g, _ = ev.directional(method, x, d_theta, o[0], o[1])
             lhs += g

@@ -409,9 +409,10 @@ def kernel_flips(b: Builder, forward: Program, seeds: dict[int, int], ctx: Kerne
     return count, smallest
 
 
-def kernel_weights(b: Builder, flips):
+def kernel_weights(b: Builder, flips, axis: str | None = None):
     """Per-pixel weight of each kernel (section 6, 6.1): 1/2 on each valid
-    kernel of the chosen axis; also (choose_x, x_saw, y_saw)."""
+    kernel of the chosen axis (``axis`` "x" or "y": that axis at every
+    pixel); also (choose_x, x_saw, y_saw)."""
     one, zero, half = b.f(1.0), b.f(0.0), b.f(0.5)
     valid = [b.op(Op.LE, count, one) for count, _ in flips]
     m_x = b.op(Op.MIN, flips[0][1], flips[1][1])
@@ -420,6 +421,8 @@ def kernel_weights(b: Builder, flips):
     x_saw = b.op(Op.LT, m_x, sentinel)
     y_saw = b.op(Op.LT, m_y, sentinel)
     choose_x = b.or_(b.not_(y_saw), b.and_(x_saw, b.op(Op.GE, m_x, m_y)))
+    if axis is not None:
+        choose_x = b.b(axis == "x")
     on_axis = [choose_x, choose_x, b.not_(choose_x), b.not_(choose_x)]
     weights = [b.select(b.and_(valid[d], on_axis[d]), half, zero) for d in range(KERNELS)]
     return weights, (choose_x, x_saw, y_saw)
@@ -625,7 +628,7 @@ def sampled_anything(b: Builder, forward: Program, kernels: list[KernelContext])
 
 def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
                      info: Continuity | None = None, axis_output: bool = False,
-                     lazy: bool = True) -> Program:
+                     lazy: bool = True, axis: str | None = None) -> Program:
     """Build the per-pixel gradient program (outputs named ``Wrt.name``).
     With ``axis_output`` (adelta only) one more output, ``axis``: 1.0 where
     the pixel's gradient came from the x-axis kernels, 0.0 from y, 2.0 where
@@ -635,9 +638,15 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
     marked ``LAZY``: where no kernel samples a jump the plain AD gradient is
     used, and a backend may skip the Aδ part for a block of pixels of which
     none samples one (the OpenCL kernels do: most of an image is away from
-    its edges)."""
+    its edges).
+
+    ``axis`` ("x" or "y", adelta only) uses that axis's two kernels at every
+    pixel instead of choosing per pixel (the error metric's unbiased
+    estimator needs the kernel fixed before the sample is drawn)."""
     if method not in METHODS:
         raise ValueError(f"unknown gradient method {method!r}")
+    if axis not in (None, "x", "y"):
+        raise ValueError(f"axis must be 'x', 'y' or None, not {axis!r}")
     info = info or analyse(forward)
     base = Program(list(forward.instrs), list(forward.spans), [], dict(forward.names), dict(forward.meta))
     b = Builder(base)
@@ -656,7 +665,7 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
     if adelta:
         kernels = [KernelContext(b, info, n, d, adelta=True) for d in range(KERNELS)]
         flips = [kernel_flips(b, forward, seeds, ctx) for ctx in kernels]
-        w, (choose_x, x_saw, y_saw) = kernel_weights(b, flips)
+        w, (choose_x, x_saw, y_saw) = kernel_weights(b, flips, axis)
         # the axis is known before the pass: only its two kernels are differentiated
         contexts = [KernelContext(b, info, n, (choose_x, 0, 2), adelta=True),
                     KernelContext(b, info, n, (choose_x, 1, 3), adelta=True)]
