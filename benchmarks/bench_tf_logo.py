@@ -28,6 +28,7 @@ import time
 import numpy as np
 
 from adelta.api import Shader
+from adelta.evaluate.reference import box3, supersampled_difference
 from adelta.fit.command import fit
 from adelta.io.images import read_image
 
@@ -37,31 +38,13 @@ TARGET = "targets/tf_logo.png"
 COMPONENTS = ("s1.x", "s0.z", "s2.y", "c1.x", "c0.y", "c3.x", "view.x", "view.y")
 
 
-def box3(a):
-    """3x3 box blur (edges repeated), numpy only."""
-    p = np.pad(a, 1, mode="edge")
-    h, w = a.shape
-    return sum(p[i:i + h, j:j + w] for i in range(3) for j in range(3)) / 9.0
-
-
-def supersampled_map(shader, comp, size, k=8, h=2e-2):
-    base = shader.layout.init_vector()
-    e = np.zeros_like(base)
-    e[shader.layout.component(comp)] = h
-
-    def image(v):
-        im = shader.render((size[0] * k, size[1] * k), v, backend="opencl").astype(np.float64)
-        return im.reshape(size[1], k, size[0], k, -1).mean(axis=(1, 3)).sum(-1)
-    return (image(base + e) - image(base - e)) / (2 * h)
-
-
 def gradient_table(size=(96, 96)) -> list[str]:
     cast = Shader.load(CAST)
     shaders = {"march": Shader.load(MARCH), "cast": cast}
     rows = ["| component | FD sum | march: corr | march: rel. L1 | march sum | cast: corr | cast: rel. L1 | cast sum |",
             "|---|--:|--:|--:|--:|--:|--:|--:|"]
     for comp in COMPONENTS:
-        fd = box3(supersampled_map(cast, comp, size))
+        fd = box3(supersampled_difference(cast, comp, size))
         cells = [comp, f"{fd.sum():.1f}"]
         for name in ("march", "cast"):
             g = box3(shaders[name].grad(size, comp, backend="opencl").astype(np.float64))

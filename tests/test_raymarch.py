@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from adelta.api import Shader
+from adelta.evaluate.reference import box3, supersampled_difference
 
 MARCH = "corpus/raymarch/sphere_march.adsl"
 CAST = "corpus/raymarch/sphere_cast.adsl"
@@ -143,7 +144,7 @@ def test_interior_crease_of_a_shaded_box(comp):
     terms yaw's correlation was 0.66)."""
     s = Shader.from_source(open("corpus/raymarch/box_march.adsl").read(), "box_march.adsl")
     size = (96, 96)
-    fd = _supersampled_map(s, comp, size, k=8, h=0.04)
+    fd = supersampled_difference(s, comp, size, k=8, h=0.04)
     g = s.grad(size, comp, backend="opencl").astype(np.float64)
     background = s.render(size, s.layout.init_vector(), backend="opencl")[..., 0] == 1.0
     padded = np.pad(background, 1, constant_values=True)
@@ -152,26 +153,6 @@ def test_interior_crease_of_a_shaded_box(comp):
     assert corr > 0.9, (comp, corr)
     assert abs(g[interior].sum() - fd[interior].sum()) <= 0.3 * abs(fd[interior].sum()), \
         (comp, g[interior].sum(), fd[interior].sum())
-
-
-def _supersampled_map(shader, comp, size, k, h):
-    """Central difference (step h) of the k x k-supersampled render,
-    R+G+B, per pixel."""
-    base = shader.layout.init_vector()
-    e = np.zeros_like(base)
-    e[shader.layout.component(comp)] = h
-
-    def image(v):
-        im = shader.render((size[0] * k, size[1] * k), v, backend="opencl").astype(np.float64)
-        return im.reshape(size[1], k, size[0], k, -1).mean(axis=(1, 3)).sum(-1)
-    return (image(base + e) - image(base - e)) / (2 * h)
-
-
-def box3(a):
-    """3x3 box blur (edges repeated), numpy only."""
-    p = np.pad(a, 1, mode="edge")
-    h, w = a.shape
-    return sum(p[i:i + h, j:j + w] for i in range(3) for j in range(3)) / 9.0
 
 
 # A held-out shape (not in the corpus): a tilted torus under a perspective
@@ -210,7 +191,7 @@ def test_held_out_torus_silhouette_against_supersampled_renders(comp):
     0.96-1.01x; center.x 0.86x)."""
     s = Shader.from_source(TORUS, "torus.adsl")
     size = (96, 96)
-    fd = _supersampled_map(s, comp, size, k=4, h=1e-2)
+    fd = supersampled_difference(s, comp, size, k=4, h=1e-2)
     g = s.grad(size, comp, backend="opencl").astype(np.float64)
     corr = np.corrcoef(box3(fd).ravel(), box3(g).ravel())[0, 1]
     assert corr > 0.9, (comp, corr)

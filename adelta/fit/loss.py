@@ -87,7 +87,7 @@ def pool2(img: np.ndarray) -> np.ndarray:
     for dy in range(fy):          # the sources in row-major order, as a loop over them would add
         for dx in range(fx):
             part = v[:, dy, :, dx]
-            acc = part + 0.0 if acc is None else acc + part
+            acc = part.copy() if acc is None else acc + part
     return acc * (1.0 / (fy * fx))
 
 
