@@ -758,6 +758,76 @@ def test_lazy_gradient_skips_pixels_without_jumps_and_agrees(runtime, strategy, 
         assert np.count_nonzero(reference[name]) > 0 or name not in ("d0", "d2")
 
 
+def test_hidden_edges_set_no_flag_and_the_background_skips_the_ad_block(runtime):
+    """A disk hidden under an opaque band, on a background of constant
+    colour: the flag of the pixels whose Aδ gradient the edge kernel
+    computes is set along the band's edges only (the disk's edge flips,
+    but no output sees it: its liveness is taken from the pixel's values),
+    the first kernel computes the AD side inside a block that the
+    background skips, and the gradient is the one built without either
+    shortcut, on both backends."""
+    from adelta.transform.gradient import Wrt, gradient_program
+    b = Builder()
+    x, y = b.leaf(Op.COORD, 0), b.leaf(Op.COORD, 1)
+    cx, cy, r, x0, x1, disk_colour, band_colour = (b.leaf(Op.PARAM, i) for i in range(7))
+    dx, dy = b.sub(x, cx), b.sub(y, cy)
+    in_disk = b.op(Op.LT, b.add(b.mul(dx, dx), b.mul(dy, dy)), b.mul(r, r))
+    in_band = b.and_(b.op(Op.GT, x, x0), b.op(Op.LT, x, x1))
+    col = b.select(in_band, band_colour, b.select(in_disk, disk_colour, b.f(0.125)))
+    for c in "rgb":
+        b.output(c, col)
+    wrt = [Wrt(Op.PARAM, i) for i in range(7)]
+    lazy, full = gradient_program(b.program, wrt), gradient_program(b.program, wrt, lazy=False)
+    w, h = 61, 29
+    seeds = {c: np.ones((h, w), np.float32) for c in "rgb"}
+    inputs = EvalInputs(np.array([30.0, 14.0, 6.0, 20.0, 40.0, 0.5, 0.75]), seeds=seeds)
+    flag = lazy.instrs[dict(lazy.outputs)["d0"]].args[0]
+    probe = Program(list(lazy.instrs), list(lazy.spans), [("flag", flag)], {}, {})
+    flagged = evaluate(probe, w, h, inputs)["flag"].astype(bool)
+    columns = np.nonzero(flagged.any(axis=0))[0]
+    assert set(columns) <= {19, 20, 39, 40}, columns   # pixel centres x + 0.5 either side of 20 and 40
+    assert flagged[:, 20].all() and flagged[:, 39].all()
+    want = evaluate(full, w, h, inputs, dtype=np.float64)
+    got = evaluate(lazy, w, h, inputs, dtype=np.float64)
+    for name in want:   # equal values (AD's -0 may be the lazy side's +0)
+        np.testing.assert_array_equal(got[name], want[name], err_msg=name)
+    assert np.count_nonzero(want["d5"]) == 0 and np.count_nonzero(want["d6"]) > 0
+    assert "reach a parameter" in runtime.kernel_source(lazy).text
+    assert_matches(evaluate(lazy, w, h, inputs), runtime.evaluate(lazy, w, h, inputs), np.float32, exact=False)
+    sums = runtime.evaluate(lazy, w, h, inputs, reduce=True)
+    for name, plane in want.items():
+        assert sums[name] == pytest.approx(plane.sum(), rel=1e-5, abs=1e-4), name
+
+
+def test_inputs_and_outputs_lie_at_the_devices_base_address_alignment(runtime):
+    """PoCL reads a host array in place only at the device's base address
+    alignment (otherwise it copies it at every call): output planes are
+    allocated aligned, and an input that is not is copied into an aligned
+    array kept for the next call; the results do not depend on it."""
+    from adelta.runtime.opencl import aligned_empty
+    assert runtime.alignment >= 64 and runtime.alignment % 64 == 0
+    assert aligned_empty((0,), np.float32, runtime.alignment).shape == (0,)
+    for shape in [(3, 5), (7,)]:
+        a = aligned_empty(shape, np.float32, runtime.alignment)
+        assert a.shape == shape and a.flags.c_contiguous and a.ctypes.data % runtime.alignment == 0
+    b = Builder()
+    x = b.leaf(Op.COORD, 0)
+    s = b.leaf(Op.SEED, "r")
+    b.output("r", b.mul(s, x))
+    w, h = 13, 4
+    backing = np.zeros(w * h + 16, np.float32)
+    shift = next(j for j in range(1, 16) if backing[j:].ctypes.data % runtime.alignment)
+    misaligned = backing[shift:shift + w * h].reshape(h, w)
+    misaligned[:] = np.arange(w * h).reshape(h, w)
+    got = runtime.evaluate(b.program, w, h, EvalInputs(np.zeros(0), seeds={"r": misaligned}))
+    assert got["r"].ctypes.data % runtime.alignment == 0
+    np.testing.assert_array_equal(got["r"], evaluate(b.program, w, h, EvalInputs(np.zeros(0), seeds={"r": misaligned}))["r"])
+    staged = [a for a in runtime._staging.values() if a.shape == (h, w)]
+    assert staged and all(a.ctypes.data % runtime.alignment == 0 for a in staged)
+    again = runtime.evaluate(b.program, w, h, EvalInputs(np.zeros(0), seeds={"r": 2 * misaligned}))
+    np.testing.assert_array_equal(again["r"], 2 * got["r"])
+
+
 @pytest.fixture(scope="module")
 def block_runtime() -> OpenCLRuntime:
     return OpenCLRuntime(lazy="block")

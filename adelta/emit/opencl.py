@@ -830,10 +830,13 @@ class _KernelWriter:
         the values that wait)."""
         prog = self.program
         flag, outs = lazy_selects(prog, self.wanted)
-        if flag is None or self.part != "whole":
+        if flag is None or self.part not in ("whole", "eager"):
             return None, [], set()
+        # (in a split's first kernel: its AD side's ``select(reaches, AD,
+        # 0)``, skipped where the pixels' branches reach no parameter)
         eager_roots = [flag] + [prog.instrs[v].args[2] for v in outs] + \
-            [v for _, v in self.wanted if v not in outs]
+            [v for _, v in self.wanted if v not in outs] + \
+            ([self.split_flag] if self.split_flag is not None else [])
         eager = live_values(prog, eager_roots)
         adelta_side = live_values(prog, [prog.instrs[v].args[1] for v in outs])
         waiting = {k for k, site in self.emitted() if site == CENTRE and adelta_side[k] and not eager[k]}
@@ -852,9 +855,9 @@ class _KernelWriter:
         for v in self.lazy_outputs:
             t = self.em.type_name(prog.instrs[v].type, self.width_of(v))
             w.line(f"{t} {self.name(v, CENTRE)} = {self.ref(prog.instrs[v].args[2], CENTRE, self.width_of(v))};")
-        flag = self.ref(self.lazy_flag, CENTRE, self.width_of(self.lazy_flag))
-        test = f"adelta_any{self.vw}({flag})" if self.width_of(self.lazy_flag) > 1 else flag
-        with w.block(f"if ({test}) {{  // some pixel samples a jump: the Aδ gradient"):
+        what = "some pixel samples a jump: the Aδ gradient" if self.part == "whole" else \
+            "some pixel's branches reach a parameter: the AD gradient"
+        with w.block(f"if ({self._lazy_test()}) {{  // {what}"):
             for k, site in rows:
                 if site == CENTRE and k in self.lazy:
                     self.emit_value(k, self.place(site))
@@ -1024,6 +1027,8 @@ class _KernelWriter:
             w.line(f"const int{self.vw} edge = {flag};  // pixels whose Aδ gradient the edge kernel computes")
             if self.masked:
                 w.line(f"const {self.em.mask_type(self.vw)} away = lane_ok & ~{self._as_mask('edge')};")
+        skipped_zero = self._lazy_outputs_skip_to_zero()
+        later = []
         for j, (name, v) in enumerate(self.wanted):
             t = self.program.instrs[v].type
             value = self.ref(v, CENTRE, self.vw)
@@ -1032,8 +1037,12 @@ class _KernelWriter:
                 if ins.op is Op.CONST and const_attr_value(ins) == 0:
                     continue   # acc + 0 is not folded (it would turn -0 into +0)
                 mask = "away" if name in self.masked else "lane_ok"
-                w.line(f"acc{j} += {vselect(mask, self._as_real(value, t), f'({self.real}{self.vw})(0)')};"
-                       f"  // {name}")
+                line = (f"acc{j} += {vselect(mask, self._as_real(value, t), f'({self.real}{self.vw})(0)')};"
+                        f"  // {name}")
+                if skipped_zero and v in self.lazy_outputs:
+                    later.append(line)
+                else:
+                    w.line(line)
                 continue
             if self.gathered:
                 w.line(f"adelta_scatter_{self.real}{self.vw}({value}, lanes, pix, out{j});  // {name}")
@@ -1041,9 +1050,25 @@ class _KernelWriter:
             elem, stored = {"f": (self.real, value), "i": ("int", value),
                             "b": ("uchar", vconvert(f"({value} & 1)", f"uchar{self.vw}"))}[t]
             w.line(f"adelta_store_{elem}{self.vw}({stored}, lanes, out{j} + pixel);  // {name}")
+        if later:   # outputs that are 0 where their block was skipped add nothing there
+            with w.block(f"if ({self._lazy_test()}) {{"):
+                for line in later:
+                    w.line(line)
         if self.split_flag is not None:
             w.line(f"if (adelta_any{self.vw}(edge)) n_edges = "
                    f"adelta_record{self.vw}(edge, lanes, y * W + x0, edge_pixels + edge_base, n_edges);")
+
+    def _lazy_outputs_skip_to_zero(self) -> bool:
+        """Whether every lazy output is 0 where its block is skipped (the
+        first kernel's ``select(reaches, AD, 0)``)."""
+        return bool(self.lazy_outputs) and all(
+            self.program.instrs[self.program.instrs[v].args[2]].op is Op.CONST
+            and const_attr_value(self.program.instrs[self.program.instrs[v].args[2]]) == 0
+            for v in self.lazy_outputs)
+
+    def _lazy_test(self) -> str:
+        flag = self.ref(self.lazy_flag, CENTRE, self.width_of(self.lazy_flag))
+        return f"adelta_any{self.vw}({flag})" if self.width_of(self.lazy_flag) > 1 else flag
 
     def _as_real(self, value: str, ir_type: str) -> str:
         if ir_type == "f":

@@ -205,6 +205,9 @@ class OpenCLRuntime:
         self._seen: dict[int, _ProgramEntry] = {}
         self._buffers: dict[tuple, object] = {}
         self._last_args: dict = {}   # kernel -> its arguments at the last launch
+        # PoCL reads a USE_HOST_PTR array in place only at this alignment
+        self.alignment = max(64, int(self.device.mem_base_addr_align) // 8)
+        self._staging: dict = {}     # input key -> an aligned copy of a misaligned input
         self._persistent: set = set()  # ids of the buffers in self._buffers
 
     # ------------------------------------------------------------ building
@@ -418,7 +421,7 @@ class OpenCLRuntime:
         def upload(role, values, key=None):
             key = role if key is None else (role, key)
             if key not in uploaded:
-                uploaded[key] = self._host_buffer(values(), dtype)
+                uploaded[key] = self._host_buffer(values(), dtype, key)
             return uploaded[key]
 
         args = [np.int32(width), np.int32(height), np.int32(launch.rows_per_item),
@@ -432,15 +435,27 @@ class OpenCLRuntime:
             args.append(upload("seed", lambda: _seed_plane(inputs, name, width, height), name)[1])
         return args
 
-    def _host_buffer(self, values: np.ndarray, dtype) -> tuple:
+    def _host_buffer(self, values: np.ndarray, dtype, key=None) -> tuple:
         """(host array, buffer over it): a read-only input the kernel reads
         in place (``USE_HOST_PTR``: no copy on a CPU device, and no copy
         command to wait for: three seed planes at 512x512 took 0.35-0.45 ms
-        to copy, the parameter vectors 40 us each).  The caller keeps the
-        pair until the kernels that read it have finished."""
+        to copy, the parameter vectors 40 us each).  PoCL reads a host
+        array in place only at the device's base address alignment (128
+        bytes; numpy's are 16-byte aligned) and otherwise allocates and
+        fills a copy of its own at every call (1.1 ms of a 2.7 ms gradient
+        of olympic_rings10 at 512x512, its three seed planes): an array
+        that is not aligned is copied into an aligned one, kept per
+        ``key`` and reused.  The caller keeps the pair until the kernels
+        that read it have finished."""
         host = np.ascontiguousarray(values, dtype=dtype)
         if not host.size:
             host = np.zeros(1, dtype=dtype)
+        if host.ctypes.data % self.alignment:
+            staged = self._staging.get(key)
+            if staged is None or staged.shape != host.shape or staged.dtype != host.dtype:
+                staged = self._staging[key] = aligned_empty(host.shape, host.dtype, self.alignment)
+            np.copyto(staged, host)
+            host = staged
         flags = self._cl.mem_flags.READ_ONLY | self._cl.mem_flags.USE_HOST_PTR
         return host, self._cl.Buffer(self.context, flags, hostbuf=host)
 
@@ -451,16 +466,17 @@ class OpenCLRuntime:
         cl, images = self._cl, []
         flags = cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR
         # outputs of one host type are planes of one block (``image`` hands
-        # three of them back as one HxWx3 view), 64 bytes apart or a
-        # multiple of it
+        # three of them back as one HxWx3 view), each at the device's base
+        # address alignment (PoCL copies a misaligned host array, see
+        # ``_host_buffer``)
         planes: dict[np.dtype, list] = {}
         for j, (_, ir_type) in enumerate(source.outputs):
             planes.setdefault(np.dtype(_host_dtype(ir_type, dtype)), []).append(j)
         hosts = [None] * len(source.outputs)
         for host_dtype, members in planes.items():
-            per_line = max(1, 64 // host_dtype.itemsize)
+            per_line = max(1, self.alignment // host_dtype.itemsize)
             stride = -(-(width * height) // per_line) * per_line
-            block = np.empty((len(members), stride), dtype=host_dtype)
+            block = aligned_empty((len(members), stride), host_dtype, self.alignment)
             for row, j in enumerate(members):
                 hosts[j] = block[row, :width * height].reshape(height, width)
         for host in hosts:
@@ -524,6 +540,16 @@ class OpenCLRuntime:
         if host.size:
             self._cl.enqueue_copy(self.queue, buf, host)
         return buf
+
+
+def aligned_empty(shape, dtype, alignment: int) -> np.ndarray:
+    """An uninitialised C-contiguous array whose data starts at a multiple
+    of ``alignment`` bytes."""
+    dtype = np.dtype(dtype)
+    nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    raw = np.empty(nbytes + alignment, dtype=np.uint8)
+    start = (-raw.ctypes.data) % alignment
+    return raw[start:start + nbytes].view(dtype).reshape(shape)
 
 
 @dataclass(frozen=True)

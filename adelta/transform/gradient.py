@@ -42,6 +42,7 @@ from adelta.ir.ops import OPS, Op
 from adelta.ir.passes import eliminate_dead_code, instantiate, rebuild
 from adelta.ir.program import LAZY, STOPGRAD, Builder, Instr, Program, const_attr_value, stop_gradient
 from adelta.sema.continuity import DISCONTINUITY_SOURCES, Continuity, analyse
+from adelta.transform.sparsity import nonzero_condition
 from adelta.transform.rules import FLIP_RULES, GRAD_RULES, PARTIALS, RAYMARCH_HIT, MissingGradientRule, dot, \
     live_operands, reads_neighbours, reverse_ad
 
@@ -70,8 +71,10 @@ class KernelContext:
     ``direction`` None is the context of rules that read no neighbour
     (shared by all kernels): reading one there is a bug."""
 
-    def __init__(self, b: Builder, info: Continuity, n_forward: int, direction: int | None, adelta: bool):
+    def __init__(self, b: Builder, info: Continuity, n_forward: int, direction: int | None, adelta: bool,
+                 centre_only: bool = False):
         self.b = b
+        self.centre_only = centre_only
         self.info = info
         self.n_forward = n_forward
         self.direction = direction
@@ -358,6 +361,25 @@ def _receives_adjoint(forward: Program, k: int) -> bool:
     return True
 
 
+def liveness(b: Builder, forward: Program, seeds: dict[int, int], ctx: KernelContext) -> dict[int, int]:
+    """{value: whether its adjoint may be non-zero} for the values whose
+    rule runs, in reverse program order: a backward pass of Booleans
+    mirroring the rules' structural zeros (``rules.live_operands``)."""
+    live: dict[int, int] = {v: b.b(True) for v in seeds}
+    out: dict[int, int] = {}
+    for k in range(len(forward.instrs) - 1, -1, -1):
+        here = live.get(k)
+        if here is None or b.is_const(here, False) or not _receives_adjoint(forward, k):
+            continue
+        out[k] = here
+        for operand, alive in live_operands(ctx, k, here):
+            if b.is_const(alive, False):
+                continue
+            prev = live.get(operand)
+            live[operand] = alive if prev is None else b.or_(prev, alive)
+    return out
+
+
 def kernel_flips(b: Builder, forward: Program, seeds: dict[int, int], ctx: KernelContext):
     """(flip count, smallest |Δc|) of one kernel, from forward values: the
     discontinuities it samples whose adjoint may be non-zero (a backward
@@ -372,21 +394,12 @@ def kernel_flips(b: Builder, forward: Program, seeds: dict[int, int], ctx: Kerne
     rule.  A forward pass after the liveness pass marks the values such
     flips make jump (from live flips only, so that it reads no neighbour
     the count did not already need)."""
-    live: dict[int, int] = {v: b.b(True) for v in seeds}
     active_flips: dict[int, tuple[int, int]] = {}
-    for k in range(len(forward.instrs) - 1, -1, -1):
-        here = live.get(k)
-        if here is None or b.is_const(here, False) or not _receives_adjoint(forward, k):
-            continue
+    for k, here in liveness(b, forward, seeds, ctx).items():
         flip_rule = FLIP_RULES.get(forward.instrs[k].op)
         flip = flip_rule(ctx, k) if flip_rule else None
         if flip is not None:
             active_flips[k] = (b.and_(flip[0], here), flip[1])
-        for operand, alive in live_operands(ctx, k, here):
-            if b.is_const(alive, False):
-                continue
-            prev = live.get(operand)
-            live[operand] = alive if prev is None else b.or_(prev, alive)
     count = b.f(0.0)
     smallest = b.f(NO_FLIP)
     jumped: dict[int, int] = {}
@@ -589,40 +602,69 @@ def may_be_nonfinite(program: Program) -> list[bool]:
 PACK_BITS = 31  # Boolean values packed into one int word by ``sampled_anything``
 
 
-def sampled_anything(b: Builder, forward: Program, kernels: list[KernelContext]) -> int:
-    """Whether any kernel of the pixel samples a jump of any operation
-    (liveness aside): where none does, the Aδ gradient is the AD gradient
-    (up to the difference quotients of its rules).
+def _feeds_gradient_stop(program: Program) -> list[bool]:
+    """Values that reach a gradient-stopped value (a marched depth): their
+    jumps move the values computed from it (a hit point) without an
+    adjoint path, so liveness cannot rule them out."""
+    out = [False] * len(program.instrs)
+    for k in range(len(program.instrs) - 1, -1, -1):
+        ins = program.instrs[k]
+        if ins.attr == STOPGRAD or out[k]:
+            for a in ins.args:
+                out[a] = True
+    return out
 
-    The Boolean results (the comparisons) are packed into int words, 31
-    to a word, so that one neighbour read and one test per word and kernel
+
+def sampled_anything(b: Builder, forward: Program, seeds: dict[int, int], kernels: list[KernelContext],
+                     centre: KernelContext) -> int:
+    """Whether any kernel of the pixel may sample a live jump: where none
+    does, the Aδ gradient is the AD gradient (up to the difference
+    quotients of its rules, whose operands jump only at flips).
+
+    Liveness is taken from this pixel's values alone (``centre``, a
+    ``centre_only`` context: every neighbour test of the rules' liveness
+    counted as passed), a superset of each kernel's: a jump that no
+    output sees here (a hidden shape's edge, the face choice of a box the
+    ray misses) sets no flag.  Jumps that reach a gradient stop (a ray
+    march's tests, which move its depth) set it wherever they flip.  The Boolean results (the comparisons) are
+    packed into int words, 31 to a word, with a word of their liveness
+    beside, so that one neighbour read and one test per word and kernel
     cover them all: the test runs at every pixel, and a neighbour read of
     each comparison would cost more than the forward pass."""
     out = b.b(False)
+    live = liveness(b, forward, seeds, centre)
+    stopped = _feeds_gradient_stop(forward)
     packed = []
     for k, ins in enumerate(forward.instrs):
         rule = FLIP_RULES.get(ins.op)
         if rule is None or not _receives_adjoint(forward, k):
             continue
+        here = b.b(True) if stopped[k] else live.get(k)
+        if here is None:
+            continue
         flips = [(ctx, rule(ctx, k)) for ctx in kernels]
         flips = [(ctx, flip) for ctx, flip in flips if flip is not None]
         if not flips:
             continue
-        if ins.op is Op.ATAN2:
+        if forward.instrs[k].op is Op.ATAN2:
             for _, flip in flips:
-                out = b.or_(out, flip[0])
-        elif ins.type == "b":
-            packed.append(k)
+                out = b.or_(out, b.and_(here, flip[0]))
+        elif forward.instrs[k].type == "b":
+            packed.append((k, here))
         else:
             for ctx, _ in flips:
-                out = b.or_(out, b.op(Op.NE, k, ctx.nb(k)))
+                out = b.or_(out, b.and_(here, b.op(Op.NE, k, ctx.nb(k))))
     zero = b.i(0)
     for start in range(0, len(packed), PACK_BITS):
-        word = zero
-        for bit, k in enumerate(packed[start:start + PACK_BITS]):
+        word, mask = zero, zero
+        for bit, (k, here) in enumerate(packed[start:start + PACK_BITS]):
             word = b.add(word, b.select(k, b.i(1 << bit), zero))
+            mask = b.add(mask, b.select(here, b.i(1 << bit), zero))
+        changed = None
         for d in range(len(kernels)):
-            out = b.or_(out, b.op(Op.NE, word, b.op(Op.NB, word, attr=kernels[d].direction)))
+            change = b.op(Op.BITXOR, word, b.op(Op.NB, word, attr=kernels[d].direction))
+            changed = change if changed is None else b.op(Op.BITOR, changed, change)
+        out = b.or_(out, b.op(Op.NE, b.op(Op.BITAND, changed, mask), zero))
     return out
 
 
@@ -660,8 +702,14 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
     ad = KernelContext(b, info, n, None, adelta=False)
     ad_grads = None
     if adelta and lazy:
-        # the AD gradient, exact where no kernel samples a discontinuity
+        # the AD gradient, exact where no kernel samples a discontinuity;
+        # zero where no branch the pixel takes reaches a parameter (the
+        # background), which a kernel may skip (``adelta.transform.sparsity``)
         ad_grads = reverse_pass(b, forward, seeds, wrt, [ad], [b.f(1.0)], ad)
+        reaches = nonzero_condition(b, list(ad_grads.values()), usable=lambda c: c < n)
+        if reaches is not None:
+            ad_grads = {w: g if b.is_const(g) else b.op(Op.SELECT, reaches, g, b.f(0.0), attr=LAZY)
+                        for w, g in ad_grads.items()}
     if adelta:
         kernels = [KernelContext(b, info, n, d, adelta=True) for d in range(KERNELS)]
         flips = [kernel_flips(b, forward, seeds, ctx) for ctx in kernels]
@@ -678,7 +726,8 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
         none_saw = b.not_(b.or_(x_saw, y_saw))
         axis = b.select(none_saw, b.f(2.0), b.select(choose_x, b.f(1.0), b.f(0.0)))
     if ad_grads is not None:
-        sampled = sampled_anything(b, forward, kernels)
+        centre = KernelContext(b, info, n, None, adelta=True, centre_only=True)
+        sampled = sampled_anything(b, forward, seeds, kernels, centre)
         if not b.is_const(sampled, False):
             grads = {w: b.op(Op.SELECT, sampled, grads[w], ad_grads[w], attr=LAZY) for w in wrt}
             if axis is not None:

@@ -582,19 +582,27 @@ def live_operands(ctx, k, live):
     """[(operand, may its adjoint be non-zero)] given ``live``, whether
     value ``k``'s adjoint may be: the rule's contribution is zero wherever
     its partial is structurally zero (the untaken branch of a select, a
-    comparison that does not flip, a zero factor)."""
+    comparison that does not flip, a zero factor).
+
+    In a ``centre_only`` context every test that reads a neighbour counts
+    as passed: the result, from this pixel's values alone, is a superset
+    of every kernel's (the lazy flag's gate, ``sampled_anything``)."""
     ins = ctx.ins(k)
     b = ctx.b
     kind = OPS[ins.op].kind
+    centre = ctx.centre_only
     if kind == "select":
         c, l, r = ins.args
         out = [(l, b.and_(live, c)), (r, b.and_(live, b.not_(c)))]
         if ctx.adelta and ctx.x_dependent(c) and ctx.disc(c) and ins.attr != NO_DIRAC:
             # (F_n - F) (H_n - H) is zero where F does not jump; where H does
             # not flip is left to the comparison's own flip test
-            out.append((c, b.and_(live, b.op(Op.NE, ctx.nb(k), k))))
+            out.append((c, live if centre else b.and_(live, b.op(Op.NE, ctx.nb(k), k))))
         return out
     if kind in ("compare", "jump"):
+        if centre:
+            # (a superset of where the flip rule samples a jump)
+            return [(a, live) for a in ins.args] if ctx.adelta and ctx.x_dependent(k) else []
         flip = FLIP_RULES[ins.op](ctx, k)
         if flip is None:
             return []
@@ -604,6 +612,8 @@ def live_operands(ctx, k, live):
             return [(ins.args[0], live)]
         if not ctx.adelta or not ctx.x_dependent(k):
             return []
+        if centre:
+            return [(a, live) for a in ins.args]
         jumped = b.and_(live, b.op(Op.NE, ctx.nb(k), k))
         out, earlier = [], b.b(False)
         for a in ins.args:
@@ -614,7 +624,12 @@ def live_operands(ctx, k, live):
         return []
     if ins.op is Op.MUL:
         x, y = ins.args
-        x_seen = ctx.nb_value(x) if ctx.adelta and ctx.sampled(x) and ctx.sampled(y) else x  # rule_mul
+        if ctx.adelta and ctx.sampled(x) and ctx.sampled(y):
+            if centre:  # rule_mul reads x at the neighbour: y's adjoint may be non-zero
+                return [(x, _and_nonzero(ctx, live, y)), (y, live)]
+            x_seen = ctx.nb_value(x)  # rule_mul
+        else:
+            x_seen = x
         return [(x, _and_nonzero(ctx, live, y)), (y, _and_nonzero(ctx, live, x_seen))]
     if kind == "c0" and ctx.adelta and any(_composed_operands(ctx, ins)):
         return [(a, live) for a in ins.args]  # difference quotients (rule_composition)
