@@ -59,7 +59,10 @@ LAZY): only pixels near an edge need the Aδ side, which is 5-20x the
 forward program.  Two ways to skip it elsewhere (``LAZY_MODES``):
 
 ``split``      (default) two kernels.  The first (``eager``) computes the
-               flag, the AD side and the other outputs over the image, and
+               flag, the AD side and the other outputs over the image (the
+               AD side, ``select(reaches, AD, 0)`` marked LAZY, inside
+               ``if (any(reaches))`` with its sums: vectors of background,
+               whose branches reach no parameter, skip it), and
                appends the pixels whose flag is set to a per-work-item list
                (raster order); the host compacts the lists in work-item
                order (deterministic, unlike atomics) and the second

@@ -23,6 +23,11 @@ Facts about PoCL this module is built around (``notes/stack.md``):
   returns (``USE_HOST_PTR``: no copy on a CPU device, no copy command to
   wait for), and work buffers (partial sums, a lazy split's pixel lists)
   are reused across calls of the same size;
+* PoCL reads a host array in place only at the device's base address
+  alignment (128 bytes here) and copies it at every call otherwise: the
+  output planes are allocated at that alignment, and a misaligned input
+  (numpy aligns to 16 bytes) is copied into an aligned array kept for the
+  next call;
 * a gradient program split in two kernels (``adelta.emit.opencl``, lazy
   mode ``split``) runs as: the first kernel, a read of its per-work-item
   pixel counts, a compaction of the pixel lists in work-item order

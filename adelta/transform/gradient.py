@@ -29,6 +29,13 @@ times.  Values that do not depend on the sampling axes are their own
 neighbours, so the rules collapse to AD there without any neighbour read
 (section 6.2): the builder's hash-consing makes those cases free.
 
+With ``lazy`` (the default) each output is ``select(sampled, Aδ, AD)``:
+``sampled`` is set where some kernel may sample a jump that an output
+sees (``sampled_anything``: liveness from the pixel's own values, a
+superset of every kernel's), and the AD side is ``select(reaches, AD,
+0)`` where ``reaches`` says which pixels' branches reach a parameter at
+all (``adelta.transform.sparsity``), so that backends may skip either.
+
 The output program reads neighbour values only of forward values; its
 backends evaluate it with a one-pixel margin around the image.
 """
@@ -69,7 +76,9 @@ class Wrt:
 class KernelContext:
     """What the rules see while building one kernel's part of the pass.
     ``direction`` None is the context of rules that read no neighbour
-    (shared by all kernels): reading one there is a bug."""
+    (shared by all kernels): reading one there is a bug.  A
+    ``centre_only`` context is that of the lazy flag's liveness, whose
+    neighbour tests count as passed (``rules.live_operands``)."""
 
     def __init__(self, b: Builder, info: Continuity, n_forward: int, direction: int | None, adelta: bool,
                  centre_only: bool = False):
