@@ -366,6 +366,15 @@ def ratio(num, den):
     return num[0] / den[0], num[1] / den[1]
 
 
+def paired_ratio(num: "Case | None", den: "Case | None") -> float | None:
+    """The median over the rounds of num's time / den's time in the same
+    round: drift of the shared machine between rounds cancels (the ratio of
+    medians moved 20% between two runs where this moved 1-5%)."""
+    if num is None or den is None or num.error or den.error or len(num.times) != len(den.times):
+        return None
+    return statistics.median(a / b for a, b in zip(num.times, den.times))
+
+
 def fmt_ratio(r) -> str:
     if r is None:
         return "n/a"
@@ -421,13 +430,20 @@ def report(meta: dict, stats: dict, extra: dict, builds: dict, peers: dict, pixe
     L.append("")
     L.append("## The issue's targets (ratio of medians, ratio of minimums in parentheses)")
     L.append("")
-    L.append("| shader | OpenCL vs llvmpipe (>= 2x) | | OpenCL vs numpy (>= 5x) | | gradient / render (<= 3x) | | gradient map / render |")
-    L.append("|---|---:|---|---:|---|---:|---|---:|")
+    L.append("`paired`: the median over the rounds of the round's gradient time / the same round's render "
+             "time (the machine's drift between rounds cancels).")
+    L.append("")
+    L.append("| shader | OpenCL vs llvmpipe (>= 2x) | | OpenCL vs numpy (>= 5x) | | gradient / render (<= 3x) | | "
+             "gradient / render, paired | gradient map / render | same, paired |")
+    L.append("|---|---:|---|---:|---|---:|---|---:|---:|---:|")
     for name, st in stats.items():
         r_gl, r_np = ratio(st["gl"], st["cl"]), ratio(st["np"], st["cl"])
         r_g, r_m = ratio(st["grad"], st["cl"]), ratio(st["gmap"], st["cl"])
+        paired = extra[name].get("paired", {})
+        fmt_paired = {k: "n/a" if paired.get(k) is None else f"{paired[k]:.2f}x" for k in ("grad", "gmap")}
         L.append(f"| {name} | {fmt_ratio(r_gl)} | {verdict(r_gl, 2)} | {fmt_ratio(r_np)} | {verdict(r_np, 5)} | "
-                 f"{fmt_ratio(r_g)} | {verdict(r_g, 3, at_least=False)} | {fmt_ratio(r_m)} |")
+                 f"{fmt_ratio(r_g)} | {verdict(r_g, 3, at_least=False)} | {fmt_paired['grad']} | "
+                 f"{fmt_ratio(r_m)} | {fmt_paired['gmap']} |")
     L.append("")
     L.append("## Throughput (megapixels per second, from the median; from the minimum in parentheses)")
     L.append("")
@@ -647,6 +663,10 @@ def main(argv=None) -> int:
              for sc in shaders}
     for case in cases:
         stats[case.shader][case.key] = case.stats()
+    by_key = {(c.shader, c.key): c for c in cases}
+    for sc in shaders:
+        extra[sc.name]["paired"] = {key: paired_ratio(by_key.get((sc.name, key)), by_key.get((sc.name, "cl")))
+                                    for key in ("grad", "gmap")}
     text = report(meta, stats, extra, builds, peer_info if args.peers else {}, w * h)
     print(text)
     errors = [f"{c.shader} {c.key}: {c.error}" for c in cases if c.error]
