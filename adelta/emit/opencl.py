@@ -1064,10 +1064,8 @@ class _KernelWriter:
     def _lazy_outputs_skip_to_zero(self) -> bool:
         """Whether every lazy output is 0 where its block is skipped (the
         first kernel's ``select(reaches, AD, 0)``)."""
-        return bool(self.lazy_outputs) and all(
-            self.program.instrs[self.program.instrs[v].args[2]].op is Op.CONST
-            and const_attr_value(self.program.instrs[self.program.instrs[v].args[2]]) == 0
-            for v in self.lazy_outputs)
+        skipped = [self.program.instrs[self.program.instrs[v].args[2]] for v in self.lazy_outputs]
+        return bool(skipped) and all(ins.op is Op.CONST and const_attr_value(ins) == 0 for ins in skipped)
 
     def _lazy_test(self) -> str:
         flag = self.ref(self.lazy_flag, CENTRE, self.width_of(self.lazy_flag))

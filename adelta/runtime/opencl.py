@@ -447,8 +447,8 @@ class OpenCLRuntime:
         to copy, the parameter vectors 40 us each).  PoCL reads a host
         array in place only at the device's base address alignment (128
         bytes; numpy's are 16-byte aligned) and otherwise allocates and
-        fills a copy of its own at every call (1.1 ms of a 2.7 ms gradient
-        of olympic_rings10 at 512x512, its three seed planes): an array
+        fills a copy of its own at every call (1.1 ms of olympic_rings10's
+        2.7 ms plain AD gradient at 512x512, its three seed planes): an array
         that is not aligned is copied into an aligned one, kept per
         ``key`` and reused.  The caller keeps the pair until the kernels
         that read it have finished."""

@@ -635,11 +635,13 @@ def sampled_anything(b: Builder, forward: Program, seeds: dict[int, int], kernel
     counted as passed), a superset of each kernel's: a jump that no
     output sees here (a hidden shape's edge, the face choice of a box the
     ray misses) sets no flag.  Jumps that reach a gradient stop (a ray
-    march's tests, which move its depth) set it wherever they flip.  The Boolean results (the comparisons) are
-    packed into int words, 31 to a word, with a word of their liveness
-    beside, so that one neighbour read and one test per word and kernel
-    cover them all: the test runs at every pixel, and a neighbour read of
-    each comparison would cost more than the forward pass."""
+    march's tests, which move its depth) set it wherever they flip.
+
+    The Boolean results (the comparisons) are packed into int words, 31
+    to a word, with a word of their liveness beside, so that one neighbour
+    read per word and kernel and one test per word cover them all: the
+    test runs at every pixel, and a neighbour read of each comparison
+    would cost more than the forward pass."""
     out = b.b(False)
     live = liveness(b, forward, seeds, centre)
     stopped = _feeds_gradient_stop(forward)
@@ -655,10 +657,10 @@ def sampled_anything(b: Builder, forward: Program, seeds: dict[int, int], kernel
         flips = [(ctx, flip) for ctx, flip in flips if flip is not None]
         if not flips:
             continue
-        if forward.instrs[k].op is Op.ATAN2:
+        if ins.op is Op.ATAN2:
             for _, flip in flips:
                 out = b.or_(out, b.and_(here, flip[0]))
-        elif forward.instrs[k].type == "b":
+        elif ins.type == "b":
             packed.append((k, here))
         else:
             for ctx, _ in flips:
@@ -730,21 +732,21 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
     else:
         contexts, weights = [shared], [b.f(1.0)]
     grads = reverse_pass(b, forward, seeds, wrt, contexts, weights, shared)
-    axis = None
+    chosen_axis = None
     if adelta and axis_output:
         none_saw = b.not_(b.or_(x_saw, y_saw))
-        axis = b.select(none_saw, b.f(2.0), b.select(choose_x, b.f(1.0), b.f(0.0)))
+        chosen_axis = b.select(none_saw, b.f(2.0), b.select(choose_x, b.f(1.0), b.f(0.0)))
     if ad_grads is not None:
         centre = KernelContext(b, info, n, None, adelta=True, centre_only=True)
         sampled = sampled_anything(b, forward, seeds, kernels, centre)
         if not b.is_const(sampled, False):
             grads = {w: b.op(Op.SELECT, sampled, grads[w], ad_grads[w], attr=LAZY) for w in wrt}
-            if axis is not None:
-                axis = b.op(Op.SELECT, sampled, axis, b.f(2.0), attr=LAZY)
+            if chosen_axis is not None:
+                chosen_axis = b.op(Op.SELECT, sampled, chosen_axis, b.f(2.0), attr=LAZY)
     for w in wrt:
         b.output(w.name, grads[w])
-    if axis is not None:
-        b.output("axis", axis)
+    if chosen_axis is not None:
+        b.output("axis", chosen_axis)
     program = eliminate_dead_code(b.program)
     program.meta.pop("remap", None)
     program.meta["stage"] = "gradient"
