@@ -60,6 +60,11 @@ class NumpyBackend:
             return {k: float(np.sum(v, dtype=np.float64)) for k, v in out.items()}
         return out
 
+    @staticmethod
+    def input_array(shape, dtype=np.float32) -> np.ndarray:
+        """An uninitialised array to pass as an input (a seed plane)."""
+        return np.empty(shape, dtype=dtype)
+
 
 _BACKENDS: dict[str, object] = {}
 

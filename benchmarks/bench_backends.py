@@ -159,7 +159,9 @@ class ShaderCases:
         self.grad_program = s.gradient_program([Wrt(Op.PARAM, i) for i in range(self.n_params)], "adelta")
         self.grad_ir_s = time.perf_counter() - t0
         self.grad_names = [Wrt(Op.PARAM, i).name for i in range(self.n_params)]
-        seeds = {c: np.ones((h, w), np.float32) for c in "rgb"}
+        seeds = {c: be.input_array((h, w), np.float32) for c in "rgb"}   # as a fit allocates them
+        for plane in seeds.values():
+            plane.fill(1.0)
         grad_in = EvalInputs(self.theta, s.uniforms(w, h), seeds=seeds)
         fwd_in = EvalInputs(self.theta, s.uniforms(w, h))
         self.grad_inputs = grad_in

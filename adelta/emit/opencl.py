@@ -983,9 +983,19 @@ class _KernelWriter:
         w.forget_source()
         rows = [(k, site) for k, site in emitted if site is not None]
         if self.gathered:
-            w.line("// the listed pixels, one a lane")
-            self.emit_centre_values(rows, every_site=True)
-            self.emit_outputs()
+            vw = self.vw
+            with w.block(f"for (int i0 = (int)get_global_id(0) * {vw}; i0 < n_edges; "
+                         f"i0 += (int)get_global_size(0) * {vw}) {{"):
+                w.line("// the listed pixels, one a lane")
+                w.line(f"const int lanes = n_edges - i0 < {vw} ? n_edges - i0 : {vw};")
+                w.line(f"const int{vw} pix = adelta_load_index{vw}(edge_pixels, i0, lanes);")
+                w.line(f"const int{vw} px = pix % W;")
+                w.line(f"const int{vw} py = pix / W;")
+                if self.reduce:
+                    iota = ", ".join(str(i) for i in range(vw))
+                    self.write_lane_mask(f"(int{vw})({iota}) < lanes")
+                self.emit_centre_values(rows, every_site=True)
+                self.emit_outputs()
             return
         if self.shared and self.rolling:
             self.write_rolling_rows(rows)
@@ -1094,7 +1104,8 @@ class _KernelWriter:
             args += ["__global int* edge_count /* [work-item] */",
                      "__global int* edge_pixels /* [work-item][pixels per work-item] */"]
         elif self.gathered:
-            args += ["const int n_edges", "__global const int* edge_pixels /* y * W + x */"]
+            args += ["__global const int* edge_total /* [1]: pixels listed */",
+                     "__global const int* edge_pixels /* y * W + x */"]
         if self.reduce:
             args.append(f"__global {r}* partial /* [group][{len(self.wanted)} outputs] */")
         else:
@@ -1167,7 +1178,8 @@ class _KernelWriter:
             if self.part == "eager":
                 w.line("edge_count[item] = n_edges;")
             return
-        self.write_accumulators("(px >= x0) & (px < x0 + lanes)" if m else "px < x0 + lanes", n_out)
+        self.write_lane_mask("(px >= x0) & (px < x0 + lanes)" if m else "px < x0 + lanes")
+        self.write_accumulators(n_out)
         with w.block("if (x0 < W && y0 < H) {"):
             self.write_rows()
         if self.part == "eager":
@@ -1175,35 +1187,30 @@ class _KernelWriter:
         self.write_group_sum(n_out)
 
     def write_edges_body(self, n_out: int) -> None:
-        """The edge kernel: lane l of work-item i is pixel
-        ``edge_pixels[i * VW + l]`` (the last one repeated past the list's
-        end, never written); every site is computed from the lane's own
-        coordinates."""
-        w, vw = self.w, self.vw
-        w.line(f"const int i0 = (int)get_global_id(0) * {vw};")
-        w.line(f"const int lanes = n_edges - i0 < {vw} ? n_edges - i0 : {vw};")
-        if not self.reduce:
-            w.line("if (lanes <= 0) return;")
-        w.line(f"const int{vw} pix = adelta_load_index{vw}(edge_pixels, i0, lanes);")
-        w.line(f"const int{vw} px = pix % W;")
-        w.line(f"const int{vw} py = pix / W;")
-        if not self.reduce:
-            self.write_rows()
-            return
-        iota = ", ".join(str(i) for i in range(vw))
-        self.write_accumulators(f"(int{vw})({iota}) < lanes", n_out)
-        with w.block("if (lanes > 0) {"):
-            self.write_rows()
-        self.write_group_sum(n_out)
+        """The edge kernel: a fixed number of work-items (one per group)
+        take the list's vectors in turn, ``edge_total[0]`` pixels written
+        by the compaction (no host round trip between the kernels); lane l
+        of vector i is pixel ``edge_pixels[i * VW + l]`` (the last one
+        repeated past the list's end, never written); every site is
+        computed from the lane's own coordinates."""
+        self.w.line("const int n_edges = edge_total[0];")
+        if self.reduce:
+            self.write_accumulators(n_out)
+        self.write_rows()
+        if self.reduce:
+            self.write_group_sum(n_out)
 
     def _as_mask(self, ints: str) -> str:
         """An int-mask vector expression as the mask ``select`` takes for
         this kernel's reals."""
         return vconvert(f"({ints})", f"long{self.vw}") if self.em.fp64 else f"({ints})"
 
-    def write_accumulators(self, lane_ok: str, n_out: int) -> None:
-        """The reduce kernels' lane mask and per-output vector sums."""
+    def write_lane_mask(self, lane_ok: str) -> None:
+        """The reduce kernels' mask of the lanes that are pixels to add."""
         self.w.line(f"const {self.em.mask_type(self.vw)} lane_ok = {self._as_mask(lane_ok)};")
+
+    def write_accumulators(self, n_out: int) -> None:
+        """The reduce kernels' per-output vector sums."""
         for j in range(n_out):
             self.w.line(f"{self.real}{self.vw} acc{j} = ({self.real}{self.vw})(0);")
 

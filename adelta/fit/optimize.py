@@ -315,6 +315,15 @@ class Problem:
             self.gradient(theta, self.scales0, 0, 0, 0, np.random.default_rng(0), (-1, 0))
         self._cached = None
 
+    def _seed_planes(self) -> dict[str, np.ndarray]:
+        """dL/d(colour) planes, kept across iterations and allocated as the
+        backend reads them in place (``input_array``)."""
+        planes = self.__dict__.get("_seeds")
+        if planes is None:
+            make = getattr(self.backend, "input_array", lambda shape, dtype: np.empty(shape, dtype))
+            planes = self._seeds = {c: make((self.height, self.width), self.dtype) for c in "rgb"}
+        return planes
+
     def gradient(self, theta, scales, stage: int, noise_seed: int, iteration: int,
                  rng: np.random.Generator, ctx) -> np.ndarray:
         """dLoss_stage / dz for the Adam variables z at (theta, scales)."""
@@ -324,7 +333,9 @@ class Problem:
         if method in ("adelta", "ad"):
             img = self.render(theta, scales, noise_seed, iteration, ctx)
             _, gimg = self.loss.value_and_grad(img, stage)
-            seeds = {c: np.ascontiguousarray(gimg[:, :, k], dtype=self.dtype) for k, c in enumerate("rgb")}
+            seeds = self._seed_planes()
+            for k, c in enumerate("rgb"):
+                np.copyto(seeds[c], gimg[:, :, k], casting="same_kind")
             inputs = EvalInputs(params=np.asarray(theta, dtype=np.float64), uniforms=self.uniforms,
                                 scales=np.asarray(scales, dtype=np.float64), seed=noise_seed,
                                 iteration=iteration, seeds=seeds)

@@ -29,9 +29,12 @@ Facts about PoCL this module is built around (``notes/stack.md``):
   (numpy aligns to 16 bytes) is copied into an aligned array kept for the
   next call;
 * a gradient program split in two kernels (``adelta.emit.opencl``, lazy
-  mode ``split``) runs as: the first kernel, a read of its per-work-item
-  pixel counts, a compaction of the pixel lists in work-item order
-  (``_COMPACT_SOURCE``) and the edge kernel over the compacted list.
+  mode ``split``) runs as three commands with one wait at the end: the
+  first kernel, a one-work-item compaction of its per-work-item pixel
+  lists in work-item order (``_COMPACT_SOURCE``), and the edge kernel,
+  a fixed number of work-items looping over the compacted list (a host
+  read of the counts between the kernels left the device idle while the
+  host worked out the launch).
 
 Build failures become an ``AdeltaError`` pointing at the generated line
 and at the ``.adsl`` line behind it.
@@ -142,15 +145,18 @@ class _Compiled:
 
 # Copies each work-item's recorded pixels into one list (offsets from the host).
 _COMPACT_SOURCE = """
-__kernel void adelta_compact(__global const int* count, __global const int* offset,
-                             __global const int* recorded, const int capacity, const int items,
-                             __global int* list) {
-    const int item = (int)get_global_id(0);
-    if (item >= items) return;
-    const int n = count[item];
-    __global const int* from = recorded + item * capacity;
-    __global int* to = list + offset[item];
-    for (int i = 0; i < n; ++i) to[i] = from[i];
+__kernel void adelta_compact(__global const int* count, __global const int* recorded, const int capacity,
+                             const int items, __global int* list, __global int* total) {
+    // one work-item: the lists one after the other, in work-item order
+    if (get_global_id(0) != 0) return;
+    int n = 0;
+    for (int item = 0; item < items; ++item) {
+        const int c = count[item];
+        __global const int* from = recorded + item * capacity;
+        for (int i = 0; i < c; ++i) list[n + i] = from[i];
+        n += c;
+    }
+    total[0] = n;
 }
 """
 
@@ -214,6 +220,10 @@ class OpenCLRuntime:
         self.alignment = max(64, int(self.device.mem_base_addr_align) // 8)
         self._staging: dict = {}     # input key -> an aligned copy of a misaligned input
         self._persistent: set = set()  # ids of the buffers in self._buffers
+        # work-items of a lazy split's edge kernel, each taking every
+        # edge_items-th vector of the list: enough groups to balance the
+        # device's threads, few partial sums to read
+        self.edge_items = 16 * max(1, int(self.device.max_compute_units))
 
     # ------------------------------------------------------------ building
 
@@ -314,22 +324,25 @@ class OpenCLRuntime:
         uploaded: dict = {}
         args = self._arguments(source, width, height, inputs, dtype, launch, uploaded)
         recording = self._edge_buffers(source, launch)
-        edge_args = None
-        if recording:
-            edge_args = self._arguments(source.edges, width, height, inputs, dtype, launch, uploaded)
         if reduce:
             partial = self._buffer("partial", launch.groups * len(source.outputs) * dtype.itemsize)
             self._run(compiled.kernel, args + recording + [partial], launch)
-            # the edge kernel's pixel counts are the first wait; the first
-            # kernel's sums are read after the edge kernel's (two waits, not three)
-            edge_sums = self._run_edges(compiled, edge_args, recording, launch, dtype, None) if recording else {}
-            sums = self._read_sums(source, launch.groups, "partial", dtype)
-            for name, s in edge_sums.items():
+            if not recording:
+                return self._read_sums(source, launch.groups, "partial", dtype)
+            # (the edge kernel's arguments are made while the first kernel runs)
+            edge_args = self._arguments(source.edges, width, height, inputs, dtype, launch, uploaded)
+            edge_groups = self._run_edges(compiled, edge_args, recording, launch, dtype, None)
+            first = self._copy_sums(source, launch.groups, "partial", dtype)
+            edge = self._copy_sums(source.edges, edge_groups, "edge_partial", dtype)
+            self.queue.finish()   # the one wait
+            sums = _added_sums(source, first)
+            for name, s in _added_sums(source.edges, edge).items():
                 sums[name] += s
             return sums
         images = self._output_images(source, width, height, dtype)
         self._run(compiled.kernel, args + recording + [buf for _, buf in images], launch)
         if recording:
+            edge_args = self._arguments(source.edges, width, height, inputs, dtype, launch, uploaded)
             self._run_edges(compiled, edge_args, recording, launch, dtype, images)
         return self._finish_images(source, images)
 
@@ -342,35 +355,28 @@ class OpenCLRuntime:
         return [self._buffer("edge_count", items * 4), self._buffer("edge_pixels", items * capacity * 4)]
 
     def _run_edges(self, compiled: _Compiled, args: list, recording: list, launch: "_Launch",
-                   dtype, images) -> dict:
-        """The second kernel of a lazy split over the pixels the first
-        recorded (compacted in work-item order, so results do not depend on
-        scheduling): scatters into ``images``, or returns its sums."""
-        cl, source, edges = self._cl, compiled.source, compiled.source.edges
+                   dtype, images) -> int | None:
+        """Enqueue the second kernel of a lazy split over the pixels the
+        first recorded, compacted on the device in work-item order (so that
+        results do not depend on scheduling, and the host waits once, at the
+        end): it scatters into ``images``, or writes per-group sums into the
+        buffer ``edge_partial`` (returns their number)."""
+        source, edges = compiled.source, compiled.source.edges
         items, capacity = _edge_list_shape(source, launch)
-        counts = np.empty(items, dtype=np.int32)
-        cl.enqueue_copy(self.queue, counts, recording[0])
-        total = int(counts.sum())
-        if total == 0:
-            return {name: 0.0 for name, _ in edges.outputs}
-        offsets = np.zeros(items, dtype=np.int32)
-        np.cumsum(counts[:-1], out=offsets[1:])
         listed = self._buffer("edge_list", items * capacity * 4)   # sized for every pixel: reused
-        groups = -(-items // 64)
-        self._run(self._compact_kernel(), [recording[0], self._upload("edge_offsets", offsets, np.int32),
-                                           recording[1], np.int32(capacity), np.int32(items), listed],
-                  _Launch(1, (groups * 64,), (64,), groups))
-        n_items = -(-total // edges.vector_width)
+        total = self._buffer("edge_total", 4)
+        self._run(self._compact_kernel(), [recording[0], recording[1], np.int32(capacity), np.int32(items),
+                                           listed, total], _Launch(1, (1,), (1,), 1))
+        n_items = self.edge_items
         edge_launch = _Launch(1, (n_items, 1), (1, 1), n_items)
-        head = args + [np.int32(total), listed]
+        head = args + [total, listed]
         if images is None:
-            most = -(-items * capacity // edges.vector_width)
-            partial = self._buffer("edge_partial", most * len(edges.outputs) * dtype.itemsize)
+            partial = self._buffer("edge_partial", n_items * len(edges.outputs) * dtype.itemsize)
             self._run(compiled.edges, head + [partial], edge_launch)
-            return self._read_sums(edges, n_items, "edge_partial", dtype, most)
+            return n_items
         by_name = {name: buf for (name, _), (_, buf) in zip(source.outputs, images)}
         self._run(compiled.edges, head + [by_name[name] for name, _ in edges.outputs], edge_launch)
-        return {}
+        return None
 
     def _compact_kernel(self):
         kernel = self._kernels.get("compact")
@@ -452,17 +458,24 @@ class OpenCLRuntime:
         that is not aligned is copied into an aligned one, kept per
         ``key`` and reused.  The caller keeps the pair until the kernels
         that read it have finished."""
-        host = np.ascontiguousarray(values, dtype=dtype)
-        if not host.size:
-            host = np.zeros(1, dtype=dtype)
-        if host.ctypes.data % self.alignment:
-            staged = self._staging.get(key)
-            if staged is None or staged.shape != host.shape or staged.dtype != host.dtype:
-                staged = self._staging[key] = aligned_empty(host.shape, host.dtype, self.alignment)
-            np.copyto(staged, host)
-            host = staged
+        values = np.asarray(values)
+        if not values.size:
+            values = np.zeros(1, dtype=dtype)
+        host = values
+        if values.dtype != dtype or not values.flags.c_contiguous or values.ctypes.data % self.alignment:
+            # one copy (and conversion) into the kept aligned array
+            host = self._staging.get(key)
+            if host is None or host.shape != values.shape or host.dtype != dtype:
+                host = self._staging[key] = aligned_empty(values.shape, dtype, self.alignment)
+            np.copyto(host, values, casting="unsafe")
         flags = self._cl.mem_flags.READ_ONLY | self._cl.mem_flags.USE_HOST_PTR
         return host, self._cl.Buffer(self.context, flags, hostbuf=host)
+
+    def input_array(self, shape, dtype=np.float32) -> np.ndarray:
+        """An uninitialised array that ``evaluate`` reads in place as an
+        input (a seed plane): at the device's base address alignment, so
+        that no copy is made at each call (0.13 ms a 512x512 plane)."""
+        return aligned_empty(shape, dtype, self.alignment)
 
     def _output_images(self, source: KernelSource, width, height, dtype) -> list[tuple]:
         """The arrays evaluate returns, each wrapped as the device buffer the
@@ -508,17 +521,19 @@ class OpenCLRuntime:
         return {name: _ir_array(host, ir_type)
                 for (name, ir_type), (host, _) in zip(source.outputs, images)}
 
-    def _read_sums(self, source: KernelSource, groups: int, role: str, dtype,
-                   allocated: int | None = None) -> dict:
+    def _read_sums(self, source: KernelSource, groups: int, role: str, dtype) -> dict:
         """Each output's sum over the first ``groups`` per-group partial sums
-        of buffer ``role`` (allocated for ``allocated`` groups, default
-        ``groups``)."""
-        n_out = len(source.outputs)
-        partial = np.empty((groups, n_out), dtype=dtype)
-        nbytes = (groups if allocated is None else allocated) * n_out * dtype.itemsize
-        self._cl.enqueue_copy(self.queue, partial, self._buffer(role, nbytes))
-        sums = partial.astype(np.float64).sum(axis=0)
-        return {name: float(s) for (name, _), s in zip(source.outputs, sums)}
+        of buffer ``role``."""
+        partial = self._copy_sums(source, groups, role, dtype)
+        self.queue.finish()
+        return _added_sums(source, partial)
+
+    def _copy_sums(self, source: KernelSource, groups: int, role: str, dtype) -> np.ndarray:
+        """Enqueue the copy of buffer ``role``'s per-group partial sums
+        (``groups`` of them) into a new host array; valid after a wait."""
+        partial = np.empty((groups, len(source.outputs)), dtype=dtype)
+        self._cl.enqueue_copy(self.queue, partial, self._buffer(role, partial.nbytes), is_blocking=False)
+        return partial
 
     @staticmethod
     def _empty_result(source, width, height, dtype, reduce) -> dict:
@@ -563,6 +578,12 @@ class _Launch:
     global_size: tuple[int, int]
     local_size: tuple[int, int]
     groups: int
+
+
+def _added_sums(source: KernelSource, partial: np.ndarray) -> dict:
+    """{output: the sum of its column of per-group partial sums, in float64}."""
+    sums = partial.sum(axis=0, dtype=np.float64)
+    return {name: float(s) for (name, _), s in zip(source.outputs, sums)}
 
 
 def _edge_list_shape(source: KernelSource, launch: _Launch) -> tuple[int, int]:
