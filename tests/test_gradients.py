@@ -210,3 +210,41 @@ def test_grad_without_seeds_equals_seeds_of_one(backend):
         b = s.grad(size, comp, backend=backend, seeds=ones)
         np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6)
         assert np.count_nonzero(a) > 0
+
+
+@pytest.mark.parametrize("name", ["olympic_rings", "tf_logo_cast"])
+def test_axis_specialised_program_equals_the_full_one_where_jumps_lie_along_one_axis(name):
+    """The lazy flag keeps the axes apart (``axis_flags``): where only the x
+    kernels (only the y kernels) may sample a live jump, the program with
+    its axis choice fixed to that axis (``axis_specialised``: the other
+    axis's flip tests and neighbours folded away) gives the full program's
+    gradient bit for bit; elsewhere it may not."""
+    from adelta.emit.numpy import EvalInputs, evaluate
+    from adelta.emit.opencl import lazy_selects
+    from adelta.ir.ops import Op
+    from adelta.ir.passes import eliminate_dead_code
+    from adelta.ir.program import Program
+    from adelta.transform.gradient import Wrt, axis_flags, axis_specialised
+    shader = _load(name)
+    full = shader.gradient_program([Wrt(Op.PARAM, i) for i in range(shader.layout.size)])
+    flag, _ = lazy_selects(full, full.outputs)
+    sampled_x, sampled_y = axis_flags(full, flag)
+    flags = eliminate_dead_code(Program(list(full.instrs), list(full.spans),
+                                        [("sx", sampled_x), ("sy", sampled_y)]))
+    w, h = 96, 64
+    seeds = {c: np.ones((h, w), np.float32) for c in "rgb"}
+    inputs = EvalInputs(shader.values(), shader.uniforms(w, h), seeds=seeds)
+    axes = evaluate(flags, w, h, inputs)
+    x_only = axes["sx"].astype(bool) & ~axes["sy"].astype(bool)
+    y_only = axes["sy"].astype(bool) & ~axes["sx"].astype(bool)
+    assert x_only.sum() > 20 and y_only.sum() > 20
+    got = evaluate(full, w, h, inputs)
+    differs = False
+    for axis, where in (("x", x_only), ("y", y_only)):
+        one = axis_specialised(full, axis)
+        assert len(one.instrs) < 0.8 * len(full.instrs)
+        mine = evaluate(one, w, h, inputs)
+        for out, _ in full.outputs:
+            np.testing.assert_array_equal(mine[out][where], got[out][where], err_msg=f"{axis} {out}")
+            differs |= bool(np.any(mine[out][~where] != got[out][~where]))
+    assert differs   # the specialisation is not the identity

@@ -236,6 +236,47 @@ def test_builder_folds_and_shares():
     assert b.select(b.b(True), x, b.f(1.0)) == x
 
 
+def test_builder_absorbs_repeated_boolean_operands():
+    b = Builder()
+    x, y = b.leaf(Op.COORD, 0), b.leaf(Op.COORD, 1)
+    p, q, r = (b.op(Op.LT, x, b.f(c)) for c in (1.0, 2.0, 3.0))
+    chain = b.or_(p, b.or_(q, r))
+    assert b.or_(r, chain) == chain           # r | (p | (q | r))
+    assert b.or_(chain, q) == chain
+    assert b.and_(p, b.and_(q, p)) == b.and_(q, p)
+    assert b.or_(p, b.and_(p, q)) == p        # absorption
+    assert b.and_(p, b.or_(p, q)) == p
+    assert b.or_(p, b.and_(q, r)) not in (p, b.and_(q, r))
+    assert b.op(Op.LT, y, x) not in (p, q, r)
+
+
+def test_builder_hoists_operations_over_a_select_where_both_sides_exist():
+    """With ``hoisted`` = {c}, op(select(c, p, q)) becomes select(c, op(p),
+    op(q)) when op(p) and op(q) are already built (the reverse pass over
+    the chosen axis reuses the four kernels' flip tests), and nothing
+    changes otherwise; the values are the same as without hoisting."""
+    from adelta.emit.numpy import EvalInputs, evaluate
+    b = Builder()
+    x, y = b.leaf(Op.COORD, 0), b.leaf(Op.COORD, 1)
+    c = b.op(Op.LT, x, y)
+    px, qx = b.op(Op.SIN, x), b.op(Op.SIN, y)
+    p, q = b.sub(px, y), b.sub(qx, y)            # both sides exist
+    chosen = b.select(c, px, qx)
+    b.hoisted = frozenset({c})
+    hoisted = b.sub(chosen, y)
+    assert b.instr(hoisted).op is Op.SELECT and b.instr(hoisted).args == (c, p, q)
+    absent = b.mul(chosen, x)                     # neither side exists: built as written
+    assert b.instr(absent).op is Op.MUL
+    flag = b.op(Op.GT, b.select(c, x, y), y)      # gt(x, y) was never built: not hoisted
+    b.hoisted = frozenset()
+    plain = b.sub(chosen, y)
+    b.program.outputs = [("h", hoisted), ("p", plain), ("a", absent), ("f", b.op(Op.BTOF, flag))]
+    out = evaluate(b.program, 5, 4, EvalInputs(np.zeros(0), {}))
+    np.testing.assert_array_equal(out["h"], out["p"])
+    xs, ys = np.meshgrid(np.arange(5) + 0.5, np.arange(4) + 0.5)
+    np.testing.assert_allclose(out["f"], np.where(xs < ys, xs > ys, False).astype(float))
+
+
 def test_counted_loop_inside_dynamic_if_and_counter_declared_outside():
     img = shade("""
     float s = 0.0; int i = 100;

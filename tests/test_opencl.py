@@ -826,6 +826,17 @@ def test_inputs_and_outputs_lie_at_the_devices_base_address_alignment(runtime):
     assert staged and all(a.ctypes.data % runtime.alignment == 0 for a in staged)
     again = runtime.evaluate(b.program, w, h, EvalInputs(np.zeros(0), seeds={"r": 2 * misaligned}))
     np.testing.assert_array_equal(again["r"], 2 * got["r"])
+    # an input_array is read in place: nothing staged for it; a float64 plane
+    # is converted straight into its kept copy
+    plane = runtime.input_array((h, w))
+    assert plane.dtype == np.float32 and plane.ctypes.data % runtime.alignment == 0
+    plane[:] = 3 * misaligned
+    staged_before = {k: id(v) for k, v in runtime._staging.items()}
+    third = runtime.evaluate(b.program, w, h, EvalInputs(np.zeros(0), seeds={"r": plane}))
+    np.testing.assert_array_equal(third["r"], 3 * got["r"])
+    assert {k: id(v) for k, v in runtime._staging.items()} == staged_before
+    wide = runtime.evaluate(b.program, w, h, EvalInputs(np.zeros(0), seeds={"r": 4.0 * misaligned.astype(np.float64)}))
+    np.testing.assert_array_equal(wide["r"], 4 * got["r"])
 
 
 @pytest.fixture(scope="module")
@@ -862,6 +873,43 @@ def test_split_sums_equal_block_sums_and_repeat_bit_for_bit(runtime, block_runti
     for name, value in reference.items():
         assert abs(split[name] - block[name]) <= 1e-5 * scale, name
         assert abs(split[name] - value) <= 1e-4 * scale, name
+
+
+@pytest.mark.parametrize("reduce", [True, False], ids=["sums", "maps"])
+def test_edge_kernels_per_axis_agree_with_one_edge_kernel(runtime, reduce):
+    """Above ``AXIS_SPLIT_MIN_STATEMENTS`` the split lists the pixels whose
+    jumps lie along x only and y only apart and runs an axis's kernels only
+    on them (``axis_specialised`` edge kernels): the sums and the maps are
+    those of the single edge kernel, and of numpy's evaluation of the
+    program.  Below it (olympic_rings) there is one edge kernel."""
+    from adelta.emit.opencl import AXIS_SPLIT_MIN_STATEMENTS
+    shader, program = _shader_gradient("corpus/olympic_rings10.adsl")
+    source = runtime.kernel_source(program, reduce=reduce)
+    assert [one.name for one in source.axis_edges] == \
+        [f"adelta_gradient_edges_{a}" + ("_sum" if reduce else "") for a in "xy"]
+    assert "axis_tag" in source.text
+    assert runtime.kernel_source(_shader_gradient("corpus/olympic_rings.adsl")[1]).axis_edges == []
+    one_kernel = OpenCLRuntime(axis_split=False)
+    assert one_kernel.kernel_source(program, reduce=reduce).axis_edges == []
+    assert AXIS_SPLIT_MIN_STATEMENTS > 0
+    w, h = 150, 97
+    rng = np.random.default_rng(5)
+    seeds = {c: rng.standard_normal((h, w)).astype(np.float32) for c in "rgb"}
+    inputs = EvalInputs(shader.values(), shader.uniforms(w, h), seeds=seeds)
+    got = runtime.evaluate(program, w, h, inputs, reduce=reduce)
+    single = one_kernel.evaluate(program, w, h, inputs, reduce=reduce)
+    reference = evaluate(program, w, h, inputs, dtype=np.float64)
+    if reduce:
+        reference = {name: float(v.sum(dtype=np.float64)) for name, v in reference.items()}
+        assert got == runtime.evaluate(program, w, h, inputs, reduce=True)
+        scale = max(abs(v) for v in reference.values())
+        for name, value in reference.items():
+            assert abs(got[name] - single[name]) <= 1e-5 * scale, name
+            assert abs(got[name] - value) <= 1e-4 * scale, name
+        return
+    for name in reference:
+        np.testing.assert_array_equal(got[name], single[name], err_msg=name)
+        np.testing.assert_allclose(got[name], reference[name], rtol=1e-4, atol=1e-3, err_msg=name)
 
 
 def test_split_with_no_edge_pixel_and_with_every_pixel_an_edge(runtime):

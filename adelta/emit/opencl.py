@@ -72,7 +72,13 @@ forward program.  Two ways to skip it elsewhere (``LAZY_MODES``):
                value (or adds its sums to those of the pixels away from
                edges).  It pays for the Aδ side at the edge pixels only:
                3-11% of a corpus image at 512x512 against 18-39% of 16-pixel
-               blocks.
+               blocks.  Where the edge kernel is long
+               (``AXIS_SPLIT_MIN_STATEMENTS``) the pixels whose jumps lie
+               along one axis only (57-64% of them) go to their own lists
+               and edge kernels, which differentiate that axis's kernels
+               only (``transform.gradient.axis_specialised``: 60-66% of the
+               statements); each entry of the first kernel's lists carries
+               its list in its top bits (``EDGE_TAG``).
 ``block``      one kernel that computes the Aδ side inside
                ``if (any(flag))`` for each 16-pixel block, sharing the
                neighbours' values as above.  The split falls back to it
@@ -91,8 +97,13 @@ from adelta.ir.noise import OPENCL_SOURCE as NOISE_SOURCE
 from adelta.ir.ops import LEAVES, NEIGHBOURS, NEIGHBOUR_NAMES, Op
 from adelta.ir.passes import live_values
 from adelta.ir.program import LAZY, Program, const_attr_value
+from adelta.transform.gradient import axis_flags, axis_specialised
 
 INVARIANT, ROW, LANE, COLUMN = 0, 1, 2, 3
+# the tag a lazy split's first kernel adds to a recorded pixel index: the
+# list (edge kernel) it goes to, all axes / x only / y only (bits 30-31)
+EDGE_TAG = (0, 1 << 30, -(1 << 31))
+EDGE_PIXEL_MASK = (1 << 30) - 1
 CENTRE = (0, 0)
 VECTOR_WIDTHS = (4, 8, 16)
 STRATEGIES = ("shared", "recompute")
@@ -102,6 +113,14 @@ LAZY_MODES = ("split", "block")
 # in the corpus, and a kernel LLVM takes minutes to build), the gradient
 # uses lazy blocks instead.  2D corpus shaders: 0.15-0.35.
 MAX_RECOMPUTED_SHARE = 1.0
+# Edge kernels per axis (``KernelSource.axis_edges``): a pixel whose jumps
+# lie along one axis only (57-64% of the corpus's edge pixels) needs that
+# axis's kernels only, 60-66% of the edge kernel's statements; each extra
+# kernel costs ~0.05 ms a call (launch, its tail), which pays where the
+# edge kernel is long: measured at 512x512, -6% (olympic_rings10, 4225
+# statements) to -11% (celtic_knot) of the gradient, +5% on olympic_rings
+# (2080 statements), star, disk.
+AXIS_SPLIT_MIN_STATEMENTS = 3000
 _SWIZZLE = "0123456789abcdef"
 
 
@@ -131,6 +150,10 @@ class KernelSource:
     # gradient over the compacted list
     records_edges: bool = False
     edges: "KernelSource | None" = None
+    # where the lazy flag keeps the axes apart, the edge kernels of the
+    # pixels whose jumps lie along x only and along y only (their programs
+    # ``axis_specialised``), each over its own list (``EDGE_TAG``)
+    axis_edges: list = field(default_factory=list)
 
     def source_line(self, line: int) -> str:
         lines = self.text.splitlines()
@@ -382,7 +405,7 @@ class OpenCLEmitter(CLikeEmitter):
 
     def __init__(self, fp64: bool = False, vector_width: int = 16,
                  local_size: tuple[int, int] = (8, 1), strategy: str = "shared",
-                 lazy: str = "split"):
+                 lazy: str = "split", axis_split: bool = True):
         super().__init__(fp64)
         if vector_width not in VECTOR_WIDTHS:
             raise ValueError(f"vector width must be one of {VECTOR_WIDTHS}, not {vector_width}")
@@ -394,6 +417,7 @@ class OpenCLEmitter(CLikeEmitter):
         self.local_size = tuple(local_size)
         self.strategy = strategy
         self.lazy = lazy
+        self.axis_split = axis_split   # the split's edge kernels per axis (``KernelSource.axis_edges``)
 
     @classmethod
     def handled_ops(cls) -> frozenset[Op]:
@@ -433,10 +457,30 @@ class OpenCLEmitter(CLikeEmitter):
         if self.lazy == "split" and lazy_selects(program, wanted)[0] is not None:
             edges = _KernelWriter(self, program, kind, reduce, wanted, part="edges")
             if edges.recomputed_share() <= MAX_RECOMPUTED_SHARE:
-                source = _KernelWriter(self, program, kind, reduce, wanted, part="eager").write()
-                source.edges = edges.write()
+                edge_source = edges.write()
+                axis_edges = self._axis_edges(program, kind, reduce, wanted, edges, edge_source)
+                source = _KernelWriter(self, program, kind, reduce, wanted, part="eager",
+                                       tag_axes=bool(axis_edges)).write()
+                source.edges, source.axis_edges = edge_source, axis_edges
                 return source
         return _KernelWriter(self, program, kind, reduce, wanted).write()
+
+    def _axis_edges(self, program: Program, kind: str, reduce: bool, wanted, edges: "_KernelWriter",
+                    edge_source: KernelSource) -> list[KernelSource]:
+        """The edge kernels of the pixels whose jumps lie along x only and y
+        only (``AXIS_SPLIT_MIN_STATEMENTS``), or [] where the split does not
+        pay or the flag does not keep the axes apart."""
+        if not self.axis_split or edges.statements() < AXIS_SPLIT_MIN_STATEMENTS or \
+                axis_flags(program, lazy_selects(program, wanted)[0]) is None:
+            return []
+        names = {n for n, _ in wanted}
+        out = []
+        for axis in "xy":
+            one = axis_specialised(program, axis)
+            out.append(_KernelWriter(self, one, kind, reduce, [(n, v) for n, v in one.outputs if n in names],
+                                     part="edges").write())
+        # (their sums go beside the first edge kernel's: the same outputs)
+        return out if all(one.outputs == edge_source.outputs for one in out) else []
 
 
 def emit_source(program: Program, kind: str | None = None, *, fp64: bool = False,
@@ -449,8 +493,12 @@ def emit_source(program: Program, kind: str | None = None, *, fp64: bool = False
     if source.edges is None:
         return source.text
     rule = "// " + "-" * 74
-    return (f"{source.text}\n{rule}\n// The second kernel (its own OpenCL program): the Aδ gradient of the\n"
-            f"// pixels the first recorded.\n{rule}\n{source.edges.text}")
+    out = (f"{source.text}\n{rule}\n// The second kernel (its own OpenCL program): the Aδ gradient of the\n"
+           f"// pixels the first recorded.\n{rule}\n{source.edges.text}")
+    for one in source.axis_edges:
+        out += (f"\n{rule}\n// The same for the pixels whose jumps lie along {one.name.split('_')[3]} only: that "
+                f"axis's kernels.\n{rule}\n{one.text}")
+    return out
 
 
 # ---------------------------------------------------------------- helpers
@@ -651,10 +699,11 @@ inline {real} adelta_hsum{w}({real}{w} v) {{
 
 def _record_helper(w: int, margin: int) -> str:
     """Appends the output lanes whose flag is set to a pixel list."""
-    lanes = "\n".join(f"    if (lanes > {lane - margin} && flag.s{_SWIZZLE[lane]}) list[n++] = first + {lane - margin};"
+    lanes = "\n".join(f"    if (lanes > {lane - margin} && flag.s{_SWIZZLE[lane]}) "
+                      f"list[n++] = (first + {lane - margin}) | tag.s{_SWIZZLE[lane]};"
                       for lane in range(margin, w - margin))
     return f"""
-inline int adelta_record{w}(int{w} flag, int lanes, int first, __global int* list, int n) {{
+inline int adelta_record{w}(int{w} flag, int{w} tag, int lanes, int first, __global int* list, int n) {{
 {lanes}
     return n;
 }}"""
@@ -722,8 +771,9 @@ class _KernelWriter:
     a lane, gathered from the list)."""
 
     def __init__(self, emitter: "OpenCLEmitter", program: Program, kind: str, reduce: bool,
-                 wanted: list[tuple[str, int]], part: str = "whole"):
+                 wanted: list[tuple[str, int]], part: str = "whole", tag_axes: bool = False):
         self.em = emitter
+        self.tag_axes = tag_axes   # (eager) record each pixel's axes for the per-axis edge lists
         self.program = program
         self.kind = kind
         self.reduce = reduce
@@ -770,6 +820,10 @@ class _KernelWriter:
         self.w = SourceWriter()
 
     # ------------------------------------------------------------ analysis
+
+    def statements(self) -> int:
+        """Values computed per pixel (vector statements, invariants aside)."""
+        return sum(1 for _, site in self.emitted() if site is not None)
 
     def recomputed_share(self) -> float:
         """Values computed at a neighbouring offset per value computed at
@@ -1068,8 +1122,15 @@ class _KernelWriter:
                 for line in later:
                     w.line(line)
         if self.split_flag is not None:
+            tag = f"(int{self.vw})(0)"
+            axes = axis_flags(self.program, self.split_flag) if self.tag_axes else None
+            if axes is not None:
+                sx, sy = (self.ref(a, CENTRE, self.vw) for a in axes)
+                w.line(f"const int{self.vw} axis_tag = ({sx} & ~{sy} & (int{self.vw})({EDGE_TAG[1]})) | "
+                       f"({sy} & ~{sx} & (int{self.vw})({EDGE_TAG[2]}));  // jumps along x only, y only")
+                tag = "axis_tag"
             w.line(f"if (adelta_any{self.vw}(edge)) n_edges = "
-                   f"adelta_record{self.vw}(edge, lanes, y * W + x0, edge_pixels + edge_base, n_edges);")
+                   f"adelta_record{self.vw}(edge, {tag}, lanes, y * W + x0, edge_pixels + edge_base, n_edges);")
 
     def _lazy_outputs_skip_to_zero(self) -> bool:
         """Whether every lazy output is 0 where its block is skipped (the
@@ -1091,7 +1152,8 @@ class _KernelWriter:
 
     def kernel_name(self) -> str:
         part = {"whole": "", "eager": "_eager", "edges": "_edges"}[self.part]
-        return f"adelta_{self.kind}{part}" + ("_sum" if self.reduce else "")
+        axis = self.program.meta.get("axis") if self.gathered else None
+        return f"adelta_{self.kind}{part}" + (f"_{axis}" if axis else "") + ("_sum" if self.reduce else "")
 
     def signature(self) -> list[str]:
         r = self.real
@@ -1106,6 +1168,8 @@ class _KernelWriter:
         elif self.gathered:
             args += ["__global const int* edge_total /* [1]: pixels listed */",
                      "__global const int* edge_pixels /* y * W + x */"]
+            if self.reduce:
+                args.append("const int first_group /* of this kernel's sums in partial */")
         if self.reduce:
             args.append(f"__global {r}* partial /* [group][{len(self.wanted)} outputs] */")
         else:
@@ -1223,7 +1287,8 @@ class _KernelWriter:
             w.line(f"scratch[lid * {n_out} + {j}] = adelta_hsum{self.vw}(acc{j});")
         w.line("barrier(CLK_LOCAL_MEM_FENCE);")
         with w.block("if (lid == 0) {"):
-            w.line("const int group = (int)(get_group_id(1) * get_num_groups(0) + get_group_id(0));")
+            first = "first_group + " if self.gathered else ""
+            w.line(f"const int group = {first}(int)(get_group_id(1) * get_num_groups(0) + get_group_id(0));")
             with w.block(f"for (int j = 0; j < {n_out}; ++j) {{"):
                 w.line(f"{self.real} s = 0;")
                 w.line(f"for (int i = 0; i < {l0 * l1}; ++i) s += scratch[i * {n_out} + j];")

@@ -88,6 +88,29 @@ def rebuild(program: Program, substitute=None) -> Program:
     return eliminate_dead_code(b.program)
 
 
+def specialise(program: Program, values: dict[int, bool | int | float]) -> Program:
+    """``program`` with the given values (instruction -> constant) fixed,
+    re-emitted through a Builder so that what they decide folds away
+    (a select on a fixed condition is its branch), then DCE."""
+    b = Builder()
+    remap: dict[int, int] = {}
+    for k, ins in enumerate(program.instrs):
+        b.span = program.spans[k]
+        if k in values:
+            remap[k] = b.const(values[k], ins.type)
+        elif not ins.args:
+            remap[k] = b._add(Instr(ins.op, (), ins.type, ins.attr))
+        else:
+            remap[k] = b.op(ins.op, *(remap[a] for a in ins.args), attr=ins.attr)
+        if k in program.names and remap[k] not in b.program.names:
+            b.program.names[remap[k]] = program.names[k]
+    b.program.outputs = [(n, remap[v]) for n, v in program.outputs]
+    b.program.meta = dict(program.meta)
+    out = eliminate_dead_code(b.program)
+    out.meta.pop("remap", None)
+    return out
+
+
 def instantiate(b, root: int, points: list[int], new_points: list[int]) -> int:
     """A copy of the computation of ``root`` from ``points`` (an SDF
     evaluation) with ``new_points`` in their place; what does not depend on

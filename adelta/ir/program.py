@@ -247,25 +247,23 @@ class Builder:
                 if cv(a) is True:
                     return self.op(Op.OR, c, b)
             return None
-        if op is Op.AND:
+        if op in (Op.AND, Op.OR):
             a, b = args
+            absorbing, neutral = (False, True) if op is Op.AND else (True, False)
+            dual = Op.OR if op is Op.AND else Op.AND
             for x, y in ((a, b), (b, a)):
-                if cv(x) is False:
+                if cv(x) is absorbing:
                     return x
-                if cv(x) is True:
+                if cv(x) is neutral:
                     return y
             if a == b:
                 return a
-            return None
-        if op is Op.OR:
-            a, b = args
             for x, y in ((a, b), (b, a)):
-                if cv(x) is True:
-                    return x
-                if cv(x) is False:
+                if self._in_tree(op, x, y, 4):      # x | (z | (x | w)) = z | (x | w)
                     return y
-            if a == b:
-                return a
+                inner = self.program.instrs[y]
+                if inner.op is dual and inner.attr is None and x in inner.args:
+                    return x                        # x | (x & z) = x
             return None
         if op is Op.NOT:
             ins = self.program.instrs[args[0]]
@@ -310,6 +308,14 @@ class Builder:
         if op in (Op.MIN, Op.MAX) and args[0] == args[1]:
             return args[0]
         return None
+
+    def _in_tree(self, op: Op, x: int, tree: int, depth: int) -> bool:
+        """Whether x is an operand of ``tree``'s chain of ``op`` (an AND
+        or OR) within ``depth`` levels."""
+        ins = self.program.instrs[tree]
+        if ins.op is not op or ins.attr is not None:
+            return False
+        return x in ins.args or (depth > 1 and any(self._in_tree(op, x, a, depth - 1) for a in ins.args))
 
     def _add(self, ins: Instr) -> int:
         key = ins.key()

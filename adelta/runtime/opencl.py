@@ -28,13 +28,13 @@ Facts about PoCL this module is built around (``notes/stack.md``):
   output planes are allocated at that alignment, and a misaligned input
   (numpy aligns to 16 bytes) is copied into an aligned array kept for the
   next call;
-* a gradient program split in two kernels (``adelta.emit.opencl``, lazy
-  mode ``split``) runs as three commands with one wait at the end: the
-  first kernel, a one-work-item compaction of its per-work-item pixel
-  lists in work-item order (``_COMPACT_SOURCE``), and the edge kernel,
-  a fixed number of work-items looping over the compacted list (a host
-  read of the counts between the kernels left the device idle while the
-  host worked out the launch).
+* a gradient program split in two parts (``adelta.emit.opencl``, lazy
+  mode ``split``) runs as commands with one wait at the end: the first
+  kernel, a one-work-item compaction of its per-work-item pixel lists in
+  work-item order (``_COMPACT_SOURCE``) into one list per edge kernel, and
+  the edge kernels (all axes; x only; y only), each a fixed number of
+  work-items looping over its list (a host read of the counts between the
+  kernels left the device idle while the host worked out the launch).
 
 Build failures become an ``AdeltaError`` pointing at the generated line
 and at the ``.adsl`` line behind it.
@@ -54,7 +54,7 @@ import numpy as np
 
 from adelta.diagnostics import AdeltaError, Diagnostic
 from adelta.emit.numpy import EvalInputs
-from adelta.emit.opencl import KernelSource, OpenCLEmitter
+from adelta.emit.opencl import EDGE_PIXEL_MASK, KernelSource, OpenCLEmitter
 from adelta.ir.program import Program
 
 PLATFORM_NAME = "Portable Computing Language"
@@ -140,25 +140,38 @@ def build_error(source: KernelSource, log: str) -> AdeltaError:
 class _Compiled:
     source: KernelSource
     kernel: object            # cl.Kernel
-    edges: object = None      # cl.Kernel of source.edges (a lazy split's second kernel)
+    # a lazy split's edge kernels: (source, cl.Kernel) of source.edges, then
+    # of source.axis_edges (the pixels whose jumps lie along x only, y only)
+    edges: list = field(default_factory=list)
 
 
-# Copies each work-item's recorded pixels into one list (offsets from the host).
+# Copies each work-item's recorded pixels into the edge kernels' lists (by
+# the tag in the top bits of each entry: adelta.emit.opencl.EDGE_TAG).
 _COMPACT_SOURCE = """
 __kernel void adelta_compact(__global const int* count, __global const int* recorded, const int capacity,
-                             const int items, __global int* list, __global int* total) {
+                             const int items, __global int* all_axes, __global int* x_only,
+                             __global int* y_only, __global int* n_all_axes, __global int* n_x_only,
+                             __global int* n_y_only) {
     // one work-item: the lists one after the other, in work-item order
     if (get_global_id(0) != 0) return;
-    int n = 0;
+    int n0 = 0, n1 = 0, n2 = 0;
     for (int item = 0; item < items; ++item) {
         const int c = count[item];
         __global const int* from = recorded + item * capacity;
-        for (int i = 0; i < c; ++i) list[n + i] = from[i];
-        n += c;
+        for (int i = 0; i < c; ++i) {
+            const int entry = from[i];
+            const int pixel = entry & PIXEL_MASK;
+            const uint tag = (uint)entry >> 30;
+            if (tag == 0) all_axes[n0++] = pixel;
+            else if (tag == 1) x_only[n1++] = pixel;
+            else y_only[n2++] = pixel;
+        }
     }
-    total[0] = n;
+    n_all_axes[0] = n0;
+    n_x_only[0] = n1;
+    n_y_only[0] = n2;
 }
-"""
+""".replace("PIXEL_MASK", str(EDGE_PIXEL_MASK))
 
 
 @dataclass
@@ -188,7 +201,7 @@ class OpenCLRuntime:
 
     def __init__(self, platform_name: str = PLATFORM_NAME, vector_width: int | None = None,
                  strategy: str = "shared", local_size: tuple[int, int] = (8, 1),
-                 rows_per_item: int = 32, lazy: str = "split"):
+                 rows_per_item: int = 32, lazy: str = "split", axis_split: bool = True):
         configure_pocl_cache()
         check_linker()
         import pyopencl as cl
@@ -210,7 +223,7 @@ class OpenCLRuntime:
         # double16 kernels of long programs (a 64-step ray march) crash PoCL 3.0
         # at run time (segmentation fault); double8 is one AVX-512 register anyway
         self._emitters = {fp64: OpenCLEmitter(fp64, min(fp64_width, FP64_MAX_WIDTH) if fp64 else vector_width,
-                                              self.local_size, strategy, lazy)
+                                              self.local_size, strategy, lazy, axis_split)
                           for fp64 in (False, True)}
         self._kernels: dict[tuple, object] = {}
         self._seen: dict[int, _ProgramEntry] = {}
@@ -265,8 +278,8 @@ class OpenCLRuntime:
             if fp64 and not self.supports_fp64:
                 raise AdeltaError(f"the OpenCL device {self.device.name!r} has no fp64 support")
             source = self._emitters[fp64].emit(program, reduce=reduce, outputs=outputs)
-            edges = self.build(source.edges) if source.edges is not None else None
-            compiled = _Compiled(source, self.build(source), edges)
+            edges = [] if source.edges is None else [source.edges] + list(source.axis_edges)
+            compiled = _Compiled(source, self.build(source), [(one, self.build(one)) for one in edges])
             entry.kernels[key] = compiled
         return compiled
 
@@ -329,11 +342,10 @@ class OpenCLRuntime:
             self._run(compiled.kernel, args + recording + [partial], launch)
             if not recording:
                 return self._read_sums(source, launch.groups, "partial", dtype)
-            # (the edge kernel's arguments are made while the first kernel runs)
-            edge_args = self._arguments(source.edges, width, height, inputs, dtype, launch, uploaded)
-            edge_groups = self._run_edges(compiled, edge_args, recording, launch, dtype, None)
+            # (the edge kernels' arguments are made while the first kernel runs)
+            parts = self._run_edges(compiled, width, height, inputs, dtype, launch, uploaded, recording, None)
             first = self._copy_sums(source, launch.groups, "partial", dtype)
-            edge = self._copy_sums(source.edges, edge_groups, "edge_partial", dtype)
+            edge = self._copy_sums(source.edges, parts, "edge_partial", dtype)
             self.queue.finish()   # the one wait
             sums = _added_sums(source, first)
             for name, s in _added_sums(source.edges, edge).items():
@@ -342,8 +354,7 @@ class OpenCLRuntime:
         images = self._output_images(source, width, height, dtype)
         self._run(compiled.kernel, args + recording + [buf for _, buf in images], launch)
         if recording:
-            edge_args = self._arguments(source.edges, width, height, inputs, dtype, launch, uploaded)
-            self._run_edges(compiled, edge_args, recording, launch, dtype, images)
+            self._run_edges(compiled, width, height, inputs, dtype, launch, uploaded, recording, images)
         return self._finish_images(source, images)
 
     def _edge_buffers(self, source: KernelSource, launch: "_Launch") -> list:
@@ -354,29 +365,35 @@ class OpenCLRuntime:
         items, capacity = _edge_list_shape(source, launch)
         return [self._buffer("edge_count", items * 4), self._buffer("edge_pixels", items * capacity * 4)]
 
-    def _run_edges(self, compiled: _Compiled, args: list, recording: list, launch: "_Launch",
-                   dtype, images) -> int | None:
-        """Enqueue the second kernel of a lazy split over the pixels the
-        first recorded, compacted on the device in work-item order (so that
-        results do not depend on scheduling, and the host waits once, at the
-        end): it scatters into ``images``, or writes per-group sums into the
-        buffer ``edge_partial`` (returns their number)."""
-        source, edges = compiled.source, compiled.source.edges
+    def _run_edges(self, compiled: _Compiled, width, height, inputs, dtype, launch: "_Launch", uploaded,
+                   recording: list, images) -> int:
+        """Enqueue the edge kernels of a lazy split over the pixels the
+        first kernel recorded, compacted on the device in work-item order
+        into one list per edge kernel (so that results do not depend on
+        scheduling, and the host waits once, at the end).  They scatter
+        into ``images``, or write per-group sums one after the other into
+        buffer ``edge_partial`` (the same outputs): returns their number."""
+        source = compiled.source
         items, capacity = _edge_list_shape(source, launch)
-        listed = self._buffer("edge_list", items * capacity * 4)   # sized for every pixel: reused
-        total = self._buffer("edge_total", 4)
-        self._run(self._compact_kernel(), [recording[0], recording[1], np.int32(capacity), np.int32(items),
-                                           listed, total], _Launch(1, (1,), (1,), 1))
+        lists = [self._buffer(f"edge_list{j}", items * capacity * 4) for j in range(3)]  # room for every pixel
+        totals = [self._buffer(f"edge_total{j}", 4) for j in range(3)]
+        self._run(self._compact_kernel(), [recording[0], recording[1], np.int32(capacity), np.int32(items)]
+                  + lists + totals, _Launch(1, (1,), (1,), 1))
         n_items = self.edge_items
         edge_launch = _Launch(1, (n_items, 1), (1, 1), n_items)
-        head = args + [total, listed]
+        by_name = {} if images is None else \
+            {name: buf for (name, _), (_, buf) in zip(source.outputs, images)}
+        groups = n_items * len(compiled.edges)
+        partial = None
         if images is None:
-            partial = self._buffer("edge_partial", n_items * len(edges.outputs) * dtype.itemsize)
-            self._run(compiled.edges, head + [partial], edge_launch)
-            return n_items
-        by_name = {name: buf for (name, _), (_, buf) in zip(source.outputs, images)}
-        self._run(compiled.edges, head + [by_name[name] for name, _ in edges.outputs], edge_launch)
-        return None
+            partial = self._buffer("edge_partial", groups * len(source.edges.outputs) * dtype.itemsize)
+        for j, (edges, kernel) in enumerate(compiled.edges):
+            head = self._arguments(edges, width, height, inputs, dtype, launch, uploaded) + [totals[j], lists[j]]
+            if images is None:
+                self._run(kernel, head + [np.int32(j * n_items), partial], edge_launch)
+            else:
+                self._run(kernel, head + [by_name[name] for name, _ in edges.outputs], edge_launch)
+        return groups
 
     def _compact_kernel(self):
         kernel = self._kernels.get("compact")

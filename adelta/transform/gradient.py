@@ -45,8 +45,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from adelta.ir.ops import OPS, Op
-from adelta.ir.passes import eliminate_dead_code, instantiate, rebuild
+from adelta.ir.ops import NEIGHBOURS, OPS, Op
+from adelta.ir.passes import eliminate_dead_code, instantiate, rebuild, specialise
 from adelta.ir.program import LAZY, STOPGRAD, Builder, Instr, Program, const_attr_value, stop_gradient
 from adelta.sema.continuity import DISCONTINUITY_SOURCES, Continuity, analyse
 from adelta.transform.sparsity import nonzero_condition
@@ -445,9 +445,32 @@ def kernel_weights(b: Builder, flips, axis: str | None = None):
     choose_x = b.or_(b.not_(y_saw), b.and_(x_saw, b.op(Op.GE, m_x, m_y)))
     if axis is not None:
         choose_x = b.b(axis == "x")
+    elif not b.is_const(choose_x):
+        choose_x = b._add(Instr(Op.AND, (choose_x, b.b(True)), "b", AXIS_CHOICE))  # ``axis_specialised``
     on_axis = [choose_x, choose_x, b.not_(choose_x), b.not_(choose_x)]
     weights = [b.select(b.and_(valid[d], on_axis[d]), half, zero) for d in range(KERNELS)]
     return weights, (choose_x, x_saw, y_saw)
+
+
+AXES = ("axes",)  # attr of the lazy flag OR(sampled_x, sampled_y): the axes' flags kept apart
+AXIS_CHOICE = ("axis-choice",)  # attr of an AND(choose_x, true): the per-pixel axis choice
+
+
+def axis_flags(program: Program, flag: int) -> tuple[int, int] | None:
+    """(sampled_x, sampled_y) of a gradient program's lazy flag, or None."""
+    ins = program.instrs[flag]
+    return ins.args if ins.op is Op.OR and ins.attr == AXES else None
+
+
+def axis_specialised(program: Program, axis: str) -> Program:
+    """The gradient program at pixels whose jumps lie along one axis: its
+    axis choice made ``axis`` ("x" or "y") and folded away (the other
+    axis's flip tests and neighbours drop out).  At such pixels its
+    outputs are those of ``program``, bit for bit: there the other axis's
+    kernels count no flip, so the choice is ``axis`` already."""
+    out = specialise(program, {k: axis == "x" for k, ins in enumerate(program.instrs) if ins.attr == AXIS_CHOICE})
+    out.meta["axis"] = axis
+    return out
 
 
 def neighbour_cone(forward: Program, ctx: KernelContext) -> list[bool]:
@@ -625,10 +648,12 @@ def _feeds_gradient_stop(program: Program) -> list[bool]:
 
 
 def sampled_anything(b: Builder, forward: Program, seeds: dict[int, int], kernels: list[KernelContext],
-                     centre: KernelContext) -> int:
-    """Whether any kernel of the pixel may sample a live jump: where none
-    does, the Aδ gradient is the AD gradient (up to the difference
-    quotients of its rules, whose operands jump only at flips).
+                     centre: KernelContext) -> tuple[int, int]:
+    """Whether the pixel's x kernels, and whether its y kernels, may sample
+    a live jump: where neither does, the Aδ gradient is the AD gradient (up
+    to the difference quotients of its rules, whose operands jump only at
+    flips); where only one axis's kernels may, that axis is the one
+    chosen.
 
     Liveness is taken from this pixel's values alone (``centre``, a
     ``centre_only`` context: every neighbour test of the rules' liveness
@@ -639,10 +664,11 @@ def sampled_anything(b: Builder, forward: Program, seeds: dict[int, int], kernel
 
     The Boolean results (the comparisons) are packed into int words, 31
     to a word, with a word of their liveness beside, so that one neighbour
-    read per word and kernel and one test per word cover them all: the
-    test runs at every pixel, and a neighbour read of each comparison
-    would cost more than the forward pass."""
-    out = b.b(False)
+    read per word and kernel and one test per word and axis cover them
+    all: the test runs at every pixel, and a neighbour read of each
+    comparison would cost more than the forward pass."""
+    axis_of = [NEIGHBOURS[ctx.direction][0] for ctx in kernels]
+    out = [b.b(False), b.b(False)]   # per image axis
     live = liveness(b, forward, seeds, centre)
     stopped = _feeds_gradient_stop(forward)
     packed = []
@@ -653,30 +679,31 @@ def sampled_anything(b: Builder, forward: Program, seeds: dict[int, int], kernel
         here = b.b(True) if stopped[k] else live.get(k)
         if here is None:
             continue
-        flips = [(ctx, rule(ctx, k)) for ctx in kernels]
-        flips = [(ctx, flip) for ctx, flip in flips if flip is not None]
+        flips = [(d, rule(ctx, k)) for d, ctx in enumerate(kernels)]
+        flips = [(d, flip) for d, flip in flips if flip is not None]
         if not flips:
             continue
-        if ins.op is Op.ATAN2:
-            for _, flip in flips:
-                out = b.or_(out, b.and_(here, flip[0]))
-        elif ins.type == "b":
+        if ins.type == "b" and ins.op is not Op.ATAN2:
             packed.append((k, here))
-        else:
-            for ctx, _ in flips:
-                out = b.or_(out, b.and_(here, b.op(Op.NE, k, ctx.nb(k))))
+            continue
+        for d, flip in flips:
+            sampled = flip[0] if ins.op is Op.ATAN2 else b.op(Op.NE, k, kernels[d].nb(k))
+            out[axis_of[d]] = b.or_(out[axis_of[d]], b.and_(here, sampled))
     zero = b.i(0)
     for start in range(0, len(packed), PACK_BITS):
         word, mask = zero, zero
         for bit, (k, here) in enumerate(packed[start:start + PACK_BITS]):
             word = b.add(word, b.select(k, b.i(1 << bit), zero))
             mask = b.add(mask, b.select(here, b.i(1 << bit), zero))
-        changed = None
+        changed = [None, None]
         for d in range(len(kernels)):
             change = b.op(Op.BITXOR, word, b.op(Op.NB, word, attr=kernels[d].direction))
-            changed = change if changed is None else b.op(Op.BITOR, changed, change)
-        out = b.or_(out, b.op(Op.NE, b.op(Op.BITAND, changed, mask), zero))
-    return out
+            a = axis_of[d]
+            changed[a] = change if changed[a] is None else b.op(Op.BITOR, changed[a], change)
+        for a in (0, 1):
+            if changed[a] is not None:
+                out[a] = b.or_(out[a], b.op(Op.NE, b.op(Op.BITAND, changed[a], mask), zero))
+    return out[0], out[1]
 
 
 def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
@@ -741,7 +768,12 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
         chosen_axis = b.select(none_saw, b.f(2.0), b.select(choose_x, b.f(1.0), b.f(0.0)))
     if ad_grads is not None:
         centre = KernelContext(b, info, n, None, adelta=True, centre_only=True)
-        sampled = sampled_anything(b, forward, seeds, kernels, centre)
+        sampled_x, sampled_y = sampled_anything(b, forward, seeds, kernels, centre)
+        sampled = b.or_(sampled_x, sampled_y)
+        if axis is None and not b.is_const(sampled):
+            # the axes' flags kept apart for backends that give a pixel whose
+            # jumps lie along one axis that axis's kernels only (``axis_flags``)
+            sampled = b._add(Instr(Op.OR, (sampled_x, sampled_y), "b", AXES))
         if not b.is_const(sampled, False):
             grads = {w: b.op(Op.SELECT, sampled, grads[w], ad_grads[w], attr=LAZY) for w in wrt}
             if chosen_axis is not None:
