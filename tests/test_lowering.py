@@ -250,33 +250,6 @@ def test_builder_absorbs_repeated_boolean_operands():
     assert b.op(Op.LT, y, x) not in (p, q, r)
 
 
-def test_builder_hoists_operations_over_a_select_where_both_sides_exist():
-    """With ``hoisted`` = {c}, op(select(c, p, q)) becomes select(c, op(p),
-    op(q)) when op(p) and op(q) are already built (the reverse pass over
-    the chosen axis reuses the four kernels' flip tests), and nothing
-    changes otherwise; the values are the same as without hoisting."""
-    from adelta.emit.numpy import EvalInputs, evaluate
-    b = Builder()
-    x, y = b.leaf(Op.COORD, 0), b.leaf(Op.COORD, 1)
-    c = b.op(Op.LT, x, y)
-    px, qx = b.op(Op.SIN, x), b.op(Op.SIN, y)
-    p, q = b.sub(px, y), b.sub(qx, y)            # both sides exist
-    chosen = b.select(c, px, qx)
-    b.hoisted = frozenset({c})
-    hoisted = b.sub(chosen, y)
-    assert b.instr(hoisted).op is Op.SELECT and b.instr(hoisted).args == (c, p, q)
-    absent = b.mul(chosen, x)                     # neither side exists: built as written
-    assert b.instr(absent).op is Op.MUL
-    flag = b.op(Op.GT, b.select(c, x, y), y)      # gt(x, y) was never built: not hoisted
-    b.hoisted = frozenset()
-    plain = b.sub(chosen, y)
-    b.program.outputs = [("h", hoisted), ("p", plain), ("a", absent), ("f", b.op(Op.BTOF, flag))]
-    out = evaluate(b.program, 5, 4, EvalInputs(np.zeros(0), {}))
-    np.testing.assert_array_equal(out["h"], out["p"])
-    xs, ys = np.meshgrid(np.arange(5) + 0.5, np.arange(4) + 0.5)
-    np.testing.assert_allclose(out["f"], np.where(xs < ys, xs > ys, False).astype(float))
-
-
 def test_counted_loop_inside_dynamic_if_and_counter_declared_outside():
     img = shade("""
     float s = 0.0; int i = 100;

@@ -90,9 +90,6 @@ class Builder:
         for k, ins in enumerate(self.program.instrs):
             self._index.setdefault(ins.key(), k)
         self.span: Span = NO_SPAN  # the span given to new instructions
-        # conditions c over which op(select(c, p, q)) becomes
-        # select(c, op(p), op(q)) where both sides already exist (``_hoist``)
-        self.hoisted: frozenset[int] = frozenset()
 
     # ------------------------------------------------------------ leaves
 
@@ -154,62 +151,7 @@ class Builder:
             return simplified
         if args and all(_is_const(self.program.instrs[a]) for a in args) and info.numpy is not None:
             return self._fold(op, args, type_)
-        if self.hoisted and attr is None:
-            hoisted = self._hoist(op, args, type_)
-            if hoisted is not None:
-                return hoisted
         return self._add(Instr(op, tuple(args), type_, attr))
-
-    def _hoist(self, op: Op, args, type_):
-        """``op(..., select(c, p, q), ...)`` as ``select(c, op(..., p, ...),
-        op(..., q, ...))`` for a condition c in ``hoisted``, where both
-        sides already exist: one select in place of the operation, and the
-        operand's select may die.  (The gradient's chosen-axis kernels read
-        ``select(choose_x, nb_x, nb_y)``; the flip tests of all four kernels
-        already hold each side.)  Exact: every operation is lane-wise."""
-        instrs = self.program.instrs
-        c = next((instrs[a].args[0] for a in args if instrs[a].op is Op.SELECT and instrs[a].attr is None
-                  and instrs[a].args[0] in self.hoisted), None)
-        if c is None:
-            return None
-        sides = []
-        for side, truth in ((1, True), (2, False)):
-            side_args = []
-            for a in args:
-                ins = instrs[a]
-                if a == c:
-                    a = self.b(truth)
-                elif ins.op is Op.SELECT and ins.attr is None and ins.args[0] == c:
-                    a = ins.args[side]
-                side_args.append(a)
-            found = self._existing(op, side_args, type_)
-            if found is None:
-                return None
-            sides.append(found)
-        if sides[0] == sides[1]:
-            return sides[0]
-        return self._add(Instr(Op.SELECT, (c, sides[0], sides[1]), instrs[sides[0]].type, None))
-
-    def _existing(self, op: Op, args: list[int], type_: str):
-        """The value ``op(*args)`` if the program already holds it (or it
-        folds or simplifies to a value it holds), else None."""
-        if op in COMMUTATIVE and len(args) == 2 and args[0] > args[1]:
-            args = [args[1], args[0]]
-        args = tuple(args)
-        found = self._index.get((op, args, type_, None))
-        if found is not None:
-            return found
-        n = len(self.program.instrs)
-        saved, self.hoisted = self.hoisted, frozenset()
-        try:
-            simplified = self._simplify(op, args, type_)
-        finally:
-            self.hoisted = saved
-        if simplified is not None and simplified < n:
-            return simplified
-        if all(_is_const(self.program.instrs[a]) for a in args) and OPS[op].numpy is not None:
-            return self._fold(op, args, type_)
-        return None
 
     def _fold(self, op: Op, args, type_) -> int:
         # Floats fold in single precision, as the GPU (and Shadertoy) computes

@@ -758,10 +758,7 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
         weights = [b.select(choose_x, w[0], w[2]), b.select(choose_x, w[1], w[3])]
     else:
         contexts, weights = [shared], [b.f(1.0)]
-    if adelta:
-        b.hoisted = frozenset({choose_x})
     grads = reverse_pass(b, forward, seeds, wrt, contexts, weights, shared)
-    b.hoisted = frozenset()
     chosen_axis = None
     if adelta and axis_output:
         none_saw = b.not_(b.or_(x_saw, y_saw))
