@@ -201,7 +201,7 @@ class OpenCLRuntime:
 
     def __init__(self, platform_name: str = PLATFORM_NAME, vector_width: int | None = None,
                  strategy: str = "shared", local_size: tuple[int, int] = (8, 1),
-                 rows_per_item: int = 32, lazy: str = "split", axis_split: bool = True):
+                 rows_per_item: int = 128, lazy: str = "split", axis_split: bool = True):
         configure_pocl_cache()
         check_linker()
         import pyopencl as cl
@@ -219,6 +219,10 @@ class OpenCLRuntime:
         self.vector_width = vector_width
         self.strategy = strategy
         self.local_size = tuple(local_size)
+        # rows a work-item loops over (halved on small images, ``_launch_shape``):
+        # 128 rather than 32 made the split gradient 7-11% faster at 512x512
+        # (fewer partial sums to add, fewer rows computed twice by the rolling
+        # window, fewer work-groups), renders unchanged (2026-12-17)
         self.rows_per_item = rows_per_item
         # double16 kernels of long programs (a 64-step ray march) crash PoCL 3.0
         # at run time (segmentation fault); double8 is one AVX-512 register anyway
