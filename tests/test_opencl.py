@@ -912,6 +912,16 @@ def test_edge_kernels_per_axis_agree_with_one_edge_kernel(runtime, reduce):
         np.testing.assert_allclose(got[name], reference[name], rtol=1e-4, atol=1e-3, err_msg=name)
 
 
+def test_split_refuses_images_its_edge_lists_cannot_index(runtime):
+    """An edge list entry is a pixel index with its list in the top two
+    bits: 2^30 pixels at most, a plain error beyond (before anything is
+    allocated)."""
+    shader, program = _shader_gradient("corpus/disk.adsl")
+    inputs = EvalInputs(shader.values(), shader.uniforms(32768, 32769), seeds={})
+    with pytest.raises(AdeltaError, match="32768x32769 gradient has more pixels than its edge lists"):
+        runtime.evaluate(program, 32768, 32769, inputs, reduce=True)
+
+
 def test_split_with_no_edge_pixel_and_with_every_pixel_an_edge(runtime):
     """The edge list's extremes: empty (the disk off the image: the AD
     gradient everywhere) and the whole image (a comparison that flips at

@@ -338,6 +338,9 @@ class OpenCLRuntime:
         if width <= 0 or height <= 0 or not source.outputs:
             return self._empty_result(source, width, height, dtype, reduce)
         launch = self._launch_shape(width, height, source.pixels_per_item, source.local_size)
+        if source.records_edges and width * height > EDGE_PIXEL_MASK + 1:
+            raise AdeltaError(f"a {width}x{height} gradient has more pixels than its edge lists index "
+                              f"({EDGE_PIXEL_MASK + 1}); try a smaller --size")
         uploaded: dict = {}
         args = self._arguments(source, width, height, inputs, dtype, launch, uploaded)
         recording = self._edge_buffers(source, launch)
