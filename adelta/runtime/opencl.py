@@ -145,6 +145,27 @@ class _Compiled:
     edges: list = field(default_factory=list)
 
 
+# Sums each column of one or two row-major tables of per-group partial
+# sums in float64, in row order: work-item j < cols_a takes column j of a,
+# the next cols_b work-items the columns of b.
+_SUM_SOURCE = """
+#pragma OPENCL EXTENSION cl_khr_fp64 : enable
+__kernel void adelta_sum_columns(__global const REAL* a, const int rows_a, const int cols_a,
+                                 __global const REAL* b, const int rows_b, const int cols_b,
+                                 __global double* out) {
+    const int j = (int)get_global_id(0);
+    __global const REAL* t = j < cols_a ? a : b;
+    const int rows = j < cols_a ? rows_a : rows_b;
+    const int cols = j < cols_a ? cols_a : cols_b;
+    const int col = j < cols_a ? j : j - cols_a;
+    if (col >= cols) return;
+    double s = 0.0;
+    for (int i = 0; i < rows; ++i) s += (double)t[i * cols + col];
+    out[j] = s;
+}
+"""
+
+
 # Copies each work-item's recorded pixels into the edge kernels' lists (by
 # the tag in the top bits of each entry: adelta.emit.opencl.EDGE_TAG).
 _COMPACT_SOURCE = """
@@ -348,16 +369,10 @@ class OpenCLRuntime:
             partial = self._buffer("partial", launch.groups * len(source.outputs) * dtype.itemsize)
             self._run(compiled.kernel, args + recording + [partial], launch)
             if not recording:
-                return self._read_sums(source, launch.groups, "partial", dtype)
+                return self._sums([(source, launch.groups, "partial")], dtype)
             # (the edge kernels' arguments are made while the first kernel runs)
-            parts = self._run_edges(compiled, width, height, inputs, dtype, launch, uploaded, recording, None)
-            first = self._copy_sums(source, launch.groups, "partial", dtype)
-            edge = self._copy_sums(source.edges, parts, "edge_partial", dtype)
-            self.queue.finish()   # the one wait
-            sums = _added_sums(source, first)
-            for name, s in _added_sums(source.edges, edge).items():
-                sums[name] += s
-            return sums
+            groups = self._run_edges(compiled, width, height, inputs, dtype, launch, uploaded, recording, None)
+            return self._sums([(source, launch.groups, "partial"), (source.edges, groups, "edge_partial")], dtype)
         images = self._output_images(source, width, height, dtype)
         self._run(compiled.kernel, args + recording + [buf for _, buf in images], launch)
         if recording:
@@ -545,19 +560,46 @@ class OpenCLRuntime:
         return {name: _ir_array(host, ir_type)
                 for (name, ir_type), (host, _) in zip(source.outputs, images)}
 
-    def _read_sums(self, source: KernelSource, groups: int, role: str, dtype) -> dict:
-        """Each output's sum over the first ``groups`` per-group partial sums
-        of buffer ``role``."""
-        partial = self._copy_sums(source, groups, role, dtype)
-        self.queue.finish()
-        return _added_sums(source, partial)
+    def _sums(self, parts: list, dtype) -> dict:
+        """Each output's sum over the per-group partial sums of the kernels
+        in ``parts`` ((source, groups, buffer role), the first holding every
+        output), added in float64 on the device in group order (one small
+        read; adding 344 x 80 partial sums on the host after the wait took
+        0.1 ms of olympic_rings10's 3.3 ms gradient), or on the host where
+        the device has no fp64."""
+        columns = [len(source.outputs) for source, _, _ in parts]
+        if not self.supports_fp64:
+            copies = []
+            for source, groups, role in parts:
+                partial = np.empty((groups, len(source.outputs)), dtype=dtype)
+                self._cl.enqueue_copy(self.queue, partial, self._buffer(role, partial.nbytes), is_blocking=False)
+                copies.append(partial)
+            self.queue.finish()
+            totals = np.concatenate([c.sum(axis=0, dtype=np.float64) for c in copies])
+        else:
+            args = []
+            for (source, groups, role), n in zip(parts + [parts[0]] * (2 - len(parts)), columns + [0]):
+                args += [self._buffer(role, groups * len(source.outputs) * dtype.itemsize),
+                         np.int32(groups if n else 0), np.int32(n)]
+            out = self._buffer("sums", sum(columns) * 8)
+            self._run(self._sum_kernel(dtype), args + [out], _Launch(1, (sum(columns),), (1,), sum(columns)))
+            totals = np.empty(sum(columns), dtype=np.float64)
+            self._cl.enqueue_copy(self.queue, totals, out)
+        sums: dict = {}
+        start = 0
+        for (source, _, _), n in zip(parts, columns):
+            for (name, _), value in zip(source.outputs, totals[start:start + n].tolist()):
+                sums[name] = sums.get(name, 0.0) + value
+            start += n
+        return sums
 
-    def _copy_sums(self, source: KernelSource, groups: int, role: str, dtype) -> np.ndarray:
-        """Enqueue the copy of buffer ``role``'s per-group partial sums
-        (``groups`` of them) into a new host array; valid after a wait."""
-        partial = np.empty((groups, len(source.outputs)), dtype=dtype)
-        self._cl.enqueue_copy(self.queue, partial, self._buffer(role, partial.nbytes), is_blocking=False)
-        return partial
+    def _sum_kernel(self, dtype):
+        real = "double" if np.dtype(dtype) == np.float64 else "float"
+        kernel = self._kernels.get(("sum", real))
+        if kernel is None:
+            program = self._cl.Program(self.context, _SUM_SOURCE.replace("REAL", real)).build()
+            kernel = self._kernels[("sum", real)] = self._cl.Kernel(program, "adelta_sum_columns")
+        return kernel
 
     @staticmethod
     def _empty_result(source, width, height, dtype, reduce) -> dict:
@@ -602,12 +644,6 @@ class _Launch:
     global_size: tuple[int, int]
     local_size: tuple[int, int]
     groups: int
-
-
-def _added_sums(source: KernelSource, partial: np.ndarray) -> dict:
-    """{output: the sum of its column of per-group partial sums, in float64}."""
-    sums = partial.sum(axis=0, dtype=np.float64)
-    return {name: float(s) for (name, _), s in zip(source.outputs, sums)}
 
 
 def _edge_list_shape(source: KernelSource, launch: _Launch) -> tuple[int, int]:
