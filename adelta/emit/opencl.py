@@ -64,9 +64,10 @@ forward program.  Two ways to skip it elsewhere (``LAZY_MODES``):
                ``if (any(reaches))`` with its sums: vectors of background,
                whose branches reach no parameter, skip it), and
                appends the pixels whose flag is set to a per-work-item list
-               (raster order); the host compacts the lists in work-item
+               (raster order); the runtime compacts the lists in work-item
                order (deterministic, unlike atomics) and the second
-               (``edges``) computes the Aδ side at the listed pixels, one
+               (``edges``: a fixed number of work-items taking the list's
+               vectors in turn) computes the Aδ side at the listed pixels, one
                pixel a lane, every neighbour recomputed from the lane's own
                coordinates (``gathered_classes``), and overwrites the AD
                value (or adds its sums to those of the pixels away from
