@@ -35,6 +35,10 @@ sees (``sampled_anything``: liveness from the pixel's own values, a
 superset of every kernel's), and the AD side is ``select(reaches, AD,
 0)`` where ``reaches`` says which pixels' branches reach a parameter at
 all (``adelta.transform.sparsity``), so that backends may skip either.
+``sampled`` is ``OR(sampled_x, sampled_y)`` tagged ``AXES`` (``axis_flags``):
+where only one axis's kernels may sample a jump, that axis is the one
+chosen, and a backend may use the program with its axis choice (tagged
+``AXIS_CHOICE``) fixed there (``axis_specialised``).
 
 The output program reads neighbour values only of forward values; its
 backends evaluate it with a one-pixel margin around the image.
@@ -683,7 +687,7 @@ def sampled_anything(b: Builder, forward: Program, seeds: dict[int, int], kernel
         flips = [(d, flip) for d, flip in flips if flip is not None]
         if not flips:
             continue
-        if ins.type == "b" and ins.op is not Op.ATAN2:
+        if ins.type == "b":
             packed.append((k, here))
             continue
         for d, flip in flips:
