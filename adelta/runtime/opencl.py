@@ -34,7 +34,11 @@ Facts about PoCL this module is built around (``notes/stack.md``):
   work-item order (``_COMPACT_SOURCE``) into one list per edge kernel, and
   the edge kernels (all axes; x only; y only), each a fixed number of
   work-items looping over its list (a host read of the counts between the
-  kernels left the device idle while the host worked out the launch).
+  kernels left the device idle while the host worked out the launch);
+* a reduce evaluation's per-work-group partial sums are added on the
+  device, in float64 and in group order (``_SUM_SOURCE``), so that one
+  small read ends the call (``input_array`` gives callers inputs the
+  kernels read in place).
 
 Build failures become an ``AdeltaError`` pointing at the generated line
 and at the ``.adsl`` line behind it.
