@@ -117,10 +117,10 @@ MAX_RECOMPUTED_SHARE = 1.0
 # Edge kernels per axis (``KernelSource.axis_edges``): a pixel whose jumps
 # lie along one axis only (57-64% of the corpus's edge pixels) needs that
 # axis's kernels only, 60-66% of the edge kernel's statements; each extra
-# kernel costs ~0.05 ms a call (launch, its tail), which pays where the
-# edge kernel is long: measured at 512x512, -6% (olympic_rings10, 4225
-# statements) to -11% (celtic_knot) of the gradient, +5% on olympic_rings
-# (2080 statements), star, disk.
+# kernel costs ~0.05 ms a call (launch, its tail) and a build, which pays
+# where the edge kernel is long: measured at 512x512, -6% (olympic_rings10,
+# 4225 statements) to -11% (celtic_knot) of the gradient; on olympic_rings
+# (2080 statements) -3%..+2%, star +3%, disk 0% (2026-12-17).
 AXIS_SPLIT_MIN_STATEMENTS = 3000
 _SWIZZLE = "0123456789abcdef"
 
