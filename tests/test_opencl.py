@@ -912,6 +912,25 @@ def test_edge_kernels_per_axis_agree_with_one_edge_kernel(runtime, reduce):
         np.testing.assert_allclose(got[name], reference[name], rtol=1e-4, atol=1e-3, err_msg=name)
 
 
+def test_profiling_runtime_traces_every_launch_of_a_split_gradient():
+    """``OpenCLRuntime(profile=True)`` keeps (kernel name, event) of each
+    launch in ``trace``, with device times (benchmarks/profile_gradient.py):
+    a split gradient's sums are the first kernel, the compaction, the edge
+    kernels (per axis above the threshold) and the device's sum."""
+    shader, program = _shader_gradient("corpus/olympic_rings10.adsl")
+    rt = OpenCLRuntime(profile=True)
+    w, h = 60, 40
+    seeds = {c: rt.input_array((h, w)) for c in "rgb"}
+    for plane in seeds.values():
+        plane.fill(1.0)
+    rt.evaluate(program, w, h, EvalInputs(shader.values(), shader.uniforms(w, h), seeds=seeds), reduce=True)
+    names = [name for name, _ in rt.trace]
+    assert names == ["adelta_gradient_eager_sum", "adelta_compact", "adelta_gradient_edges_sum",
+                     "adelta_gradient_edges_x_sum", "adelta_gradient_edges_y_sum", "adelta_sum_columns"]
+    assert all(event.profile.end >= event.profile.start > 0 for _, event in rt.trace)
+    assert OpenCLRuntime().trace is None
+
+
 def test_split_refuses_images_its_edge_lists_cannot_index(runtime):
     """An edge list entry is a pixel index with its list in the top two
     bits: 2^30 pixels at most, a plain error beyond (before anything is

@@ -226,7 +226,8 @@ class OpenCLRuntime:
 
     def __init__(self, platform_name: str = PLATFORM_NAME, vector_width: int | None = None,
                  strategy: str = "shared", local_size: tuple[int, int] = (8, 1),
-                 rows_per_item: int = 128, lazy: str = "split", axis_split: bool = True):
+                 rows_per_item: int = 128, lazy: str = "split", axis_split: bool = True,
+                 profile: bool = False):
         configure_pocl_cache()
         check_linker()
         import pyopencl as cl
@@ -235,7 +236,12 @@ class OpenCLRuntime:
         self.platform = choose_platform(platform_name)
         self.device = self.platform.get_devices()[0]
         self.context = cl.Context([self.device])
-        self.queue = cl.CommandQueue(self.context)
+        # with ``profile``, every launch's (kernel name, event) goes to
+        # ``trace`` (a list the caller empties), its device times readable
+        # (benchmarks/profile_gradient.py)
+        properties = cl.command_queue_properties.PROFILING_ENABLE if profile else 0
+        self.queue = cl.CommandQueue(self.context, properties=properties)
+        self.trace: list | None = [] if profile else None
         if vector_width is None:
             vector_width = native_vector_width(self.device)
             fp64_width = max(4, vector_width // 2)
@@ -446,7 +452,9 @@ class OpenCLRuntime:
         persistent = self._persistent_ids()
         self._last_args[kernel] = [a if isinstance(a, np.generic) or id(a) in persistent else None
                                    for a in args]
-        self._cl.enqueue_nd_range_kernel(self.queue, kernel, launch.global_size, launch.local_size)
+        event = self._cl.enqueue_nd_range_kernel(self.queue, kernel, launch.global_size, launch.local_size)
+        if self.trace is not None:
+            self.trace.append((kernel.function_name, event))
 
     def _persistent_ids(self) -> set:
         if len(self._persistent) != len(self._buffers):
