@@ -496,8 +496,8 @@ def emit_source(program: Program, kind: str | None = None, *, fp64: bool = False
     rule = "// " + "-" * 74
     out = (f"{source.text}\n{rule}\n// The second kernel (its own OpenCL program): the Aδ gradient of the\n"
            f"// pixels the first recorded.\n{rule}\n{source.edges.text}")
-    for one in source.axis_edges:
-        out += (f"\n{rule}\n// The same for the pixels whose jumps lie along {one.name.split('_')[3]} only: that "
+    for axis, one in zip("xy", source.axis_edges):
+        out += (f"\n{rule}\n// The same for the pixels whose jumps lie along {axis} only: that "
                 f"axis's kernels.\n{rule}\n{one.text}")
     return out
 

@@ -65,20 +65,19 @@ def eliminate_dead_code(program: Program, keep=()) -> Program:
     return out
 
 
-def rebuild(program: Program, substitute=None) -> Program:
-    """Re-emit every instruction through a Builder (CSE + folding), then DCE.
-
-    ``substitute(builder, instr)``, when given, may replace a leaf: it
-    returns the value to use instead (built with ``builder``) or None to
-    keep the leaf.  Random variables and the metric's pixel jitter are such
-    substitutions."""
+def _reemit(program: Program, replace) -> Program:
+    """Every instruction re-emitted through a Builder (CSE + folding), then
+    DCE; ``replace(builder, k, instr)`` may return the value to use for
+    instruction k instead (None: re-emit it)."""
     b = Builder()
     remap: dict[int, int] = {}
     for k, ins in enumerate(program.instrs):
         b.span = program.spans[k]
-        if not ins.args:
-            new = substitute(b, ins) if substitute is not None else None
-            remap[k] = new if new is not None else b._add(Instr(ins.op, (), ins.type, ins.attr))
+        new = replace(b, k, ins)
+        if new is not None:
+            remap[k] = new
+        elif not ins.args:
+            remap[k] = b._add(Instr(ins.op, (), ins.type, ins.attr))
         else:
             remap[k] = b.op(ins.op, *(remap[a] for a in ins.args), attr=ins.attr)
         if k in program.names and remap[k] not in b.program.names:
@@ -88,25 +87,23 @@ def rebuild(program: Program, substitute=None) -> Program:
     return eliminate_dead_code(b.program)
 
 
+def rebuild(program: Program, substitute=None) -> Program:
+    """Re-emit every instruction through a Builder (CSE + folding), then DCE.
+
+    ``substitute(builder, instr)``, when given, may replace a leaf: it
+    returns the value to use instead (built with ``builder``) or None to
+    keep the leaf.  Random variables and the metric's pixel jitter are such
+    substitutions."""
+    if substitute is None:
+        return _reemit(program, lambda b, k, ins: None)
+    return _reemit(program, lambda b, k, ins: None if ins.args else substitute(b, ins))
+
+
 def specialise(program: Program, values: dict[int, bool | int | float]) -> Program:
     """``program`` with the given values (instruction -> constant) fixed,
     re-emitted through a Builder so that what they decide folds away
     (a select on a fixed condition is its branch), then DCE."""
-    b = Builder()
-    remap: dict[int, int] = {}
-    for k, ins in enumerate(program.instrs):
-        b.span = program.spans[k]
-        if k in values:
-            remap[k] = b.const(values[k], ins.type)
-        elif not ins.args:
-            remap[k] = b._add(Instr(ins.op, (), ins.type, ins.attr))
-        else:
-            remap[k] = b.op(ins.op, *(remap[a] for a in ins.args), attr=ins.attr)
-        if k in program.names and remap[k] not in b.program.names:
-            b.program.names[remap[k]] = program.names[k]
-    b.program.outputs = [(n, remap[v]) for n, v in program.outputs]
-    b.program.meta = dict(program.meta)
-    out = eliminate_dead_code(b.program)
+    out = _reemit(program, lambda b, k, ins: b.const(values[k], ins.type) if k in values else None)
     out.meta.pop("remap", None)
     return out
 

@@ -589,10 +589,11 @@ class OpenCLRuntime:
             self.queue.finish()
             totals = np.concatenate([c.sum(axis=0, dtype=np.float64) for c in copies])
         else:
-            args = []
-            for (source, groups, role), n in zip(parts + [parts[0]] * (2 - len(parts)), columns + [0]):
-                args += [self._buffer(role, groups * len(source.outputs) * dtype.itemsize),
-                         np.int32(groups if n else 0), np.int32(n)]
+            tables = [[self._buffer(role, groups * len(source.outputs) * dtype.itemsize),
+                       np.int32(groups), np.int32(len(source.outputs))] for source, groups, role in parts]
+            if len(tables) == 1:   # the kernel's second table, empty
+                tables.append([tables[0][0], np.int32(0), np.int32(0)])
+            args = tables[0] + tables[1]
             out = self._buffer("sums", sum(columns) * 8)
             self._run(self._sum_kernel(dtype), args + [out], _Launch(1, (sum(columns),), (1,), sum(columns)))
             totals = np.empty(sum(columns), dtype=np.float64)
