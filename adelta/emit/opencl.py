@@ -548,9 +548,8 @@ def _vector_helpers(real: str, w: int, fp64: bool) -> str:
                           for l in range(w))
         lanewise.append(f"inline {f} adelta_{name}{w}({', '.join(f'{f} {a}' for a in operands)}) "
                         f"{{\n    return ({f})({lanes});\n}}")
-    any_lanes = " | ".join(f"m.s{_SWIZZLE[l]}" for l in range(w))
     return "\n" + "\n".join(lanewise) + f"""
-inline int adelta_any{w}({i} m) {{ return ({any_lanes}) < 0; }}
+inline int adelta_any{w}({i} m) {{ {_any_body(w)} }}
 inline {i} adelta_idiv{w}({i} a, {i} b) {{
     const {i} by_zero = b == 0;
     const {i} wraps = (a == INT_MIN) & (b == -1);
@@ -582,6 +581,20 @@ inline float{w} adelta_noise{w}(uint seed, uint iteration, uint component, {i} p
     const {u} h = adelta_pcg{w}(pixel + h0);
     return {vconvert("(h >> 8u)", f"float{w}")} * (1.0f / 16777216.0f) - 0.5f;
 }}"""
+
+
+def _any_body(w: int) -> str:
+    """``adelta_any``'s body: the halves ORed together until one lane is
+    left, log2(w) steps.  An OR of the w lanes one by one compiled to ~20
+    shuffles and ORs for int8 (PoCL 3.0, AVX2); the halves cost the first
+    kernel of a split gradient 8-15% less on celtic_knot and tf_logo_cast
+    (one test per vector for the edge list, 2026-12-17)."""
+    steps, vector, n = [], "m", w
+    while n > 1:
+        n //= 2
+        steps.append(f"const {'int' if n == 1 else f'int{n}'} m{n} = {vector}.lo | {vector}.hi;")
+        vector = f"m{n}"
+    return " ".join(steps) + f" return {vector} < 0;"
 
 
 def _pocl_workarounds(real: str, w: int, fp64: bool) -> str:
