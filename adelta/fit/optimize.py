@@ -205,6 +205,7 @@ class Problem:
             raise AdeltaError(f"the {config.backend} backend is not available ({exc}); "
                               "try --backend numpy") from None
         self.dtype = config.dtype
+        self._seeds = None   # ``_seed_planes``
         self.uniforms = self.shader.uniforms(self.width, self.height, config.time)
 
         layout = self.shader.layout
@@ -318,11 +319,9 @@ class Problem:
     def _seed_planes(self) -> dict[str, np.ndarray]:
         """dL/d(colour) planes, kept across iterations and allocated as the
         backend reads them in place (``input_array``)."""
-        planes = self.__dict__.get("_seeds")
-        if planes is None:
-            make = getattr(self.backend, "input_array", lambda shape, dtype: np.empty(shape, dtype))
-            planes = self._seeds = {c: make((self.height, self.width), self.dtype) for c in "rgb"}
-        return planes
+        if self._seeds is None:
+            self._seeds = {c: self.backend.input_array((self.height, self.width), self.dtype) for c in "rgb"}
+        return self._seeds
 
     def gradient(self, theta, scales, stage: int, noise_seed: int, iteration: int,
                  rng: np.random.Generator, ctx) -> np.ndarray:

@@ -94,9 +94,7 @@ def rebuild(program: Program, substitute=None) -> Program:
     returns the value to use instead (built with ``builder``) or None to
     keep the leaf.  Random variables and the metric's pixel jitter are such
     substitutions."""
-    if substitute is None:
-        return _reemit(program, lambda b, k, ins: None)
-    return _reemit(program, lambda b, k, ins: None if ins.args else substitute(b, ins))
+    return _reemit(program, lambda b, k, ins: None if ins.args or substitute is None else substitute(b, ins))
 
 
 def specialise(program: Program, values: dict[int, bool | int | float]) -> Program:

@@ -168,6 +168,7 @@ __kernel void adelta_sum_columns(__global const REAL* a, const int rows_a, const
     out[j] = s;
 }
 """
+_SUM_SOURCES = {real: _SUM_SOURCE.replace("REAL", real) for real in ("float", "double")}
 
 
 # Copies each work-item's recorded pixels into the edge kernels' lists (by
@@ -409,8 +410,9 @@ class OpenCLRuntime:
         items, capacity = _edge_list_shape(source, launch)
         lists = [self._buffer(f"edge_list{j}", items * capacity * 4) for j in range(3)]  # room for every pixel
         totals = [self._buffer(f"edge_total{j}", 4) for j in range(3)]
-        self._run(self._compact_kernel(), [recording[0], recording[1], np.int32(capacity), np.int32(items)]
-                  + lists + totals, _Launch(1, (1,), (1,), 1))
+        self._run(self._helper_kernel(_COMPACT_SOURCE, "adelta_compact"),
+                  [recording[0], recording[1], np.int32(capacity), np.int32(items)] + lists + totals,
+                  _Launch(1, (1,), (1,), 1))
         n_items = self.edge_items
         edge_launch = _Launch(1, (n_items, 1), (1, 1), n_items)
         by_name = {} if images is None else \
@@ -427,11 +429,12 @@ class OpenCLRuntime:
                 self._run(kernel, head + [by_name[name] for name, _ in edges.outputs], edge_launch)
         return groups
 
-    def _compact_kernel(self):
-        kernel = self._kernels.get("compact")
+    def _helper_kernel(self, text: str, name: str):
+        """One of the runtime's own kernels (compaction, sums), built once."""
+        kernel = self._kernels.get((text, name))
         if kernel is None:
-            program = self._cl.Program(self.context, _COMPACT_SOURCE).build()
-            kernel = self._kernels["compact"] = self._cl.Kernel(program, "adelta_compact")
+            program = self._cl.Program(self.context, text).build()
+            kernel = self._kernels[(text, name)] = self._cl.Kernel(program, name)
         return kernel
 
     def _run(self, kernel, args: list, launch: "_Launch") -> None:
@@ -595,7 +598,9 @@ class OpenCLRuntime:
                 tables.append([tables[0][0], np.int32(0), np.int32(0)])
             args = tables[0] + tables[1]
             out = self._buffer("sums", sum(columns) * 8)
-            self._run(self._sum_kernel(dtype), args + [out], _Launch(1, (sum(columns),), (1,), sum(columns)))
+            kernel = self._helper_kernel(_SUM_SOURCES["double" if dtype == np.float64 else "float"],
+                                         "adelta_sum_columns")
+            self._run(kernel, args + [out], _Launch(1, (sum(columns),), (1,), sum(columns)))
             totals = np.empty(sum(columns), dtype=np.float64)
             self._cl.enqueue_copy(self.queue, totals, out)
         sums: dict = {}
@@ -606,13 +611,6 @@ class OpenCLRuntime:
             start += n
         return sums
 
-    def _sum_kernel(self, dtype):
-        real = "double" if np.dtype(dtype) == np.float64 else "float"
-        kernel = self._kernels.get(("sum", real))
-        if kernel is None:
-            program = self._cl.Program(self.context, _SUM_SOURCE.replace("REAL", real)).build()
-            kernel = self._kernels[("sum", real)] = self._cl.Kernel(program, "adelta_sum_columns")
-        return kernel
 
     @staticmethod
     def _empty_result(source, width, height, dtype, reduce) -> dict:
