@@ -76,29 +76,15 @@ def profile(runtime: OpenCLRuntime, path: Path, size, rounds: int, maps: bool) -
     lines = [f"## {path.stem} at {w}x{h}, {'maps' if maps else 'sums'}, {rounds} rounds (ms, medians)", "",
              "| what | ms |", "|---|---:|"]
     lines += [f"| {key} | {statistics.median(values):.3f} |" for key, values in rows.items()]
-    kernels = [source.edges] + list(source.axis_edges) if source.edges is not None else []
-    lines += ["", f"edge kernels: {', '.join(k.name for k in kernels) or 'none (one kernel)'}"]
-    counts = _edge_counts(runtime, len(kernels))
+    kernels = [] if source.edges is None else [source.edges] + list(source.axis_edges)
+    lines += ["", f"edge kernels: {', '.join(k.name for k in kernels) or 'none (one kernel)'}" +
+              (f", {source.class_edges.name} ({source.n_classes} classes)" if source.class_edges else "")]
+    counts = {name: n for name, n in runtime.edge_counts().items() if n and name != "class vectors"}
     if counts:
-        total = sum(counts)
-        lines.append(f"edge pixels: {total} ({100 * total / (w * h):.1f}% of the image)" +
-                     (", lists " + " / ".join(f"{c} ({100 * c / max(1, total):.0f}%)" for c in counts)
-                      if len(counts) > 1 else ""))
+        total = sum(counts.values())
+        lines.append(f"edge pixels: {total} ({100 * total / (w * h):.1f}% of the image), lists " +
+                     " / ".join(f"{name} {n} ({100 * n / max(1, total):.0f}%)" for name, n in counts.items()))
     return lines + [""]
-
-
-def _edge_counts(runtime: OpenCLRuntime, lists: int) -> list[int]:
-    """The pixel counts of the last evaluation's edge lists (the runtime's
-    ``edge_total*`` buffers)."""
-    out = []
-    for j in range(lists):
-        buf = runtime._buffers.get((f"edge_total{j}", 16))
-        if buf is None:
-            return []
-        count = np.zeros(1, np.int32)
-        runtime._cl.enqueue_copy(runtime.queue, count, buf)
-        out.append(int(count[0]))
-    return out
 
 
 def main(argv=None) -> int:

@@ -876,20 +876,22 @@ def test_split_sums_equal_block_sums_and_repeat_bit_for_bit(runtime, block_runti
 
 
 @pytest.mark.parametrize("reduce", [True, False], ids=["sums", "maps"])
-def test_edge_kernels_per_axis_agree_with_one_edge_kernel(runtime, reduce):
-    """Above ``AXIS_SPLIT_MIN_STATEMENTS`` the split lists the pixels whose
-    jumps lie along x only and y only apart and runs an axis's kernels only
-    on them (``axis_specialised`` edge kernels): the sums and the maps are
-    those of the single edge kernel, and of numpy's evaluation of the
-    program.  Below it (olympic_rings) there is one edge kernel."""
+def test_edge_kernels_per_axis_agree_with_one_edge_kernel(reduce):
+    """Above ``AXIS_SPLIT_MIN_STATEMENTS`` (and without jump classes) the
+    split lists the pixels whose jumps lie along x only and y only apart
+    and runs an axis's kernels only on them (``axis_specialised`` edge
+    kernels): the sums and the maps are those of the single edge kernel,
+    and of numpy's evaluation of the program.  Below it (olympic_rings)
+    there is one edge kernel."""
     from adelta.emit.opencl import AXIS_SPLIT_MIN_STATEMENTS
+    runtime = OpenCLRuntime(jump_classes=False)
     shader, program = _shader_gradient("corpus/olympic_rings10.adsl")
     source = runtime.kernel_source(program, reduce=reduce)
     assert [one.name for one in source.axis_edges] == \
         [f"adelta_gradient_edges_{a}" + ("_sum" if reduce else "") for a in "xy"]
-    assert "axis_tag" in source.text
+    assert "axis_tag" in source.text and source.class_edges is None
     assert runtime.kernel_source(_shader_gradient("corpus/olympic_rings.adsl")[1]).axis_edges == []
-    one_kernel = OpenCLRuntime(axis_split=False)
+    one_kernel = OpenCLRuntime(axis_split=False, jump_classes=False)
     assert one_kernel.kernel_source(program, reduce=reduce).axis_edges == []
     assert AXIS_SPLIT_MIN_STATEMENTS > 0
     w, h = 150, 97
@@ -912,11 +914,55 @@ def test_edge_kernels_per_axis_agree_with_one_edge_kernel(runtime, reduce):
         np.testing.assert_allclose(got[name], reference[name], rtol=1e-4, atol=1e-3, err_msg=name)
 
 
+@pytest.mark.parametrize("reduce", [True, False], ids=["sums", "maps"])
+def test_jump_class_kernel_agrees_with_one_edge_kernel(runtime, reduce):
+    """Above ``JUMP_CLASS_MIN_STATEMENTS`` the pixels around which one unit
+    or none changes go to the kernel of jump classes (a program per unit,
+    the others pinned; ``transform.jump_classes``), listed class by class
+    and padded to whole vectors: its maps are those of the single edge
+    kernel, value for value, and its sums agree, with each other and with
+    numpy's evaluation of the program; some vectors of the list are part
+    full (the padding is used) and the general list keeps the others."""
+    from adelta.emit.opencl import JUMP_CLASS_MIN_STATEMENTS
+    shader, program = _shader_gradient("corpus/olympic_rings10.adsl")
+    source = runtime.kernel_source(program, reduce=reduce)
+    assert source.class_edges is not None and source.n_classes == 11 and source.axis_edges == []
+    assert source.class_edges.name == "adelta_gradient_edges_classes" + ("_sum" if reduce else "")
+    assert source.class_edges.text.count("case ") == 11 and "unit i differs at a neighbour" in source.text
+    assert runtime.kernel_source(_shader_gradient("corpus/olympic_rings.adsl")[1]).class_edges is None
+    assert JUMP_CLASS_MIN_STATEMENTS > 0
+    one_kernel = OpenCLRuntime(axis_split=False, jump_classes=False)
+    w, h = 150, 97
+    rng = np.random.default_rng(7)
+    seeds = {c: rng.standard_normal((h, w)).astype(np.float32) for c in "rgb"}
+    inputs = EvalInputs(shader.values(), shader.uniforms(w, h), seeds=seeds)
+    got = runtime.evaluate(program, w, h, inputs, reduce=reduce)
+    counts = runtime.edge_counts()
+    assert counts["all axes"] > 0 and counts["x only"] == counts["y only"] == 0
+    assert counts["classes"] > counts["all axes"]
+    # class by class, each padded to whole vectors: some part full
+    assert counts["classes"] < counts["class vectors"] * runtime.vector_width
+    single = one_kernel.evaluate(program, w, h, inputs, reduce=reduce)
+    reference = evaluate(program, w, h, inputs, dtype=np.float64)
+    if reduce:
+        reference = {name: float(v.sum(dtype=np.float64)) for name, v in reference.items()}
+        assert got == runtime.evaluate(program, w, h, inputs, reduce=True)
+        scale = max(abs(v) for v in reference.values())
+        for name, value in reference.items():
+            assert abs(got[name] - single[name]) <= 1e-5 * scale, name
+            assert abs(got[name] - value) <= 1e-4 * scale, name
+        return
+    for name in reference:
+        np.testing.assert_array_equal(got[name], single[name], err_msg=name)
+        np.testing.assert_allclose(got[name], reference[name], rtol=1e-4, atol=1e-3, err_msg=name)
+
+
 def test_profiling_runtime_traces_every_launch_of_a_split_gradient():
     """``OpenCLRuntime(profile=True)`` keeps (kernel name, event) of each
     launch in ``trace``, with device times (benchmarks/profile_gradient.py):
     a split gradient's sums are the first kernel, the compaction, the edge
-    kernels (per axis above the threshold) and the device's sum."""
+    kernel, the kernel of the jump classes (above the threshold) and the
+    device's sum."""
     shader, program = _shader_gradient("corpus/olympic_rings10.adsl")
     rt = OpenCLRuntime(profile=True)
     w, h = 60, 40
@@ -926,19 +972,18 @@ def test_profiling_runtime_traces_every_launch_of_a_split_gradient():
     rt.evaluate(program, w, h, EvalInputs(shader.values(), shader.uniforms(w, h), seeds=seeds), reduce=True)
     names = [name for name, _ in rt.trace]
     assert names == ["adelta_gradient_eager_sum", "adelta_compact", "adelta_gradient_edges_sum",
-                     "adelta_gradient_edges_x_sum", "adelta_gradient_edges_y_sum", "adelta_sum_columns"]
+                     "adelta_gradient_edges_classes_sum", "adelta_sum_columns"]
     assert all(event.profile.end >= event.profile.start > 0 for _, event in rt.trace)
     assert OpenCLRuntime().trace is None
 
 
 def test_split_refuses_images_its_edge_lists_cannot_index(runtime):
-    """An edge list entry is a pixel index with its list in the top two
-    bits: 2^30 pixels at most, a plain error beyond (before anything is
-    allocated)."""
+    """An edge list entry is a pixel's y << 16 | x: 65535 pixels a side at
+    most, a plain error beyond (before anything is allocated)."""
     shader, program = _shader_gradient("corpus/disk.adsl")
-    inputs = EvalInputs(shader.values(), shader.uniforms(32768, 32769), seeds={})
-    with pytest.raises(AdeltaError, match="32768x32769 gradient has more pixels than its edge lists"):
-        runtime.evaluate(program, 32768, 32769, inputs, reduce=True)
+    inputs = EvalInputs(shader.values(), shader.uniforms(65536, 2), seeds={})
+    with pytest.raises(AdeltaError, match="65536x2 gradient is wider or taller than its edge lists"):
+        runtime.evaluate(program, 65536, 2, inputs, reduce=True)
 
 
 def test_split_with_no_edge_pixel_and_with_every_pixel_an_edge(runtime):

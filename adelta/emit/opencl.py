@@ -73,13 +73,22 @@ forward program.  Two ways to skip it elsewhere (``LAZY_MODES``):
                value (or adds its sums to those of the pixels away from
                edges).  It pays for the Aδ side at the edge pixels only:
                3-11% of a corpus image at 512x512 against 18-39% of 16-pixel
-               blocks.  Where the edge kernel is long
+               blocks.  The lists hold each pixel as ``y << 16 | x``, with
+               a tag beside it naming its list (``EDGE_TAGS``).  Where the
+               edge kernel is long (``JUMP_CLASS_MIN_STATEMENTS``) and the
+               shader's Boolean decisions fit one word, the pixels around
+               which one decision (unit) changes, or none, are tagged with
+               that jump class and go to one more kernel, a switch over a
+               program per class in which the other decisions keep the
+               pixel's value (``transform.jump_classes``: 87% of
+               celtic_knot's edge pixels, each at ~1/9 of the edge
+               kernel's statements); the runtime lists them class by class.
+               Without classes, where the edge kernel is long
                (``AXIS_SPLIT_MIN_STATEMENTS``) the pixels whose jumps lie
                along one axis only (57-64% of them) go to their own lists
                and edge kernels, which differentiate that axis's kernels
                only (``transform.gradient.axis_specialised``: 60-66% of the
-               statements); each entry of the first kernel's lists carries
-               its list in its top bits (``EDGE_TAG``).
+               statements).
 ``block``      one kernel that computes the Aδ side inside
                ``if (any(flag))`` for each 16-pixel block, sharing the
                neighbours' values as above.  The split falls back to it
@@ -96,15 +105,19 @@ from adelta.diagnostics import Span
 from adelta.emit.clike import CLikeEmitter, SourceWriter, SpellContext
 from adelta.ir.noise import OPENCL_SOURCE as NOISE_SOURCE
 from adelta.ir.ops import LEAVES, NEIGHBOURS, NEIGHBOUR_NAMES, Op
-from adelta.ir.passes import live_values
+from adelta.ir.passes import FORWARD_VALUES, live_values
 from adelta.ir.program import LAZY, Program, const_attr_value
 from adelta.transform.gradient import axis_flags, axis_specialised
+from adelta.transform.jump_classes import MAX_UNITS, changed_units, class_program, jump_units
 
 INVARIANT, ROW, LANE, COLUMN = 0, 1, 2, 3
-# the tag a lazy split's first kernel adds to a recorded pixel index: the
-# list (edge kernel) it goes to, all axes / x only / y only (bits 30-31)
-EDGE_TAG = (0, 1 << 30, -(1 << 31))
-EDGE_PIXEL_MASK = (1 << 30) - 1
+# the tag a lazy split's first kernel records beside each pixel: the list
+# (edge kernel) it goes to, all axes / x only / y only; with jump classes,
+# the word of the units that change around it instead, from which the
+# compaction lists the pixel under CLASS_TAG + its class (the index of the
+# one unit that changes; the number of units: none) or all axes
+EDGE_TAGS = {"all axes": 0, "x only": 1, "y only": 2}
+CLASS_TAG = 3
 CENTRE = (0, 0)
 VECTOR_WIDTHS = (4, 8, 16)
 STRATEGIES = ("shared", "recompute")
@@ -122,6 +135,12 @@ MAX_RECOMPUTED_SHARE = 1.0
 # 4225 statements) to -11% (celtic_knot) of the gradient; on olympic_rings
 # (2080 statements) -3%..+2%, star +3%, disk 0% (2026-12-17).
 AXIS_SPLIT_MIN_STATEMENTS = 3000
+# Jump classes (``adelta.transform.jump_classes``): where the edge kernel
+# is this long, the pixels around which a single unit (or none) changes,
+# 87% of celtic_knot's, go to one kernel holding a program specialised to
+# each unit (celtic_knot: 460-670 values against 4938); the others keep
+# the edge kernels above.
+JUMP_CLASS_MIN_STATEMENTS = 3000
 _SWIZZLE = "0123456789abcdef"
 
 
@@ -155,6 +174,10 @@ class KernelSource:
     # pixels whose jumps lie along x only and along y only (their programs
     # ``axis_specialised``), each over its own list (``EDGE_TAG``)
     axis_edges: list = field(default_factory=list)
+    # the kernel of the pixels sorted into jump classes (``n_classes`` of
+    # them), a program per class, or None
+    class_edges: "KernelSource | None" = None
+    n_classes: int = 0
 
     def source_line(self, line: int) -> str:
         lines = self.text.splitlines()
@@ -406,7 +429,7 @@ class OpenCLEmitter(CLikeEmitter):
 
     def __init__(self, fp64: bool = False, vector_width: int = 16,
                  local_size: tuple[int, int] = (8, 1), strategy: str = "shared",
-                 lazy: str = "split", axis_split: bool = True):
+                 lazy: str = "split", axis_split: bool = True, jump_classes: bool = True):
         super().__init__(fp64)
         if vector_width not in VECTOR_WIDTHS:
             raise ValueError(f"vector width must be one of {VECTOR_WIDTHS}, not {vector_width}")
@@ -419,6 +442,7 @@ class OpenCLEmitter(CLikeEmitter):
         self.strategy = strategy
         self.lazy = lazy
         self.axis_split = axis_split   # the split's edge kernels per axis (``KernelSource.axis_edges``)
+        self.jump_classes = jump_classes   # the split's kernel by jump class (``KernelSource.class_edges``)
 
     @classmethod
     def handled_ops(cls) -> frozenset[Op]:
@@ -459,12 +483,35 @@ class OpenCLEmitter(CLikeEmitter):
             edges = _KernelWriter(self, program, kind, reduce, wanted, part="edges")
             if edges.recomputed_share() <= MAX_RECOMPUTED_SHARE:
                 edge_source = edges.write()
-                axis_edges = self._axis_edges(program, kind, reduce, wanted, edges, edge_source)
-                source = _KernelWriter(self, program, kind, reduce, wanted, part="eager",
-                                       tag_axes=bool(axis_edges)).write()
+                units, class_edges = self._class_edges(program, kind, reduce, edges, edge_source)
+                # (with classes, the general kernel has few pixels left: one is enough)
+                axis_edges = [] if class_edges is not None else \
+                    self._axis_edges(program, kind, reduce, wanted, edges, edge_source)
+                eager, word = (program, None) if class_edges is None else changed_units(program)
+                source = _KernelWriter(self, eager, kind, reduce, wanted, part="eager", tag_axes=bool(axis_edges),
+                                       jump_word=word, n_units=len(units)).write()
                 source.edges, source.axis_edges = edge_source, axis_edges
+                if class_edges is not None:
+                    source.class_edges, source.n_classes = class_edges, len(units) + 1
                 return source
         return _KernelWriter(self, program, kind, reduce, wanted).write()
+
+    def _class_edges(self, program: Program, kind: str, reduce: bool, edges: "_KernelWriter",
+                     edge_source: KernelSource) -> tuple[list[int], "KernelSource | None"]:
+        """(units, the kernel of the pixels sorted into their jump classes)
+        where the edge kernel is long enough (``JUMP_CLASS_MIN_STATEMENTS``)
+        and the program has 2 to ``MAX_UNITS`` units; ([], None) otherwise."""
+        if not self.jump_classes or edges.statements() < JUMP_CLASS_MIN_STATEMENTS or \
+                FORWARD_VALUES not in program.meta:
+            return [], None
+        units = jump_units(program)
+        if not 2 <= len(units) <= MAX_UNITS:
+            return [], None
+        programs = [class_program(program, units, (u,)) for u in units] + [class_program(program, units, ())]
+        source = _ClassKernelWriter(self, programs, kind, reduce).write()
+        if source.outputs != edge_source.outputs:
+            return [], None
+        return units, source
 
     def _axis_edges(self, program: Program, kind: str, reduce: bool, wanted, edges: "_KernelWriter",
                     edge_source: KernelSource) -> list[KernelSource]:
@@ -499,6 +546,10 @@ def emit_source(program: Program, kind: str | None = None, *, fp64: bool = False
     for axis, one in zip("xy", source.axis_edges):
         out += (f"\n{rule}\n// The same for the pixels whose jumps lie along {axis} only: that "
                 f"axis's kernels.\n{rule}\n{one.text}")
+    if source.class_edges is not None:
+        out += (f"\n{rule}\n// The pixels around which one unit of the shader's decisions changes, or\n"
+                f"// none: a program per jump class, the others' decisions pinned.\n{rule}\n"
+                f"{source.class_edges.text}")
     return out
 
 
@@ -712,12 +763,14 @@ inline {real} adelta_hsum{w}({real}{w} v) {{
 
 
 def _record_helper(w: int, margin: int) -> str:
-    """Appends the output lanes whose flag is set to a pixel list."""
+    """Appends the output lanes whose flag is set to a pixel list, and
+    their tags to the list beside it."""
     lanes = "\n".join(f"    if (lanes > {lane - margin} && flag.s{_SWIZZLE[lane]}) "
-                      f"list[n++] = (first + {lane - margin}) | tag.s{_SWIZZLE[lane]};"
+                      f"{{ list[n] = first + {lane - margin}; tags[n++] = tag.s{_SWIZZLE[lane]}; }}"
                       for lane in range(margin, w - margin))
     return f"""
-inline int adelta_record{w}(int{w} flag, int{w} tag, int lanes, int first, __global int* list, int n) {{
+inline int adelta_record{w}(int{w} flag, int{w} tag, int lanes, int first, __global int* list,
+                           __global int* tags, int n) {{
 {lanes}
     return n;
 }}"""
@@ -782,23 +835,35 @@ class _KernelWriter:
     kernels of a lazy split: ``eager`` (the AD side of the lazy outputs
     and the other outputs, and the list of pixels whose flag is set) and
     ``edges`` (the Aδ side of the lazy outputs at those pixels, one pixel
-    a lane, gathered from the list)."""
+    a lane, gathered from the list), or ``class`` (a jump class's program,
+    whose outputs are that Aδ side, gathered likewise: one case of
+    ``_ClassKernelWriter``'s kernel, its names prefixed with ``prefix``).
+    An eager kernel given ``jump_word`` (``jump_classes.changed_units``,
+    over ``n_units`` units) tags its pixels with that word (the
+    compaction sorts them into jump classes by it)."""
 
     def __init__(self, emitter: "OpenCLEmitter", program: Program, kind: str, reduce: bool,
-                 wanted: list[tuple[str, int]], part: str = "whole", tag_axes: bool = False):
+                 wanted: list[tuple[str, int]], part: str = "whole", tag_axes: bool = False,
+                 jump_word: int | None = None, n_units: int = 0, prefix: str = ""):
         self.em = emitter
         self.tag_axes = tag_axes   # (eager) record each pixel's axes for the per-axis edge lists
+        self.jump_word, self.n_units = jump_word, n_units
+        self.prefix = prefix
         self.program = program
         self.kind = kind
         self.reduce = reduce
         self.part = part
-        self.gathered = part == "edges"
+        self.gathered = part in ("edges", "class")
         self.vw = emitter.vector_width
         self.real = "double" if emitter.fp64 else "float"
         # the edge kernel's lanes lie anywhere: everything but invariants is a vector
         self.classes = gathered_classes(program) if self.gathered else value_classes(program)
         self.split_flag, self.masked = None, set()
-        if part != "whole":
+        if part == "class":
+            for name, v in wanted:
+                if program.instrs[v].type != "f":
+                    raise ValueError(f"class output {name!r} is not a float")
+        elif part != "whole":
             flag, outs = lazy_selects(program, wanted)
             if flag is None:
                 raise ValueError("a lazy split needs outputs select(flag, Aδ, AD) marked LAZY")
@@ -812,7 +877,8 @@ class _KernelWriter:
                 self.masked = {name for name, v in wanted if v in outs} if reduce else set()
                 wanted = [(name, program.instrs[v].args[2] if v in outs else v) for name, v in wanted]
         self.wanted = wanted
-        roots = [v for _, v in wanted] + ([self.split_flag] if self.split_flag is not None else [])
+        roots = [v for _, v in wanted] + ([self.split_flag] if self.split_flag is not None else []) + \
+            ([jump_word] if jump_word is not None else [])
         self.strategy = "recompute" if self.gathered else emitter.strategy
         if self.strategy == "shared" and not sharing_possible(program):
             self.strategy = "recompute"
@@ -946,9 +1012,9 @@ class _KernelWriter:
     def name(self, k: int, site) -> str:
         """The variable holding value ``k`` at pixel offset ``site``."""
         if site is None:
-            return f"v{k}"
+            return f"{self.prefix}v{k}"
         if not self.shared:
-            return f"v{k}{_site_suffix(site)}"
+            return f"{self.prefix}v{k}{_site_suffix(site)}"
         if site == (0, 1):
             return f"n_v{k}"
         if site == (0, -1):
@@ -1056,9 +1122,8 @@ class _KernelWriter:
                          f"i0 += (int)get_global_size(0) * {vw}) {{"):
                 w.line("// the listed pixels, one a lane")
                 w.line(f"const int lanes = n_edges - i0 < {vw} ? n_edges - i0 : {vw};")
-                w.line(f"const int{vw} pix = adelta_load_index{vw}(edge_pixels, i0, lanes);")
-                w.line(f"const int{vw} px = pix % W;")
-                w.line(f"const int{vw} py = pix / W;")
+                w.line(f"const int{vw} at = adelta_load_index{vw}(edge_pixels, i0, lanes);")
+                self.write_listed_coordinates()
                 if self.reduce:
                     iota = ", ".join(str(i) for i in range(vw))
                     self.write_lane_mask(f"(int{vw})({iota}) < lanes")
@@ -1071,6 +1136,27 @@ class _KernelWriter:
         with w.block("for (int y = y0; y < y_end; ++y) {"):
             self.emit_centre_values(rows, every_site=True)
             self.emit_outputs()
+
+    def write_listed_coordinates(self) -> None:
+        """A gathered kernel's lane coordinates from the list's entries
+        ``at`` (``y << 16 | x``: no vector division), and the pixels'
+        indices."""
+        vw = self.vw
+        self.w.line(f"const int{vw} px = at & 0xFFFF;")
+        self.w.line(f"const int{vw} py = at >> 16;")
+        self.w.line(f"const int{vw} pix = py * W + px;")
+
+    def write_case(self) -> None:
+        """Everything of one listed vector (``lanes``, ``pix``, ``px``, ``py``
+        and ``lane_ok`` already declared): the program's invariants, its
+        values and its outputs (a case of ``_ClassKernelWriter``)."""
+        emitted = self.emitted()
+        for k, site in emitted:
+            if site is None:
+                self.emit_value(k, self.place(None))
+        self.w.forget_source()
+        self.emit_centre_values([(k, site) for k, site in emitted if site is not None], every_site=True)
+        self.emit_outputs()
 
     def write_rolling_rows(self, rows) -> None:
         """The shared strategy's row loop: each iteration computes the
@@ -1136,15 +1222,25 @@ class _KernelWriter:
                 for line in later:
                     w.line(line)
         if self.split_flag is not None:
-            tag = f"(int{self.vw})(0)"
-            axes = axis_flags(self.program, self.split_flag) if self.tag_axes else None
-            if axes is not None:
-                sx, sy = (self.ref(a, CENTRE, self.vw) for a in axes)
-                w.line(f"const int{self.vw} axis_tag = ({sx} & ~{sy} & (int{self.vw})({EDGE_TAG[1]})) | "
-                       f"({sy} & ~{sx} & (int{self.vw})({EDGE_TAG[2]}));  // jumps along x only, y only")
-                tag = "axis_tag"
-            w.line(f"if (adelta_any{self.vw}(edge)) n_edges = "
-                   f"adelta_record{self.vw}(edge, {tag}, lanes, y * W + x0, edge_pixels + edge_base, n_edges);")
+            self.write_record()
+
+    def write_record(self) -> None:
+        """The first kernel's record of the pixels whose flag is set, each
+        with its list's tag (``EDGE_TAGS``, ``CLASS_TAG``)."""
+        w, vw = self.w, self.vw
+        tag = f"(int{vw})({EDGE_TAGS['all axes']})"
+        axes = axis_flags(self.program, self.split_flag) if self.tag_axes else None
+        if axes is not None:
+            sx, sy = (self.ref(a, CENTRE, vw) for a in axes)
+            w.line(f"const int{vw} axis_tag = ({sx} & ~{sy} & (int{vw})({EDGE_TAGS['x only']})) | "
+                   f"({sy} & ~{sx} & (int{vw})({EDGE_TAGS['y only']}));  // jumps along x only, y only")
+            tag = "axis_tag"
+        if self.jump_word is not None:
+            # the compaction reads the class from it (in the vector code,
+            # working it out here made tf_logo_cast's first kernel 20% slower)
+            tag = self.ref(self.jump_word, CENTRE, vw) + "  /* bit i: unit i differs at a neighbour */"
+        w.line(f"if (adelta_any{vw}(edge)) n_edges = adelta_record{vw}(edge, {tag}, lanes, (y << 16) | x0, "
+               "edge_pixels + edge_base, edge_tags + edge_base, n_edges);")
 
     def _lazy_outputs_skip_to_zero(self) -> bool:
         """Whether every lazy output is 0 where its block is skipped (the
@@ -1178,10 +1274,11 @@ class _KernelWriter:
         args += [f"__global const {r}* seed{j} /* {name} */" for j, name in enumerate(self.seeds)]
         if self.part == "eager":
             args += ["__global int* edge_count /* [work-item] */",
-                     "__global int* edge_pixels /* [work-item][pixels per work-item] */"]
+                     "__global int* edge_pixels /* [work-item][pixels per work-item]: y << 16 | x */",
+                     "__global int* edge_tags /* beside edge_pixels: each pixel's list */"]
         elif self.gathered:
             args += ["__global const int* edge_total /* [1]: pixels listed */",
-                     "__global const int* edge_pixels /* y * W + x */"]
+                     "__global const int* edge_pixels /* y << 16 | x */"]
             if self.reduce:
                 args.append("const int first_group /* of this kernel's sums in partial */")
         if self.reduce:
@@ -1214,8 +1311,7 @@ class _KernelWriter:
             line_spans=dict(self.w.line_spans))
 
     def _header(self) -> str:
-        sources = sorted({s.path for s in self.program.spans if s.line > 0})
-        where = ", ".join(p.rsplit("/", 1)[-1] for p in sources) or "an IR program"
+        where = _source_names(self.program)
         layout = (f"{self.vw - 2 * self.margin} pixels per work-item, lanes overlap by "
                   f"{self.margin}" if self.margin else f"{self.vw} pixels per work-item")
         if self.gathered:
@@ -1307,6 +1403,106 @@ class _KernelWriter:
                 w.line(f"{self.real} s = 0;")
                 w.line(f"for (int i = 0; i < {l0 * l1}; ++i) s += scratch[i * {n_out} + j];")
                 w.line(f"partial[group * {n_out} + j] = s;")
+
+
+def _source_names(program: Program) -> str:
+    """The .adsl files behind a program, for a kernel's first line."""
+    sources = sorted({s.path for s in program.spans if s.line > 0})
+    return ", ".join(p.rsplit("/", 1)[-1] for p in sources) or "an IR program"
+
+
+class _ClassKernelWriter:
+    """The kernel of the pixels sorted into jump classes: the runtime's
+    compaction lists them class by class, each class padded to whole
+    vectors (``class_vectors[v]``: vector v's class, and its valid lanes
+    in bits 8 and up), and the kernel's work-items take the vectors in turn
+    and switch to their class's program (``jump_classes.class_program``,
+    a ``_KernelWriter`` of part ``class`` per case, names prefixed apart).
+    Each case computes from the pixel's inputs to the outputs on its own:
+    no value lives across the switch but the sums."""
+
+    def __init__(self, emitter: "OpenCLEmitter", programs: list[Program], kind: str, reduce: bool):
+        self.em, self.kind, self.reduce = emitter, kind, reduce
+        self.vw = emitter.vector_width
+        self.real = "double" if emitter.fp64 else "float"
+        self.w = SourceWriter()
+        self.cases = [_KernelWriter(emitter, one, kind, reduce, list(one.outputs), part="class", prefix=f"k{j}_")
+                      for j, one in enumerate(programs)]
+        self.uniforms = sorted(set().union(*(case.uniforms for case in self.cases)))
+        self.seeds = sorted(set().union(*(case.seeds for case in self.cases)))
+        for case in self.cases:
+            case.w, case.uniforms, case.seeds = self.w, self.uniforms, self.seeds
+        self.outputs = [(n, programs[0].instrs[v].type) for n, v in programs[0].outputs]
+        if any([n for n, _ in one.outputs] != [n for n, _ in self.outputs] for one in programs):
+            raise ValueError("the jump classes' programs have different outputs")
+
+    def statements(self) -> int:
+        return sum(case.statements() for case in self.cases)
+
+    def kernel_name(self) -> str:
+        return f"adelta_{self.kind}_edges_classes" + ("_sum" if self.reduce else "")
+
+    def signature(self) -> list[str]:
+        r = self.real
+        args = ["const int W", "const int H", "const int rows_per_item",
+                f"__global const {r}* params", f"__global const {r}* scales",
+                "const uint seed", "const uint iteration"]
+        args += [f"const {r} u{j} /* {name} */" for j, name in enumerate(self.uniforms)]
+        args += [f"__global const {r}* seed{j} /* {name} */" for j, name in enumerate(self.seeds)]
+        args += ["__global const int* class_total /* [1]: vectors listed */",
+                 "__global const int* class_vectors /* class | valid lanes << 8 */",
+                 "__global const int* class_pixels /* y << 16 | x, VW a vector */"]
+        if self.reduce:
+            args += ["const int first_group /* of this kernel's sums in partial */",
+                     f"__global {r}* partial /* [group][{len(self.outputs)} outputs] */"]
+        else:
+            args += [f"__global {r}* out{j} /* {name} */" for j, (name, _) in enumerate(self.outputs)]
+        return args
+
+    def write(self) -> KernelSource:
+        w, vw = self.w, self.vw
+        first = self.cases[0]
+        w.lines_from(f"// Generated by adelta from {_source_names(first.program)}: {self.kind} kernel (Aδ side of the recorded pixels, by jump class), {self.real}{vw} "
+                     f"({vw} listed pixels of one class per work-item), "
+                     f"{'sums per work-group' if self.reduce else 'planar outputs'}.")
+        w.lines_from(_helper_source(self.em.fp64, vw, 0, "edges"))
+        w.line("")
+        w.line("__kernel __attribute__((reqd_work_group_size(1, 1, 1)))")
+        args = self.signature()
+        w.line(f"void {self.kernel_name()}(")
+        for j, a in enumerate(args):
+            w.line(f"    {a}{',' if j + 1 < len(args) else ')'}")
+        with w.block("{"):
+            n_out = len(self.outputs)
+            if self.reduce:
+                w.line(f"__local {self.real} scratch[{max(1, n_out)}];")
+                first.write_accumulators(n_out)
+            w.line("const int n_vectors = class_total[0];")
+            with w.block("for (int v = (int)get_global_id(0); v < n_vectors; v += (int)get_global_size(0)) {"):
+                w.line("const int tag = class_vectors[v];")
+                w.line("const int lanes = tag >> 8;")
+                w.line(f"const int{vw} at = adelta_load_index{vw}(class_pixels, v * {vw}, {vw});"
+                       "  // (padded: every lane a pixel of the class)")
+                first.write_listed_coordinates()
+                if self.reduce:
+                    iota = ", ".join(str(i) for i in range(vw))
+                    first.write_lane_mask(f"(int{vw})({iota}) < lanes")
+                with w.block("switch (tag & 255) {"):
+                    for j, case in enumerate(self.cases):
+                        allowed = case.program.meta.get("jump_class", ())
+                        what = f"unit v{allowed[0]} changes" if allowed else "no unit changes"
+                        with w.block(f"case {j}: {{  // {what}"):
+                            case.write_case()
+                            w.line("break;")
+            if self.reduce:
+                first.write_group_sum(n_out)
+        return KernelSource(
+            text=w.text(), name=self.kernel_name(), kind=self.kind, reduce=self.reduce,
+            fp64=self.em.fp64, vector_width=vw, pixels_per_item=vw, local_size=(1, 1), strategy="recompute",
+            n_params=max(case._leaf_count(Op.PARAM) for case in self.cases),
+            n_scales=max(case._leaf_count(Op.SCALE) for case in self.cases),
+            uniforms=list(self.uniforms), seeds=list(self.seeds), outputs=list(self.outputs),
+            line_spans=dict(w.line_spans))
 
 
 def _offset(name: str, step: int) -> str:

@@ -13,6 +13,10 @@ from __future__ import annotations
 
 from adelta.ir.program import Builder, Instr, Program
 
+# meta key of a gradient program: its values [0, n) are the forward
+# program's (the passes keep the count true as they renumber)
+FORWARD_VALUES = "forward_values"
+
 
 def live_values(program: Program, roots=None) -> list[bool]:
     """Values the roots (default: the outputs) depend on.  Tagged
@@ -62,6 +66,8 @@ def eliminate_dead_code(program: Program, keep=()) -> Program:
             out.names[remap[k]] = program.names[k]
     out.outputs = [(n, remap[v]) for n, v in program.outputs]
     out.meta["remap"] = remap
+    if FORWARD_VALUES in program.meta:
+        out.meta[FORWARD_VALUES] = sum(1 for k in remap if k < program.meta[FORWARD_VALUES])
     return out
 
 
@@ -71,7 +77,11 @@ def _reemit(program: Program, replace) -> Program:
     instruction k instead (None: re-emit it)."""
     b = Builder()
     remap: dict[int, int] = {}
+    n_forward = program.meta.get(FORWARD_VALUES)
+    forward_end = None   # the forward values, re-emitted first and in order, stay a prefix
     for k, ins in enumerate(program.instrs):
+        if k == n_forward:
+            forward_end = len(b.program.instrs)
         b.span = program.spans[k]
         new = replace(b, k, ins)
         if new is not None:
@@ -84,6 +94,8 @@ def _reemit(program: Program, replace) -> Program:
             b.program.names[remap[k]] = program.names[k]
     b.program.outputs = [(n, remap[v]) for n, v in program.outputs]
     b.program.meta = dict(program.meta)
+    if n_forward is not None:
+        b.program.meta[FORWARD_VALUES] = len(b.program.instrs) if forward_end is None else forward_end
     return eliminate_dead_code(b.program)
 
 

@@ -24,6 +24,9 @@ from adelta.diagnostics import Span, NO_SPAN
 from adelta.ir.ops import Op, OPS, LEAVES, COMMUTATIVE
 
 
+ORDER_COMPARISONS = frozenset({Op.EQ, Op.NE, Op.LT, Op.LE, Op.GT, Op.GE})
+
+
 @dataclass(frozen=True)
 class Instr:
     op: Op
@@ -249,6 +252,8 @@ class Builder:
             return None
         if op in (Op.MIN, Op.MAX) and args[0] == args[1]:
             return args[0]
+        if op in ORDER_COMPARISONS and args[0] == args[1] and self.type_of(args[0]) in ("b", "i"):
+            return self.b(op in (Op.EQ, Op.LE, Op.GE))   # (a float may be NaN: x == x is false then)
         return None
 
     def _in_tree(self, op: Op, x: int, tree: int, depth: int) -> bool:

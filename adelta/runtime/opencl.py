@@ -31,10 +31,12 @@ Facts about PoCL this module is built around (``notes/stack.md``):
 * a gradient program split in two parts (``adelta.emit.opencl``, lazy
   mode ``split``) runs as commands with one wait at the end: the first
   kernel, a one-work-item compaction of its per-work-item pixel lists in
-  work-item order (``_COMPACT_SOURCE``) into one list per edge kernel, and
-  the edge kernels (all axes; x only; y only), each a fixed number of
-  work-items looping over its list (a host read of the counts between the
-  kernels left the device idle while the host worked out the launch);
+  work-item order (``_COMPACT_SOURCE``) into one list per edge kernel (the
+  jump classes' list class by class, each padded to whole vectors), and
+  the edge kernels (all axes; x only; y only; the jump classes), each a
+  fixed number of work-items looping over its list (a host read of the
+  counts between the kernels left the device idle while the host worked
+  out the launch);
 * a reduce evaluation's per-work-group partial sums are added on the
   device, in float64 and in group order (``_SUM_SOURCE``), so that one
   small read ends the call (``input_array`` gives callers inputs the
@@ -58,10 +60,12 @@ import numpy as np
 
 from adelta.diagnostics import AdeltaError, Diagnostic
 from adelta.emit.numpy import EvalInputs
-from adelta.emit.opencl import EDGE_PIXEL_MASK, KernelSource, OpenCLEmitter
+from adelta.emit.opencl import CLASS_TAG, EDGE_TAGS, KernelSource, OpenCLEmitter
+from adelta.transform.jump_classes import MAX_UNITS
 from adelta.ir.program import Program
 
 PLATFORM_NAME = "Portable Computing Language"
+MAX_EDGE_LIST_SIDE = 0xFFFF  # a lazy split's list entries are y << 16 | x
 TOOLCHAIN_PACKAGES = "apt-get install binutils libc6-dev libgcc-12-dev"
 # Correctly rounded fp32 division and sqrt, as numpy; no warnings about
 # generated code (self-comparisons and the like are the program's own).
@@ -147,6 +151,7 @@ class _Compiled:
     # a lazy split's edge kernels: (source, cl.Kernel) of source.edges, then
     # of source.axis_edges (the pixels whose jumps lie along x only, y only)
     edges: list = field(default_factory=list)
+    classes: tuple | None = None   # (source, cl.Kernel) of source.class_edges
 
 
 # Sums each column of one or two row-major tables of per-group partial
@@ -171,33 +176,76 @@ __kernel void adelta_sum_columns(__global const REAL* a, const int rows_a, const
 _SUM_SOURCES = {real: _SUM_SOURCE.replace("REAL", real) for real in ("float", "double")}
 
 
-# Copies each work-item's recorded pixels into the edge kernels' lists (by
-# the tag in the top bits of each entry: adelta.emit.opencl.EDGE_TAG).
+# Copies each work-item's recorded pixels into the edge kernels' lists by
+# their tags (adelta.emit.opencl.EDGE_TAGS); with jump classes (n_classes:
+# the units and "none") a tag is the word of the units that change around
+# the pixel, and the pixels where one unit or none does go to the classes'
+# list, class by class, each class padded to whole vectors with its last
+# pixel, with the class and valid lanes of each vector beside (class |
+# lanes << 8).
 _COMPACT_SOURCE = """
-__kernel void adelta_compact(__global const int* count, __global const int* recorded, const int capacity,
-                             const int items, __global int* all_axes, __global int* x_only,
-                             __global int* y_only, __global int* n_all_axes, __global int* n_x_only,
-                             __global int* n_y_only) {
+inline int list_of(const int tag, const int n_classes) {
+    if (n_classes == 0) return tag;
+    if (tag & (tag - 1)) return 0;   // several units change: the general list
+    // one unit (a power of two: its exponent, read from its float) or none
+    return CLASS_TAG + (tag ? (as_int((float)tag) >> 23) - 127 : n_classes - 1);
+}
+
+__kernel void adelta_compact(__global const int* count, __global const int* recorded, __global const int* tags,
+                             const int capacity, const int items, const int n_classes,
+                             __global int* all_axes, __global int* x_only, __global int* y_only,
+                             __global int* n_all_axes, __global int* n_x_only, __global int* n_y_only,
+                             __global int* class_pixels, __global int* class_vectors,
+                             __global int* n_class_vectors) {
     // one work-item: the lists one after the other, in work-item order
     if (get_global_id(0) != 0) return;
     int n0 = 0, n1 = 0, n2 = 0;
+    int in_class[MAX_CLASSES], at[MAX_CLASSES];
+    for (int c = 0; c < n_classes; ++c) in_class[c] = 0;
     for (int item = 0; item < items; ++item) {
-        const int c = count[item];
-        __global const int* from = recorded + item * capacity;
-        for (int i = 0; i < c; ++i) {
-            const int entry = from[i];
-            const int pixel = entry & PIXEL_MASK;
-            const uint tag = (uint)entry >> 30;
-            if (tag == 0) all_axes[n0++] = pixel;
-            else if (tag == 1) x_only[n1++] = pixel;
-            else y_only[n2++] = pixel;
+        const int n = count[item];
+        __global const int* pixel = recorded + item * capacity;
+        __global const int* tag = tags + item * capacity;
+        for (int i = 0; i < n; ++i) {
+            const int t = list_of(tag[i], n_classes);
+            if (t == 0) all_axes[n0++] = pixel[i];
+            else if (t == 1) x_only[n1++] = pixel[i];
+            else if (t == 2) y_only[n2++] = pixel[i];
+            else in_class[t - CLASS_TAG]++;
         }
     }
     n_all_axes[0] = n0;
     n_x_only[0] = n1;
     n_y_only[0] = n2;
+    int vectors = 0, classified = 0;
+    for (int c = 0; c < n_classes; ++c) {
+        at[c] = vectors * VW;
+        classified += in_class[c];
+        for (int left = in_class[c]; left > 0; left -= VW) class_vectors[vectors++] = c | ((left < VW ? left : VW) << 8);
+    }
+    n_class_vectors[0] = vectors;
+    if (classified == 0) return;
+    for (int item = 0; item < items; ++item) {
+        const int n = count[item];
+        __global const int* pixel = recorded + item * capacity;
+        __global const int* tag = tags + item * capacity;
+        for (int i = 0; i < n; ++i) {
+            const int t = list_of(tag[i], n_classes);
+            if (t >= CLASS_TAG) class_pixels[at[t - CLASS_TAG]++] = pixel[i];
+        }
+    }
+    for (int c = 0; c < n_classes; ++c) {
+        if (in_class[c] == 0) continue;
+        const int last = class_pixels[at[c] - 1];
+        for (int j = in_class[c]; j % VW; ++j) class_pixels[at[c]++] = last;
+    }
 }
-""".replace("PIXEL_MASK", str(EDGE_PIXEL_MASK))
+"""
+
+
+def _compact_source(vector_width: int) -> str:
+    return _COMPACT_SOURCE.replace("MAX_CLASSES", str(MAX_UNITS + 1)).replace("CLASS_TAG", str(CLASS_TAG)) \
+        .replace("VW", str(vector_width))
 
 
 @dataclass
@@ -228,7 +276,7 @@ class OpenCLRuntime:
     def __init__(self, platform_name: str = PLATFORM_NAME, vector_width: int | None = None,
                  strategy: str = "shared", local_size: tuple[int, int] = (8, 1),
                  rows_per_item: int = 128, lazy: str = "split", axis_split: bool = True,
-                 profile: bool = False):
+                 jump_classes: bool = True, profile: bool = False):
         configure_pocl_cache()
         check_linker()
         import pyopencl as cl
@@ -259,12 +307,13 @@ class OpenCLRuntime:
         # double16 kernels of long programs (a 64-step ray march) crash PoCL 3.0
         # at run time (segmentation fault); double8 is one AVX-512 register anyway
         self._emitters = {fp64: OpenCLEmitter(fp64, min(fp64_width, FP64_MAX_WIDTH) if fp64 else vector_width,
-                                              self.local_size, strategy, lazy, axis_split)
+                                              self.local_size, strategy, lazy, axis_split, jump_classes)
                           for fp64 in (False, True)}
         self._kernels: dict[tuple, object] = {}
         self._seen: dict[int, _ProgramEntry] = {}
         self._buffers: dict[tuple, object] = {}
         self._last_args: dict = {}   # kernel -> its arguments at the last launch
+        self._last_lists = None      # the last split's list counts (``edge_counts``)
         # PoCL reads a USE_HOST_PTR array in place only at this alignment
         self.alignment = max(64, int(self.device.mem_base_addr_align) // 8)
         self._staging: dict = {}     # input key -> an aligned copy of a misaligned input
@@ -315,7 +364,8 @@ class OpenCLRuntime:
                 raise AdeltaError(f"the OpenCL device {self.device.name!r} has no fp64 support")
             source = self._emitters[fp64].emit(program, reduce=reduce, outputs=outputs)
             edges = [] if source.edges is None else [source.edges] + list(source.axis_edges)
-            compiled = _Compiled(source, self.build(source), [(one, self.build(one)) for one in edges])
+            classes = None if source.class_edges is None else (source.class_edges, self.build(source.class_edges))
+            compiled = _Compiled(source, self.build(source), [(one, self.build(one)) for one in edges], classes)
             entry.kernels[key] = compiled
         return compiled
 
@@ -370,9 +420,9 @@ class OpenCLRuntime:
         if width <= 0 or height <= 0 or not source.outputs:
             return self._empty_result(source, width, height, dtype, reduce)
         launch = self._launch_shape(width, height, source.pixels_per_item, source.local_size)
-        if source.records_edges and width * height > EDGE_PIXEL_MASK + 1:
-            raise AdeltaError(f"a {width}x{height} gradient has more pixels than its edge lists index "
-                              f"({EDGE_PIXEL_MASK + 1}); try a smaller --size")
+        if source.records_edges and max(width, height) > MAX_EDGE_LIST_SIDE:
+            raise AdeltaError(f"a {width}x{height} gradient is wider or taller than its edge lists index "
+                              f"({MAX_EDGE_LIST_SIDE} pixels); try a smaller --size")
         uploaded: dict = {}
         args = self._arguments(source, width, height, inputs, dtype, launch, uploaded)
         recording = self._edge_buffers(source, launch)
@@ -396,7 +446,8 @@ class OpenCLRuntime:
         if not source.records_edges:
             return []
         items, capacity = _edge_list_shape(source, launch)
-        return [self._buffer("edge_count", items * 4), self._buffer("edge_pixels", items * capacity * 4)]
+        return [self._buffer("edge_count", items * 4), self._buffer("edge_pixels", items * capacity * 4),
+                self._buffer("edge_tags", items * capacity * 4)]
 
     def _run_edges(self, compiled: _Compiled, width, height, inputs, dtype, launch: "_Launch", uploaded,
                    recording: list, images) -> int:
@@ -410,24 +461,54 @@ class OpenCLRuntime:
         items, capacity = _edge_list_shape(source, launch)
         lists = [self._buffer(f"edge_list{j}", items * capacity * 4) for j in range(3)]  # room for every pixel
         totals = [self._buffer(f"edge_total{j}", 4) for j in range(3)]
-        self._run(self._helper_kernel(_COMPACT_SOURCE, "adelta_compact"),
-                  [recording[0], recording[1], np.int32(capacity), np.int32(items)] + lists + totals,
-                  _Launch(1, (1,), (1,), 1))
+        vw, n_classes = source.vector_width, source.n_classes
+        class_lists = [self._buffer("class_pixels", (items * capacity + n_classes * vw) * 4 if n_classes else 4),
+                       self._buffer("class_vectors", (items * capacity // vw + n_classes) * 4 if n_classes else 4),
+                       self._buffer("class_total", 4)]
+        self._run(self._helper_kernel(_compact_source(vw), "adelta_compact"),
+                  list(recording) + [np.int32(capacity), np.int32(items), np.int32(n_classes)] + lists + totals +
+                  class_lists, _Launch(1, (1,), (1,), 1))
+        self._last_lists = (totals, class_lists if n_classes else None)
         n_items = self.edge_items
         edge_launch = _Launch(1, (n_items, 1), (1, 1), n_items)
         by_name = {} if images is None else \
             {name: buf for (name, _), (_, buf) in zip(source.outputs, images)}
-        groups = n_items * len(compiled.edges)
+        kernels = [(edges, kernel, [totals[j], lists[j]]) for j, (edges, kernel) in enumerate(compiled.edges)]
+        if compiled.classes is not None:
+            kernels.append(compiled.classes + ([class_lists[2], class_lists[1], class_lists[0]],))
+        groups = n_items * len(kernels)
         partial = None
         if images is None:
             partial = self._buffer("edge_partial", groups * len(source.edges.outputs) * dtype.itemsize)
-        for j, (edges, kernel) in enumerate(compiled.edges):
-            head = self._arguments(edges, width, height, inputs, dtype, launch, uploaded) + [totals[j], lists[j]]
+        for j, (edges, kernel, listed) in enumerate(kernels):
+            head = self._arguments(edges, width, height, inputs, dtype, launch, uploaded) + listed
             if images is None:
                 self._run(kernel, head + [np.int32(j * n_items), partial], edge_launch)
             else:
                 self._run(kernel, head + [by_name[name] for name, _ in edges.outputs], edge_launch)
         return groups
+
+    def edge_counts(self) -> dict[str, int]:
+        """The pixels in each list of the last split gradient evaluated (a
+        probe for benchmarks and tests; it waits for the queue): ``all
+        axes``, ``x only``, ``y only`` and, with jump classes, ``classes``
+        (and ``class vectors``, their padded vectors)."""
+        if self._last_lists is None:
+            return {}
+        totals, class_lists = self._last_lists
+        counts = {}
+        for name, buf in zip(EDGE_TAGS, totals):
+            count = np.zeros(1, np.int32)
+            self._cl.enqueue_copy(self.queue, count, buf)
+            counts[name] = int(count[0])
+        if class_lists is not None:
+            vectors = np.zeros(1, np.int32)
+            self._cl.enqueue_copy(self.queue, vectors, class_lists[2])
+            tags = np.zeros(max(1, int(vectors[0])), np.int32)
+            self._cl.enqueue_copy(self.queue, tags, class_lists[1])
+            counts["classes"] = int((tags[:vectors[0]] >> 8).sum())
+            counts["class vectors"] = int(vectors[0])
+        return counts
 
     def _helper_kernel(self, text: str, name: str):
         """One of the runtime's own kernels (compaction, sums), built once."""

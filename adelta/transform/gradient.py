@@ -50,9 +50,10 @@ import math
 from dataclasses import dataclass
 
 from adelta.ir.ops import NEIGHBOURS, OPS, Op
-from adelta.ir.passes import eliminate_dead_code, instantiate, rebuild, specialise
+from adelta.ir.passes import FORWARD_VALUES, eliminate_dead_code, instantiate, rebuild, specialise
 from adelta.ir.program import LAZY, STOPGRAD, Builder, Instr, Program, const_attr_value, stop_gradient
 from adelta.sema.continuity import DISCONTINUITY_SOURCES, Continuity, analyse
+from adelta.transform.jump_classes import MAX_UNITS, axis_changes, pack_units, units_of
 from adelta.transform.sparsity import nonzero_condition
 from adelta.transform.rules import FLIP_RULES, GRAD_RULES, PARTIALS, RAYMARCH_HIT, MissingGradientRule, dot, \
     live_operands, reads_neighbours, reverse_ad
@@ -635,9 +636,6 @@ def may_be_nonfinite(program: Program) -> list[bool]:
     return out
 
 
-PACK_BITS = 31  # Boolean values packed into one int word by ``sampled_anything``
-
-
 def _feeds_gradient_stop(program: Program) -> list[bool]:
     """Values that reach a gradient-stopped value (a marched depth): their
     jumps move the values computed from it (a hit point) without an
@@ -666,47 +664,46 @@ def sampled_anything(b: Builder, forward: Program, seeds: dict[int, int], kernel
     ray misses) sets no flag.  Jumps that reach a gradient stop (a ray
     march's tests, which move its depth) set it wherever they flip.
 
-    The Boolean results (the comparisons) are packed into int words, 31
-    to a word, with a word of their liveness beside, so that one neighbour
-    read per word and kernel and one test per word and axis cover them
-    all: the test runs at every pixel, and a neighbour read of each
-    comparison would cost more than the forward pass."""
+    The Boolean decisions are tested as units (``jump_classes``: the
+    Booleans a select or a conversion reads, each with the comparisons and
+    logic under it): a comparison's flip has a non-zero rule only where its
+    unit changes too (the rules of Boolean logic multiply by their own
+    jump), and there are fewer units than comparisons.  Their values are
+    packed into int words, 31 to a word (``pack_units``), with a word of
+    their liveness beside, so that one neighbour read per word and kernel
+    and one test per word and axis cover them all: the test runs at every
+    pixel, and a neighbour read of each unit would cost more than the
+    forward pass.  (A program whose units fit one word also sorts its edge
+    pixels by the word's changes: ``jump_classes.changed_units``.)"""
     axis_of = [NEIGHBOURS[ctx.direction][0] for ctx in kernels]
     out = [b.b(False), b.b(False)]   # per image axis
     live = liveness(b, forward, seeds, centre)
     stopped = _feeds_gradient_stop(forward)
-    packed = []
     for k, ins in enumerate(forward.instrs):
         rule = FLIP_RULES.get(ins.op)
-        if rule is None or not _receives_adjoint(forward, k):
-            continue
+        if rule is None or ins.type == "b" or not _receives_adjoint(forward, k):
+            continue   # (Boolean decisions: their units', below)
         here = b.b(True) if stopped[k] else live.get(k)
         if here is None:
             continue
-        flips = [(d, rule(ctx, k)) for d, ctx in enumerate(kernels)]
-        flips = [(d, flip) for d, flip in flips if flip is not None]
-        if not flips:
-            continue
-        if ins.type == "b":
-            packed.append((k, here))
-            continue
-        for d, flip in flips:
-            sampled = flip[0] if ins.op is Op.ATAN2 else b.op(Op.NE, k, kernels[d].nb(k))
-            out[axis_of[d]] = b.or_(out[axis_of[d]], b.and_(here, sampled))
+        for d, ctx in enumerate(kernels):
+            flip = rule(ctx, k)
+            if flip is not None:
+                sampled = flip[0] if ins.op is Op.ATAN2 else b.op(Op.NE, k, ctx.nb(k))
+                out[axis_of[d]] = b.or_(out[axis_of[d]], b.and_(here, sampled))
     zero = b.i(0)
-    for start in range(0, len(packed), PACK_BITS):
-        word, mask = zero, zero
-        for bit, (k, here) in enumerate(packed[start:start + PACK_BITS]):
-            word = b.add(word, b.select(k, b.i(1 << bit), zero))
-            mask = b.add(mask, b.select(here, b.i(1 << bit), zero))
-        changed = [None, None]
-        for d in range(len(kernels)):
-            change = b.op(Op.BITXOR, word, b.op(Op.NB, word, attr=kernels[d].direction))
-            a = axis_of[d]
-            changed[a] = change if changed[a] is None else b.op(Op.BITOR, changed[a], change)
-        for a in (0, 1):
-            if changed[a] is not None:
-                out[a] = b.or_(out[a], b.op(Op.NE, b.op(Op.BITAND, changed[a], mask), zero))
+    units = units_of(forward)
+    for start in range(0, len(units), MAX_UNITS):
+        chunk = units[start:start + MAX_UNITS]
+        mask = zero
+        for bit, u in enumerate(chunk):
+            here = b.b(True) if stopped[u] else live.get(u)
+            if here is not None:
+                mask = b.add(mask, b.select(here, b.i(1 << bit), zero))
+        if b.is_const(mask, 0):
+            continue
+        for a, changed in enumerate(axis_changes(b, pack_units(b, chunk))):
+            out[a] = b.or_(out[a], b.op(Op.NE, b.op(Op.BITAND, changed, mask), zero))
     return out[0], out[1]
 
 
@@ -784,7 +781,7 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
     if chosen_axis is not None:
         b.output("axis", chosen_axis)
     program = eliminate_dead_code(b.program)
-    program.meta.pop("remap", None)
+    program.meta[FORWARD_VALUES] = sum(1 for k in program.meta.pop("remap") if k < n)
     program.meta["stage"] = "gradient"
     program.meta["method"] = method
     return program
