@@ -80,7 +80,7 @@ forward program.  Two ways to skip it elsewhere (``LAZY_MODES``):
                which one decision (unit) changes, or none, are tagged with
                that jump class and go to one more kernel, a switch over a
                program per class in which the other decisions keep the
-               pixel's value (``transform.jump_classes``: 87% of
+               pixel's value (``transform.jump_classes``: 93% of
                celtic_knot's edge pixels, each at ~1/9 of the edge
                kernel's statements); the runtime lists them class by class.
                Without classes, where the edge kernel is long
@@ -137,9 +137,9 @@ MAX_RECOMPUTED_SHARE = 1.0
 AXIS_SPLIT_MIN_STATEMENTS = 3000
 # Jump classes (``adelta.transform.jump_classes``): where the edge kernel
 # is this long, the pixels around which a single unit (or none) changes,
-# 87% of celtic_knot's, go to one kernel holding a program specialised to
-# each unit (celtic_knot: 460-670 values against 4938); the others keep
-# the edge kernels above.
+# 93% of celtic_knot's at 512x512, go to one kernel holding a program
+# specialised to each unit (celtic_knot: 460-670 values against 4938); the
+# others keep the edge kernel (one: its per-axis kernels would not pay).
 JUMP_CLASS_MIN_STATEMENTS = 3000
 _SWIZZLE = "0123456789abcdef"
 
@@ -172,7 +172,7 @@ class KernelSource:
     edges: "KernelSource | None" = None
     # where the lazy flag keeps the axes apart, the edge kernels of the
     # pixels whose jumps lie along x only and along y only (their programs
-    # ``axis_specialised``), each over its own list (``EDGE_TAG``)
+    # ``axis_specialised``), each over its own list (``EDGE_TAGS``)
     axis_edges: list = field(default_factory=list)
     # the kernel of the pixels sorted into jump classes (``n_classes`` of
     # them), a program per class, or None
@@ -508,7 +508,7 @@ class OpenCLEmitter(CLikeEmitter):
         if not 2 <= len(units) <= MAX_UNITS:
             return [], None
         programs = [class_program(program, units, (u,)) for u in units] + [class_program(program, units, ())]
-        source = _ClassKernelWriter(self, programs, kind, reduce).write()
+        source = _ClassKernelWriter(self, programs, kind, reduce, [n for n, _ in edge_source.outputs]).write()
         if source.outputs != edge_source.outputs:
             return [], None
         return units, source
@@ -1421,19 +1421,23 @@ class _ClassKernelWriter:
     Each case computes from the pixel's inputs to the outputs on its own:
     no value lives across the switch but the sums."""
 
-    def __init__(self, emitter: "OpenCLEmitter", programs: list[Program], kind: str, reduce: bool):
+    def __init__(self, emitter: "OpenCLEmitter", programs: list[Program], kind: str, reduce: bool,
+                 names: list[str]):
         self.em, self.kind, self.reduce = emitter, kind, reduce
         self.vw = emitter.vector_width
         self.real = "double" if emitter.fp64 else "float"
         self.w = SourceWriter()
-        self.cases = [_KernelWriter(emitter, one, kind, reduce, list(one.outputs), part="class", prefix=f"k{j}_")
+        wanted = set(names)
+        self.cases = [_KernelWriter(emitter, one, kind, reduce, [(n, v) for n, v in one.outputs if n in wanted],
+                                    part="class", prefix=f"k{j}_")
                       for j, one in enumerate(programs)]
         self.uniforms = sorted(set().union(*(case.uniforms for case in self.cases)))
         self.seeds = sorted(set().union(*(case.seeds for case in self.cases)))
         for case in self.cases:
             case.w, case.uniforms, case.seeds = self.w, self.uniforms, self.seeds
-        self.outputs = [(n, programs[0].instrs[v].type) for n, v in programs[0].outputs]
-        if any([n for n, _ in one.outputs] != [n for n, _ in self.outputs] for one in programs):
+        first = self.cases[0]
+        self.outputs = [(n, first.program.instrs[v].type) for n, v in first.wanted]
+        if any([n for n, _ in case.wanted] != [n for n, _ in self.outputs] for case in self.cases):
             raise ValueError("the jump classes' programs have different outputs")
 
     def statements(self) -> int:

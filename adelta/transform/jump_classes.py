@@ -22,7 +22,7 @@ one ring's band edge changes needs ~460 values instead of ~4600.
 
 Exactness.  A unit that does not change has the pixel's value at every
 neighbour, so giving it that value is exact, and so is every neighbour
-value computed from exact ones.  A Boolean that a unchanged unit owns may
+value computed from exact ones.  A Boolean that an unchanged unit owns may
 itself change (a ring's ``d < 0`` flips where the ring's band is hidden
 behind another ring's, and the unit ``d < 0 && z > best`` stays false): its
 neighbour value then reaches only its owners' neighbour values (pinned:
@@ -175,24 +175,35 @@ def class_program(program: Program, units: list[int], allowed) -> Program:
         raise ValueError("a class program needs a gradient program with lazy outputs")
     varying = _varying(program, n)
     pinned = pinned_values(program, units, allowed)
+
+    def own(k: int, direction: int) -> bool:   # k's neighbour value is its own
+        return k in pinned or not varying[k][NEIGHBOURS[direction][0]]
+
+    # the forward values each direction's copies need, from the nb reads down
+    needed: dict[int, set[int]] = {d: set() for d in NEIGHBOURS}
+    stack = [(ins.args[0], ins.attr) for ins in program.instrs[n:] if ins.op is Op.NB and ins.args[0] < n]
+    while stack:
+        k, d = stack.pop()
+        if own(k, d) or k in needed[d]:
+            continue
+        needed[d].add(k)
+        if program.instrs[k].op not in VARYING_LEAVES:
+            stack.extend((a, d) for a in program.instrs[k].args)
     b = Builder()
     remap: dict[int, int] = {}
     copies: dict[tuple[int, int], int] = {}
 
     def at_neighbour(k: int, direction: int) -> int:
-        axis = NEIGHBOURS[direction][0]
-        if k in pinned or not varying[k][axis]:
-            return remap[k]
-        key = (k, direction)
-        if key not in copies:
-            ins = program.instrs[k]
-            if ins.op in VARYING_LEAVES:
-                copies[key] = b.op(Op.NB, remap[k], attr=direction)
-            else:
-                copies[key] = b.op(ins.op, *(at_neighbour(a, direction) for a in ins.args), attr=ins.attr)
-        return copies[key]
+        return remap[k] if own(k, direction) else copies[(k, direction)]
 
     for k, ins in enumerate(program.instrs):
+        if k == n:   # the neighbours' copies of forward values, in order
+            for d, values in needed.items():
+                for v in sorted(values):
+                    one = program.instrs[v]
+                    b.span = program.spans[v]
+                    copies[(v, d)] = b.op(Op.NB, remap[v], attr=d) if one.op in VARYING_LEAVES else \
+                        b.op(one.op, *(at_neighbour(a, d) for a in one.args), attr=one.attr)
         b.span = program.spans[k]
         if ins.op is Op.NB and ins.args[0] < n:
             remap[k] = at_neighbour(ins.args[0], ins.attr)
