@@ -282,8 +282,6 @@ class Shader:
         vec = self.values(params)
         dtype = np.float64 if fp64 else np.float32
         be = get_backend(backend)
-        seed_arrays = {c: np.ones((h, w), dtype) for c in "rgb"} if seeds is None else \
-            {c: np.ascontiguousarray(seeds[c][::-1]).astype(dtype) for c in "rgb"}
         scales = self.default_scales(rv_scale) if random_vars else None
         if method in ("adelta", "ad"):
             if seeds is None:  # d(R+G+B): seeds of one folded into the program, nothing to upload
@@ -291,12 +289,14 @@ class Shader:
                 seed_arrays = None
             else:
                 prog = self.gradient_program([Wrt(Op.PARAM, comp)], method, random_vars)
+                seed_arrays = {c: np.ascontiguousarray(seeds[c][::-1]).astype(dtype) for c in "rgb"}
             inputs = EvalInputs(vec, self.uniforms(w, h, time), scales=scales, seed=seed,
                                 iteration=0, seeds=seed_arrays)
             out = be.evaluate(prog, w, h, inputs, dtype=dtype)[Wrt(Op.PARAM, comp).name]
             return out[::-1] if out.dtype == np.float32 else out[::-1].astype(np.float32)
         forward = self.forward_program(random_vars)
-        weights = np.stack([seed_arrays[c] for c in "rgb"], axis=-1)
+        weights = np.ones((h, w, 3), dtype) if seeds is None else \
+            np.stack([np.ascontiguousarray(seeds[c][::-1]).astype(dtype) for c in "rgb"], axis=-1)
 
         def colour_sum(v):
             inputs = EvalInputs(v, self.uniforms(w, h, time), scales=scales, seed=seed)

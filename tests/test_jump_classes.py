@@ -13,7 +13,7 @@ from adelta.api import Shader
 from adelta.emit.numpy import EvalInputs, evaluate
 from adelta.emit.opencl import lazy_selects
 from adelta.ir.ops import Op
-from adelta.ir.passes import FORWARD_VALUES, eliminate_dead_code
+from adelta.ir.passes import FORWARD_VALUES, eliminate_dead_code, rebuild
 from adelta.ir.program import Builder, Program
 from adelta.transform import jump_classes as jc
 from adelta.transform.gradient import Wrt, gradient_program
@@ -76,7 +76,9 @@ def test_a_boolean_select_makes_its_operands_units():
     assert set(units) == {a, c, d, pick, b.not_(unused)}
 
 
-def test_forward_count_is_kept_through_passes():
+def test_forward_count_and_units_are_kept_through_passes():
+    """DCE and re-emission (``rebuild``: the seeds folded to 1, as ``adelta
+    grad`` does) keep the forward prefix's count and the packed word."""
     program, _ = _two_rings()
     grad = gradient_program(program, [Wrt(Op.PARAM, 0)])
     n = grad.meta[FORWARD_VALUES]
@@ -84,6 +86,9 @@ def test_forward_count_is_kept_through_passes():
     assert all(grad.instrs[k].op is not Op.SEED for k in range(n))
     dce = eliminate_dead_code(grad)
     assert dce.meta[FORWARD_VALUES] == n
+    folded = rebuild(grad, lambda b, ins: b.f(1.0) if ins.op is Op.SEED else None)
+    assert folded.meta[FORWARD_VALUES] == n
+    assert len(jc.jump_units(folded)) == len(jc.jump_units(grad)) == 4
     with pytest.raises(ValueError, match="not a gradient program"):
         jc.forward_count(program)
 

@@ -122,7 +122,7 @@ def jump_units(program: Program) -> list[int]:
     if len(words) != 1:
         return []
     bits: dict[int, int] = {}
-    stack = [program.instrs[words[0]].args[0]]
+    stack = list(program.instrs[words[0]].args)   # (word, 0) in either order: add commutes
     while stack:
         ins = program.instrs[stack.pop()]
         if ins.op is Op.ADD:
