@@ -25,6 +25,8 @@ in the subclasses (``adelta.emit.opencl``), following tinygrad's
 
 from __future__ import annotations
 
+import functools
+
 import math
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -111,6 +113,7 @@ class SourceWriter:
         self.lines.append(self._indent * self._depth + text if text else "")
 
 
+@functools.lru_cache(maxsize=4096)
 def shortest_float32(value: float) -> str:
     """The shortest decimal that parses back to ``float32(value)``: numpy
     rounds a float64 constant to float32, and the kernel compiler must read

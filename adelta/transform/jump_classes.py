@@ -45,7 +45,7 @@ kernel of a split gradient sorts its edge pixels into classes by it.
 from __future__ import annotations
 
 from adelta.ir.ops import NEIGHBOURS, Op
-from adelta.ir.passes import FORWARD_VALUES, eliminate_dead_code
+from adelta.ir.passes import FORWARD_VALUES, eliminate_dead_code, live_values
 from adelta.ir.program import LAZY, ORDER_COMPARISONS, Builder, Instr, Program
 
 MAX_UNITS = 31  # units packed into one int word (``pack_units``): a program with classes has one
@@ -175,13 +175,15 @@ def class_program(program: Program, units: list[int], allowed) -> Program:
         raise ValueError("a class program needs a gradient program with lazy outputs")
     varying = _varying(program, n)
     pinned = pinned_values(program, units, allowed)
+    live = live_values(program, [v for _, v in outputs])   # (not the lazy flag's, nor the AD side's)
 
     def own(k: int, direction: int) -> bool:   # k's neighbour value is its own
         return k in pinned or not varying[k][NEIGHBOURS[direction][0]]
 
     # the forward values each direction's copies need, from the nb reads down
     needed: dict[int, set[int]] = {d: set() for d in NEIGHBOURS}
-    stack = [(ins.args[0], ins.attr) for ins in program.instrs[n:] if ins.op is Op.NB and ins.args[0] < n]
+    stack = [(ins.args[0], ins.attr) for k, ins in enumerate(program.instrs)
+             if live[k] and ins.op is Op.NB and ins.args[0] < n]
     while stack:
         k, d = stack.pop()
         if own(k, d) or k in needed[d]:
@@ -196,14 +198,8 @@ def class_program(program: Program, units: list[int], allowed) -> Program:
     def at_neighbour(k: int, direction: int) -> int:
         return remap[k] if own(k, direction) else copies[(k, direction)]
 
-    for k, ins in enumerate(program.instrs):
-        if k == n:   # the neighbours' copies of forward values, in order
-            for d, values in needed.items():
-                for v in sorted(values):
-                    one = program.instrs[v]
-                    b.span = program.spans[v]
-                    copies[(v, d)] = b.op(Op.NB, remap[v], attr=d) if one.op in VARYING_LEAVES else \
-                        b.op(one.op, *(at_neighbour(a, d) for a in one.args), attr=one.attr)
+    def emit(k: int) -> None:
+        ins = program.instrs[k]
         b.span = program.spans[k]
         if ins.op is Op.NB and ins.args[0] < n:
             remap[k] = at_neighbour(ins.args[0], ins.attr)
@@ -211,6 +207,19 @@ def class_program(program: Program, units: list[int], allowed) -> Program:
             remap[k] = b._add(Instr(ins.op, (), ins.type, ins.attr))
         else:
             remap[k] = b.op(ins.op, *(remap[a] for a in ins.args), attr=ins.attr)
+
+    for k in range(n):
+        if live[k]:
+            emit(k)
+    for d, values in needed.items():   # the neighbours' copies, in order
+        for v in sorted(values):
+            ins = program.instrs[v]
+            b.span = program.spans[v]
+            copies[(v, d)] = b.op(Op.NB, remap[v], attr=d) if ins.op in VARYING_LEAVES else \
+                b.op(ins.op, *(at_neighbour(a, d) for a in ins.args), attr=ins.attr)
+    for k in range(n, len(program.instrs)):
+        if live[k]:
+            emit(k)
     b.program.outputs = [(name, remap[v]) for name, v in outputs]
     b.program.meta = {key: value for key, value in program.meta.items() if key != FORWARD_VALUES}
     b.program.meta["jump_class"] = tuple(sorted(allowed))
