@@ -8,6 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+import strategies as S
 
 from adelta.api import Shader
 from adelta.emit.numpy import EvalInputs, evaluate
@@ -133,33 +136,84 @@ def _adelta_side(program: Program) -> Program:
     return Program(list(program.instrs), list(program.spans), outputs, dict(program.names), dict(program.meta))
 
 
-@pytest.mark.parametrize("name", CORPUS)
-def test_class_programs_equal_the_general_program_at_their_pixels(name):
+def check_class_programs(shader: Shader, w: int, h: int, params=None, seed: int = 3) -> int:
     """At every flagged pixel around which only unit u changes (or none),
-    the class program's Aδ gradient is the general program's, value for
-    value, on every corpus shader; and it is shorter."""
-    shader = Shader.load(str(ROOT / "corpus" / f"{name}.adsl"))
-    w, h = 96, 72
+    the class program's Aδ gradient (all components) is the general
+    program's, value for value; returns how many flagged pixels fell in a
+    class."""
     program = gradient_program(shader.program, [Wrt(Op.PARAM, i) for i in range(shader.layout.size)])
     units = jc.jump_units(program)
-    assert units == jc.units_of(shader.program)
+    if not units:
+        return 0
     probe, changed = jc.changed_units(program)
     probe = Program(probe.instrs, probe.spans, [("changed", changed), ("flag", lazy_selects(program, program.outputs)[0])],
                     probe.names, probe.meta)
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(seed)
     seeds = {c: rng.standard_normal((h, w)).astype(np.float32) for c in "rgb"}
-    inputs = EvalInputs(shader.values(), shader.uniforms(w, h), seeds=seeds)
+    inputs = EvalInputs(shader.values(params), shader.uniforms(w, h), seeds=seeds)
     where = evaluate(probe, w, h, inputs)
     changed, flag = where["changed"].astype(np.int64), where["flag"].astype(bool)
     general = evaluate(_adelta_side(program), w, h, inputs)
-    classes = [((u,), 1 << i) for i, u in enumerate(units)] + [((), 0)]
     covered = 0
-    for allowed, bits in classes:
+    for allowed, bits in [((u,), 1 << i) for i, u in enumerate(units)] + [((), 0)]:
         one = jc.class_program(program, units, allowed)
         pixels = flag & (changed == bits)
         covered += int(pixels.sum())
         values = evaluate(one, w, h, inputs)
         for output, _ in one.outputs:
             np.testing.assert_array_equal(values[output][pixels], general[output][pixels],
-                                          err_msg=f"{name} class {allowed} {output}")
-    assert covered > 0 or not flag.any()
+                                          err_msg=f"class {allowed} {output}")
+    return covered
+
+
+@pytest.mark.parametrize("name", CORPUS)
+def test_class_programs_equal_the_general_program_at_their_pixels(name):
+    """On every corpus shader: the class programs are exact at their
+    pixels, and some flagged pixels are in classes."""
+    shader = Shader.load(str(ROOT / "corpus" / f"{name}.adsl"))
+    program = gradient_program(shader.program, [Wrt(Op.PARAM, 0)])
+    assert jc.jump_units(program) == jc.units_of(shader.program)
+    assert check_class_programs(shader, 96, 72) > 0
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(prog=S.programs(), size=S.sizes, data=st.data())
+def test_class_programs_are_exact_on_generated_programs(prog, size, data):
+    """The same on random well-typed programs (selects of Booleans, logic,
+    loops, int conversions...), at parameter values anywhere in range."""
+    shader = Shader.from_source(prog.source, "generated.adsl")
+    check_class_programs(shader, *size, params=data.draw(S.param_values(prog), label="params"))
+
+
+@pytest.fixture(scope="module")
+def class_runtimes():
+    """OpenCL runtimes with jump classes wherever a program has units (the
+    threshold lowered to 0) and without any."""
+    from adelta.runtime.opencl import OpenCLRuntime
+    every = OpenCLRuntime(vector_width=8)
+    for emitter in every._emitters.values():
+        emitter.class_min_statements = 0
+    return every, OpenCLRuntime(vector_width=8, jump_classes=False)
+
+
+@settings(max_examples=12, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(prog=S.programs(), size=S.sizes, data=st.data())
+def test_opencl_jump_classes_give_the_maps_of_one_edge_kernel(class_runtimes, prog, size, data):
+    """The OpenCL split with jump classes forced on generated programs (the
+    first kernel's word, the compaction's sort and padding, the switch
+    kernel) gives the per-pixel maps of the split without them, value for
+    value."""
+    every, none = class_runtimes
+    shader = Shader.from_source(prog.source, "generated.adsl")
+    program = gradient_program(shader.program, [Wrt(Op.PARAM, i) for i in range(shader.layout.size)])
+    w, h = size
+    rng = np.random.default_rng(11)
+    seeds = {c: rng.standard_normal((h, w)).astype(np.float32) for c in "rgb"}
+    inputs = EvalInputs(shader.values(data.draw(S.param_values(prog), label="params")), shader.uniforms(w, h),
+                        seeds=seeds)
+    got, want = every.evaluate(program, w, h, inputs), none.evaluate(program, w, h, inputs)
+    assert (every.kernel_source(program).class_edges is not None) == bool(jc.jump_units(program))
+    for name in want:
+        np.testing.assert_array_equal(got[name], want[name], err_msg=name)

@@ -537,6 +537,14 @@ def test_float_literals_are_exact(value):
     assert str(np.copysign(1.0, float(em64.float_literal(value)))) == str(np.copysign(1.0, value))
 
 
+def test_float_literals_keep_the_sign_of_zero_whatever_came_before():
+    """(The spelling is cached per value: 0.0 and -0.0 are equal keys to a
+    dict, and must not share one.)"""
+    em32, em64 = OpenCLEmitter(), OpenCLEmitter(fp64=True)
+    for em in (em32, em64):
+        assert [em.float_literal(v).rstrip("f") for v in (0.0, -0.0, 0.0)] == ["0.0", "-0.0", "0.0"]
+
+
 def test_float_literals_ignore_numpy_print_options():
     with np.printoptions(legacy="1.13"):
         assert OpenCLEmitter().float_literal(1 / 3) == "0.33333334f"

@@ -113,13 +113,17 @@ class SourceWriter:
         self.lines.append(self._indent * self._depth + text if text else "")
 
 
-@functools.lru_cache(maxsize=4096)
 def shortest_float32(value: float) -> str:
     """The shortest decimal that parses back to ``float32(value)``: numpy
     rounds a float64 constant to float32, and the kernel compiler must read
     the same bits.  (Not ``str(np.float32(...))``, which numpy's print
     options change.)"""
-    f32 = np.float32(value)
+    return _shortest_float32(float(value).hex())   # (a key that tells -0.0 from 0.0)
+
+
+@functools.lru_cache(maxsize=4096)
+def _shortest_float32(hexed: str) -> str:
+    f32 = np.float32(float.fromhex(hexed))
     if f32 == 0 or 1e-4 <= abs(f32) < 1e16:
         return np.format_float_positional(f32, unique=True, trim="0")
     return np.format_float_scientific(f32, unique=True, trim="0")

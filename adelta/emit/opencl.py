@@ -443,6 +443,7 @@ class OpenCLEmitter(CLikeEmitter):
         self.lazy = lazy
         self.axis_split = axis_split   # the split's edge kernels per axis (``KernelSource.axis_edges``)
         self.jump_classes = jump_classes   # the split's kernel by jump class (``KernelSource.class_edges``)
+        self.class_min_statements = JUMP_CLASS_MIN_STATEMENTS
 
     @classmethod
     def handled_ops(cls) -> frozenset[Op]:
@@ -500,12 +501,13 @@ class OpenCLEmitter(CLikeEmitter):
                      edge_source: KernelSource) -> tuple[list[int], "KernelSource | None"]:
         """(units, the kernel of the pixels sorted into their jump classes)
         where the edge kernel is long enough (``JUMP_CLASS_MIN_STATEMENTS``)
-        and the program has 2 to ``MAX_UNITS`` units; ([], None) otherwise."""
-        if not self.jump_classes or edges.statements() < JUMP_CLASS_MIN_STATEMENTS or \
+        and the program has 2 to ``MAX_UNITS`` units (``class_min_statements``
+        and 1 unit where a test asks); ([], None) otherwise."""
+        if not self.jump_classes or edges.statements() < self.class_min_statements or \
                 FORWARD_VALUES not in program.meta:
             return [], None
         units = jump_units(program)
-        if not 2 <= len(units) <= MAX_UNITS:
+        if not (2 if self.class_min_statements else 1) <= len(units) <= MAX_UNITS:
             return [], None
         programs = [class_program(program, units, (u,)) for u in units] + [class_program(program, units, ())]
         source = _ClassKernelWriter(self, programs, kind, reduce, [n for n, _ in edge_source.outputs]).write()
