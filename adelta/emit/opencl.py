@@ -1484,7 +1484,11 @@ class _ClassKernelWriter:
                 w.line(f"__local {self.real} scratch[{max(1, n_out)}];")
                 first.write_accumulators(n_out)
             w.line("const int n_vectors = class_total[0];")
-            with w.block("for (int v = (int)get_global_id(0); v < n_vectors; v += (int)get_global_size(0)) {"):
+            # a run of the list per work-item, so that its vectors are mostly of one class (one case's
+            # code in the instruction cache at a time)
+            w.line("const int run = (n_vectors + (int)get_global_size(0) - 1) / (int)get_global_size(0);")
+            w.line("const int v_end = min(n_vectors, ((int)get_global_id(0) + 1) * run);")
+            with w.block("for (int v = (int)get_global_id(0) * run; v < v_end; ++v) {"):
                 w.line("const int tag = class_vectors[v];")
                 w.line("const int lanes = tag >> 8;")
                 w.line(f"const int{vw} at = adelta_load_index{vw}(class_pixels, v * {vw}, {vw});"
