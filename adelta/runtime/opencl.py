@@ -191,7 +191,7 @@ inline int list_of(const int tag, const int n_classes) {
     return CLASS_TAG + (tag ? (as_int((float)tag) >> 23) - 127 : n_classes - 1);
 }
 
-__kernel void adelta_compact(__global const int* count, __global const int* recorded, __global const int* tags,
+__kernel void adelta_compact(__global const int* count, __global const int* recorded, __global int* tags,
                              const int capacity, const int items, const int n_classes,
                              __global int* all_axes, __global int* x_only, __global int* y_only,
                              __global int* n_all_axes, __global int* n_x_only, __global int* n_y_only,
@@ -205,9 +205,9 @@ __kernel void adelta_compact(__global const int* count, __global const int* reco
     for (int item = 0; item < items; ++item) {
         const int n = count[item];
         __global const int* pixel = recorded + item * capacity;
-        __global const int* tag = tags + item * capacity;
+        __global int* tag = tags + item * capacity;
         for (int i = 0; i < n; ++i) {
-            const int t = list_of(tag[i], n_classes);
+            const int t = tag[i] = list_of(tag[i], n_classes);   // (kept for the second pass)
             if (t == 0) all_axes[n0++] = pixel[i];
             else if (t == 1) x_only[n1++] = pixel[i];
             else if (t == 2) y_only[n2++] = pixel[i];
@@ -230,7 +230,7 @@ __kernel void adelta_compact(__global const int* count, __global const int* reco
         __global const int* pixel = recorded + item * capacity;
         __global const int* tag = tags + item * capacity;
         for (int i = 0; i < n; ++i) {
-            const int t = list_of(tag[i], n_classes);
+            const int t = tag[i];
             if (t >= CLASS_TAG) class_pixels[at[t - CLASS_TAG]++] = pixel[i];
         }
     }
