@@ -1417,8 +1417,10 @@ class _ClassKernelWriter:
     """The kernel of the pixels sorted into jump classes: the runtime's
     compaction lists them class by class, each class padded to whole
     vectors (``class_vectors[v]``: vector v's class, and its valid lanes
-    in bits 8 and up), and the kernel's work-items take the vectors in turn
-    and switch to their class's program (``jump_classes.class_program``,
+    in bits 8 and up), and each of the kernel's work-items takes a run of
+    the list's vectors (mostly of one class: one case's code in the
+    instruction cache at a time) and switches to each vector's class's
+    program (``jump_classes.class_program``,
     a ``_KernelWriter`` of part ``class`` per case, names prefixed apart).
     Each case computes from the pixel's inputs to the outputs on its own:
     no value lives across the switch but the sums."""
