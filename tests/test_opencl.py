@@ -883,6 +883,25 @@ def test_split_sums_equal_block_sums_and_repeat_bit_for_bit(runtime, block_runti
         assert abs(split[name] - value) <= 1e-4 * scale, name
 
 
+def _assert_agrees_with_one_edge_kernel(runtime, one_kernel, program, w, h, inputs, reduce, got) -> None:
+    """``got`` (``runtime``'s evaluation) against the single edge kernel of
+    ``one_kernel`` and numpy's: maps value for value and within fp32
+    tolerance; sums repeatable and within 1e-5 / 1e-4 of the largest."""
+    single = one_kernel.evaluate(program, w, h, inputs, reduce=reduce)
+    reference = evaluate(program, w, h, inputs, dtype=np.float64)
+    if reduce:
+        reference = {name: float(v.sum(dtype=np.float64)) for name, v in reference.items()}
+        assert got == runtime.evaluate(program, w, h, inputs, reduce=True)
+        scale = max(abs(v) for v in reference.values())
+        for name, value in reference.items():
+            assert abs(got[name] - single[name]) <= 1e-5 * scale, name
+            assert abs(got[name] - value) <= 1e-4 * scale, name
+        return
+    for name in reference:
+        np.testing.assert_array_equal(got[name], single[name], err_msg=name)
+        np.testing.assert_allclose(got[name], reference[name], rtol=1e-4, atol=1e-3, err_msg=name)
+
+
 @pytest.mark.parametrize("reduce", [True, False], ids=["sums", "maps"])
 def test_edge_kernels_per_axis_agree_with_one_edge_kernel(reduce):
     """Above ``AXIS_SPLIT_MIN_STATEMENTS`` (and without jump classes) the
@@ -907,19 +926,7 @@ def test_edge_kernels_per_axis_agree_with_one_edge_kernel(reduce):
     seeds = {c: rng.standard_normal((h, w)).astype(np.float32) for c in "rgb"}
     inputs = EvalInputs(shader.values(), shader.uniforms(w, h), seeds=seeds)
     got = runtime.evaluate(program, w, h, inputs, reduce=reduce)
-    single = one_kernel.evaluate(program, w, h, inputs, reduce=reduce)
-    reference = evaluate(program, w, h, inputs, dtype=np.float64)
-    if reduce:
-        reference = {name: float(v.sum(dtype=np.float64)) for name, v in reference.items()}
-        assert got == runtime.evaluate(program, w, h, inputs, reduce=True)
-        scale = max(abs(v) for v in reference.values())
-        for name, value in reference.items():
-            assert abs(got[name] - single[name]) <= 1e-5 * scale, name
-            assert abs(got[name] - value) <= 1e-4 * scale, name
-        return
-    for name in reference:
-        np.testing.assert_array_equal(got[name], single[name], err_msg=name)
-        np.testing.assert_allclose(got[name], reference[name], rtol=1e-4, atol=1e-3, err_msg=name)
+    _assert_agrees_with_one_edge_kernel(runtime, one_kernel, program, w, h, inputs, reduce, got)
 
 
 @pytest.mark.parametrize("reduce", [True, False], ids=["sums", "maps"])
@@ -950,19 +957,7 @@ def test_jump_class_kernel_agrees_with_one_edge_kernel(runtime, reduce):
     assert counts["classes"] > counts["all axes"]
     # class by class, each padded to whole vectors: some part full
     assert counts["classes"] < counts["class vectors"] * runtime.vector_width
-    single = one_kernel.evaluate(program, w, h, inputs, reduce=reduce)
-    reference = evaluate(program, w, h, inputs, dtype=np.float64)
-    if reduce:
-        reference = {name: float(v.sum(dtype=np.float64)) for name, v in reference.items()}
-        assert got == runtime.evaluate(program, w, h, inputs, reduce=True)
-        scale = max(abs(v) for v in reference.values())
-        for name, value in reference.items():
-            assert abs(got[name] - single[name]) <= 1e-5 * scale, name
-            assert abs(got[name] - value) <= 1e-4 * scale, name
-        return
-    for name in reference:
-        np.testing.assert_array_equal(got[name], single[name], err_msg=name)
-        np.testing.assert_allclose(got[name], reference[name], rtol=1e-4, atol=1e-3, err_msg=name)
+    _assert_agrees_with_one_edge_kernel(runtime, one_kernel, program, w, h, inputs, reduce, got)
 
 
 def test_profiling_runtime_traces_every_launch_of_a_split_gradient():

@@ -1269,11 +1269,7 @@ class _KernelWriter:
 
     def signature(self) -> list[str]:
         r = self.real
-        args = ["const int W", "const int H", "const int rows_per_item",
-                f"__global const {r}* params", f"__global const {r}* scales",
-                "const uint seed", "const uint iteration"]
-        args += [f"const {r} u{j} /* {name} */" for j, name in enumerate(self.uniforms)]
-        args += [f"__global const {r}* seed{j} /* {name} */" for j, name in enumerate(self.seeds)]
+        args = _leading_arguments(r, self.uniforms, self.seeds)
         if self.part == "eager":
             args += ["__global int* edge_count /* [work-item] */",
                      "__global int* edge_pixels /* [work-item][pixels per work-item]: y << 16 | x */",
@@ -1407,6 +1403,17 @@ class _KernelWriter:
                 w.line(f"partial[group * {n_out} + j] = s;")
 
 
+def _leading_arguments(real: str, uniforms: list[str], seeds: list[str]) -> list[str]:
+    """Every kernel's first arguments, in the order the runtime sets them
+    (``OpenCLRuntime._arguments``)."""
+    args = ["const int W", "const int H", "const int rows_per_item",
+            f"__global const {real}* params", f"__global const {real}* scales",
+            "const uint seed", "const uint iteration"]
+    args += [f"const {real} u{j} /* {name} */" for j, name in enumerate(uniforms)]
+    args += [f"__global const {real}* seed{j} /* {name} */" for j, name in enumerate(seeds)]
+    return args
+
+
 def _source_names(program: Program) -> str:
     """The .adsl files behind a program, for a kernel's first line."""
     sources = sorted({s.path for s in program.spans if s.line > 0})
@@ -1444,19 +1451,12 @@ class _ClassKernelWriter:
         if any([n for n, _ in case.wanted] != [n for n, _ in self.outputs] for case in self.cases):
             raise ValueError("the jump classes' programs have different outputs")
 
-    def statements(self) -> int:
-        return sum(case.statements() for case in self.cases)
-
     def kernel_name(self) -> str:
         return f"adelta_{self.kind}_edges_classes" + ("_sum" if self.reduce else "")
 
     def signature(self) -> list[str]:
         r = self.real
-        args = ["const int W", "const int H", "const int rows_per_item",
-                f"__global const {r}* params", f"__global const {r}* scales",
-                "const uint seed", "const uint iteration"]
-        args += [f"const {r} u{j} /* {name} */" for j, name in enumerate(self.uniforms)]
-        args += [f"__global const {r}* seed{j} /* {name} */" for j, name in enumerate(self.seeds)]
+        args = _leading_arguments(r, self.uniforms, self.seeds)
         args += ["__global const int* class_total /* [1]: vectors listed */",
                  "__global const int* class_vectors /* class | valid lanes << 8 */",
                  "__global const int* class_pixels /* y << 16 | x, VW a vector */"]

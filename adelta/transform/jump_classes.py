@@ -114,15 +114,21 @@ def pack_units(b: Builder, units: list[int]) -> int:
     return b._add(Instr(Op.ADD, (word, zero), "i", UNITS_WORD))
 
 
+def _units_word(program: Program) -> int | None:
+    """The program's word of packed units, where it has exactly one."""
+    words = [k for k, ins in enumerate(program.instrs) if ins.attr == UNITS_WORD]
+    return words[0] if len(words) == 1 else None
+
+
 def jump_units(program: Program) -> list[int]:
     """The units of a gradient program, bit by bit of its one word of
     packed units; [] where it has none or several words, or where a
     unit's bit is not there to read (folded to a constant)."""
-    words = [k for k, ins in enumerate(program.instrs) if ins.attr == UNITS_WORD]
-    if len(words) != 1:
+    word = _units_word(program)
+    if word is None:
         return []
     bits: dict[int, int] = {}
-    stack = list(program.instrs[words[0]].args)   # (word, 0) in either order: add commutes
+    stack = list(program.instrs[word].args)   # (word, 0) in either order: add commutes
     while stack:
         ins = program.instrs[stack.pop()]
         if ins.op is Op.ADD:
@@ -233,13 +239,13 @@ def changed_units(program: Program) -> tuple[Program, int]:
     is set where unit i (``jump_units``) differs from its value at some
     neighbour, the OR of the lazy flag's own per-axis tests of the word
     (which the builder's hash-consing finds: one more instruction)."""
-    words = [k for k, ins in enumerate(program.instrs) if ins.attr == UNITS_WORD]
-    if len(words) != 1:
+    word = _units_word(program)
+    if word is None:
         raise ValueError("the program has no single word of packed units")
     base = Program(list(program.instrs), list(program.spans), list(program.outputs), dict(program.names),
                    dict(program.meta))
     b = Builder(base)
-    return b.program, b.op(Op.BITOR, *axis_changes(b, words[0]))
+    return b.program, b.op(Op.BITOR, *axis_changes(b, word))
 
 
 def axis_changes(b: Builder, word: int) -> tuple[int, int]:
