@@ -29,7 +29,8 @@ from adelta.diagnostics import AdeltaError, FileError, SourceFile
 from adelta.emit.numpy import EvalInputs, evaluate as numpy_evaluate
 from adelta.ir.ops import Op
 from adelta.ir.program import Program
-from adelta.params import ParamInfo, ParamLayout
+from adelta.params import (ParamInfo, ParamLayout, count, finite_number, parse_rv_scale, positive_number,
+                           seed_value)
 from adelta.sema.continuity import Continuity, analyse
 from adelta.ir.passes import rebuild
 from adelta.transform.gradient import Wrt, add_random_variables, gradient_program
@@ -38,6 +39,15 @@ GRAD_METHODS = ("adelta", "ad", "fd", "spsa")
 DEFAULT_FD_STEP = 1e-3
 DEFAULT_SPSA_STEP = 1e-2
 DEFAULT_RV_SCALE = 0.05  # random-variable scale as a fraction of the range width
+
+
+def checked(rule, what: str, value):
+    """``rule(what, value)`` (an adelta.params validator), its ValueError
+    as an AdeltaError: the API refuses what the command line refuses."""
+    try:
+        return rule(what, value)
+    except ValueError as exc:
+        raise AdeltaError(str(exc)) from None
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -190,6 +200,7 @@ class Shader:
         it is a strided view of the planes the kernel wrote (no copy);
         ``np.ascontiguousarray`` makes an interleaved copy."""
         w, h = size
+        time = checked(finite_number, "time", time)
         dtype = np.float64 if fp64 else np.float32
         be = get_backend(backend)
         inputs = self._inputs(size, params, time)
@@ -235,14 +246,57 @@ class Shader:
             self._grad_cache[key] = prog
         return prog
 
+    def range_widths(self) -> np.ndarray:
+        """Each component's range width, 1.0 for an unbounded one: the unit
+        of every range-normalised quantity (``--step``, ``--rv-scale``)."""
+        lo, hi = self.layout.lo_hi()
+        return np.where(np.isnan(hi - lo), 1.0, hi - lo)
+
+    def non_finite_message(self, params, what: str = "render", render=None) -> str:
+        """Why every pixel of a render (or gradient) at ``params`` is NaN or
+        infinite: the components at an end of their range, outside it or
+        at zero are the suspects; with ``render(vec)`` (an image), each is
+        moved to its range's middle (or its initial value) in turn, and the
+        first whose move gives a finite pixel is named as the cause."""
+        vec = self.values(params)
+        names = self.layout.component_names
+        lo, hi = self.layout.lo_hi()
+        init = self.layout.init_vector()
+
+        def where(i):
+            v = vec[i]
+            if np.isfinite(lo[i]) and v == lo[i]:
+                return f"the low end of its range [{lo[i]:g}, {hi[i]:g}]"
+            if np.isfinite(hi[i]) and v == hi[i]:
+                return f"the high end of its range [{lo[i]:g}, {hi[i]:g}]"
+            if np.isfinite(lo[i]) and not lo[i] <= v <= hi[i]:
+                return f"outside its range [{lo[i]:g}, {hi[i]:g}]"
+            return "zero" if v == 0 else None
+
+        suspects = [i for i in range(vec.size) if where(i) is not None]
+        head = f"every pixel of the {what} is NaN or infinite"
+        if render is not None:
+            for i in suspects[:8]:
+                moved = vec.copy()
+                moved[i] = (lo[i] + hi[i]) / 2 if np.isfinite(lo[i]) else (init[i] if init[i] != vec[i] else 1.0)
+                if moved[i] == vec[i]:
+                    continue
+                if np.isfinite(np.asarray(render(moved))).any():
+                    return (f"{head}: {names[i]} = {vec[i]:g} is {where(i)}, and the shader has no finite "
+                            f"value there (with {names[i]} = {moved[i]:g} it renders); choose another value")
+        if suspects:
+            listed = ", ".join(f"{names[i]} = {vec[i]:g} ({where(i)})" for i in suspects[:6])
+            return f"{head} (check the values at the ends of their ranges: {listed})"
+        shown = ", ".join(f"{names[i]} = {vec[i]:g}" for i in range(min(vec.size, 6)))
+        return f"{head} at these values ({shown or 'no parameters'}{', ...' if vec.size > 6 else ''})"
+
     def default_scales(self, rv_scale: float = DEFAULT_RV_SCALE, overrides=()) -> np.ndarray:
         """Initial random-variable scale of every component, in parameter
         units: ``rv_scale`` times the range width on the Dirac parameters
         (none on those a ray march depends on); ``overrides``, pairs of a
         parameter or component name and its own fraction (``("ring_tilt",
         2.0)``), replace it for those components."""
-        lo, hi = self.layout.lo_hi()
-        width = np.where(np.isnan(hi - lo), 1.0, hi - lo)
+        width = self.range_widths()
         fraction = np.full(self.layout.size, float(rv_scale))
         for name, value in overrides:
             fraction[list(self.components_of(name, "--rv-scale"))] = value
@@ -268,21 +322,35 @@ class Shader:
 
     def grad(self, size, param: str, params=None, method: str = "adelta", step: float | None = None,
              backend: str = "numpy", random_vars: bool = False, seed: int = 0, samples: int = 1,
-             time: float = 0.0, fp64: bool = False, rv_scale: float = DEFAULT_RV_SCALE,
+             time: float = 0.0, fp64: bool = False, rv_scale=DEFAULT_RV_SCALE,
              seeds: dict[str, np.ndarray] | None = None) -> np.ndarray:
         """Per-pixel d(R+G+B)/d(param component), HxW float32, top row first
-        (or d(sum of seed*colour) when ``seeds`` (top row first) is given)."""
+        (or d(sum of seed*colour) when ``seeds`` (top row first) is given).
+
+        ``step`` (fd, spsa; default 1e-3 and 1e-2) is range-normalised, as
+        in ``fit``: the perturbation of a bounded component is ``step``
+        times its range's width, of an unbounded one ``step`` in parameter
+        units; the map is the derivative in parameter units either way.
+        ``rv_scale`` is a fraction of each Dirac parameter's range, or
+        per parameter as ``fit`` takes it (``"0.05,ring_tilt=2"``, a dict)."""
         if method not in GRAD_METHODS:
             raise AdeltaError(f"unknown method '{method}' (choose {', '.join(GRAD_METHODS)})")
         try:
             comp = self.layout.component(param)
         except KeyError as e:
             raise AdeltaError(str(e.args[0])) from None
+        if step is not None:
+            step = checked(positive_number, "step", step)
+        samples = checked(count, "samples", samples)
+        seed = checked(seed_value, "seed", seed)
+        time = checked(finite_number, "time", time)
+        rv_default, rv_overrides = checked(lambda _, v: parse_rv_scale(v), "rv_scale", rv_scale)
         w, h = size
         vec = self.values(params)
         dtype = np.float64 if fp64 else np.float32
         be = get_backend(backend)
-        scales = self.default_scales(rv_scale) if random_vars else None
+        scales = self.default_scales(DEFAULT_RV_SCALE if rv_default is None else rv_default,
+                                     rv_overrides) if random_vars else None
         if method in ("adelta", "ad"):
             if seeds is None:  # d(R+G+B): seeds of one folded into the program, nothing to upload
                 prog = self._unit_seed_program(Wrt(Op.PARAM, comp), method, random_vars)
@@ -304,20 +372,21 @@ class Shader:
             img = np.stack([out["r"], out["g"], out["b"]], axis=-1).astype(np.float64)
             return np.sum(img * weights, axis=-1)
 
+        width = self.range_widths()  # steps are range-normalised: parameter units = step * width
         if method == "fd":
-            hstep = DEFAULT_FD_STEP if step is None else float(step)
+            hstep = (DEFAULT_FD_STEP if step is None else step) * width[comp]
             e = np.zeros_like(vec)
             e[comp] = hstep
             g = (colour_sum(vec + e) - colour_sum(vec - e)) / (2 * hstep)
         else:
-            hstep = DEFAULT_SPSA_STEP if step is None else float(step)
+            hstep = DEFAULT_SPSA_STEP if step is None else step
             rng = np.random.default_rng(seed)
             g = np.zeros((h, w))
-            for _ in range(max(1, samples)):
+            for _ in range(samples):
                 delta = rng.choice([-1.0, 1.0], size=vec.size)
-                diff = colour_sum(vec + hstep * delta) - colour_sum(vec - hstep * delta)
-                g += diff / (2 * hstep) * delta[comp]
-            g /= max(1, samples)
+                diff = colour_sum(vec + hstep * width * delta) - colour_sum(vec - hstep * width * delta)
+                g += diff / (2 * hstep * width[comp]) * delta[comp]
+            g /= samples
         return np.ascontiguousarray(g[::-1]).astype(np.float32)
 
     # ------------------------------------------------------------ export

@@ -10,20 +10,87 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import statistics
 import sys
 import traceback
 
 from adelta.diagnostics import AdeltaError, FileError
+from adelta.params import (count, finite_number, integer, parse_rv_scale, positive_number,
+                           positive_numbers, seed_value)
 
 
 class UsageError(AdeltaError):
     pass
 
 
+# A value that starts with '-' and a digit, '.digit', 'inf' or 'nan' is a
+# value (``--step -1e-3``, ``--time -.5``, ``--time -inf``, which its rule
+# then refuses), never an option: argparse alone knows only ``-1`` and ``-1.5``.
+_NEGATIVE_NUMBER = re.compile(r"^-(\.?\d|inf|nan)", re.IGNORECASE)
+
+
+def _rv_scale_text(what, text):
+    parse_rv_scale(text)  # per-parameter names are checked against the shader later
+    return text
+
+
+def _number_list_text(what, text):
+    positive_numbers(what, text)
+    return text
+
+
+# What each numeric option's value may be, by option name, in every command:
+# an option added to any command with one of these names gets its rule
+# (``_Parser.add_argument``), a ``type=float`` option with another name is
+# checked to be finite and a ``type=int`` one to be an integer.  Each rule
+# is an adelta.params validator, which the Python API uses too.
+_RULES = {
+    "--time": finite_number, "--seed": seed_value,
+    "--repeat": count, "--samples": count, "--spp": count, "--iters": count, "--restarts": count,
+    "--spsa-iters": count, "--jobs": count, "--resamples": count,
+    "--samples-rhs": count, "--samples-lhs": count,
+    "--step": positive_number, "--lr": positive_number, "--time-budget": positive_number,
+    "--half-length": positive_number,
+    "--rv-scale": _rv_scale_text, "--fd-steps": _number_list_text, "--spsa-steps": _number_list_text,
+}
+_COMMAND_RULES = {("metric", "--step"): _number_list_text}  # a list: FD* / SPSA* over the steps
+
+
+def _argparse_type(rule):
+    def parse(text):
+        try:
+            return rule("", text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    parse.__name__ = rule.__name__
+    return parse
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
+
+    def add_argument(self, *names, **kwargs):
+        command = self.prog.split()[-1]
+        rule = next((r for r in (_COMMAND_RULES.get((command, n)) or _RULES.get(n) for n in names) if r), None)
+        if rule is None and kwargs.get("type") in (float, int):
+            rule = finite_number if kwargs["type"] is float else integer
+        if rule is not None:
+            kwargs["type"] = _argparse_type(rule)
+        return super().add_argument(*names, **kwargs)
+
     def error(self, message):
+        # "argument --rv-scale: --rv-scale must be ..." says the option once
+        m = re.match(r"argument (\S+): (.*)", message, re.DOTALL)
+        if m and any(m.group(2).startswith(opt + " ") for opt in m.group(1).split("/")):
+            message = m.group(2)
         raise UsageError(f"{self.prog}: {message}")
+
+
+_RESAMPLE_HELP = ("let --size change the target's aspect ratio (stretch it); without it that "
+                  "is an error, and any other conversion of the target is reported on stderr")
 
 
 def _add_common_eval(p, backends=("opencl", "numpy")):
@@ -65,11 +132,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--param", required=True, help="component: radius, center.y, r[3]")
     p.add_argument("--method", choices=("adelta", "ad", "fd", "spsa"), default="adelta")
     p.add_argument("--step", type=float, default=None,
-                   help="fd/spsa step in the parameter's units (default fd 1e-3, spsa 1e-2)")
+                   help="fd/spsa step in range-normalised units: a fraction of each bounded "
+                        "component's range, parameter units for an unbounded one (default fd 1e-3, "
+                        "spsa 1e-2), as in fit, bench and metric")
     p.add_argument("--samples", type=int, default=1, help="spsa: perturbations averaged")
     p.add_argument("--random-vars", action="store_true", help="perturb Dirac parameters per pixel")
-    p.add_argument("--rv-scale", type=float, default=None,
-                   help="random-variable scale as a fraction of each range (default 0.05)")
+    p.add_argument("--rv-scale", default=None, metavar="S[,NAME=S...]",
+                   help="random-variable scale as a fraction of each Dirac parameter's range "
+                        "(default 0.05); NAME=S sets it for one parameter or component, as in fit")
     p.add_argument("--seed", type=int, default=0)
 
     p = sub.add_parser("import", help="turn a Shadertoy shader's constants into parameters")
@@ -85,6 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("target", help="the target image (PNG, JPEG, TIFF, EXR, .npy)")
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="output directory (created)")
     p.add_argument("--size", default=None, help="fitting size WIDTHxHEIGHT (default: the target's)")
+    p.add_argument("--resample", action="store_true", help=_RESAMPLE_HELP)
     p.add_argument("--iters", type=int, default=400,
                    help="iterations per restart, all stages together (default 400)")
     p.add_argument("--restarts", type=int, default=1, help="restarts, run in parallel (default 1)")
@@ -146,6 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("target", help="the target image")
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR")
     p.add_argument("--size", default=None, help="fitting size WIDTHxHEIGHT (default: the target's)")
+    p.add_argument("--resample", action="store_true", help=_RESAMPLE_HELP)
     p.add_argument("--restarts", type=int, default=4, help="restarts per variant (default 4; paper 100)")
     p.add_argument("--iters", type=int, default=300, help="iterations per restart (default 300; paper 2000)")
     p.add_argument("--spsa-iters", type=int, default=None, help="SPSA iterations per restart (default --iters)")
@@ -260,6 +332,7 @@ def cmd_compile(args):
 def cmd_info(args):
     shader = _load(args.file)
     rows = shader.info()
+    _warn_initial_values_outside_ranges(shader)
     if args.json:
         print(json.dumps({"params": rows}, indent=2))
         return 0
@@ -274,6 +347,18 @@ def cmd_info(args):
             init = init[:37] + "..."
         print(f"{r['name']:<16} {r['type']:<10} {'yes' if r['dirac'] else 'no':<6} {rng:<18} {init}")
     return 0
+
+
+def _warn_initial_values_outside_ranges(shader):
+    from adelta.diagnostics import Diagnostic
+    for p in shader.params:
+        outside = p.outside_range()
+        if outside:
+            name, value = outside[0]
+            more = f" (and {len(outside) - 1} more components)" if len(outside) > 1 else ""
+            print(Diagnostic(p.init_span, f"the initial value of '{p.name}' is outside its range: "
+                                          f"{name} = {value!r} is not in [{p.lo!r}, {p.hi!r}]{more}",
+                             severity="warning").format(), file=sys.stderr)
 
 
 def _timings(fn, args):
@@ -303,12 +388,14 @@ def cmd_render(args):
         img = _timings(lambda: render_gl(shader, size, vec, time=args.time), args)
     else:
         img = _timings(lambda: shader.render(size, vec, backend=backend, time=args.time, fp64=args.fp64), args)
+    _require_finite(img, "render", lambda v: shader.render(size, v, backend="numpy" if backend == "gl" else backend,
+                                                           time=args.time, fp64=args.fp64), shader, vec)
     write_image(args.output, img)
     return 0
 
 
 def cmd_grad(args):
-    from adelta.api import parse_size, default_backend, DEFAULT_RV_SCALE
+    from adelta.api import parse_size, default_backend
     from adelta.io.atomic import check_output_path
     size = parse_size(args.size)
     shader = _load(args.file)
@@ -319,13 +406,36 @@ def cmd_grad(args):
         shader.layout.component(args.param)
     except KeyError as e:
         raise AdeltaError(f"--param: {e.args[0]}") from None
-    rv_scale = DEFAULT_RV_SCALE if args.rv_scale is None else args.rv_scale
     g = _timings(lambda: shader.grad(size, args.param, vec, method=args.method, step=args.step,
                                      backend=backend, random_vars=args.random_vars, seed=args.seed,
                                      samples=args.samples, time=args.time, fp64=args.fp64,
-                                     rv_scale=rv_scale), args)
+                                     rv_scale=args.rv_scale), args)
+    render = lambda v: shader.render(size, v, backend=backend, time=args.time, fp64=args.fp64)  # noqa: E731
+    if not _all_finite(g):  # a render with no finite pixel is the cause to name first
+        _require_finite(render(vec), "render", render, shader, vec)
+    _require_finite(g, f"{args.method} gradient", None, shader, vec)
     _write_grad(args.output, g)
     return 0
+
+
+def _all_finite(a) -> bool:
+    import numpy as np
+    return bool(np.isfinite(a).all())
+
+
+def _require_finite(image, what, render, shader, vec):
+    """An image (or gradient map) with no finite pixel is an error naming
+    the likely cause; one with some non-finite pixels a warning."""
+    import numpy as np
+    bad = ~np.isfinite(image)
+    if image.ndim == 3:
+        bad = bad.any(axis=2)
+    if not bad.any():
+        return
+    if bad.all():
+        raise AdeltaError(shader.non_finite_message(vec, what, render))
+    print(f"adelta: warning: {int(bad.sum())} of {bad.size} pixels of the {what} are NaN or infinite",
+          file=sys.stderr)
 
 
 def _write_grad(path, g):

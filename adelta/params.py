@@ -63,6 +63,14 @@ class ParamInfo:
                 names.extend(f"{stem}.{SWIZZLE[c]}" for c in range(self.ncomp))
         return names
 
+    def outside_range(self, flat=None) -> list[tuple[str, float]]:
+        """(component name, value) of each component of ``flat`` (default:
+        the initial value) outside the declared range."""
+        if not self.bounded:
+            return []
+        vals = self.init if flat is None else flat
+        return [(n, float(v)) for n, v in zip(self.component_names(), vals) if not self.lo <= v <= self.hi]
+
     def nested(self, flat) -> object:
         """The JSON shape of a value: a number, a list, or a list of lists."""
         vals = [float(v) for v in flat]
@@ -133,9 +141,11 @@ class ParamLayout:
             known = ", ".join(p.name for p in self.params) or "none"
             raise KeyError(f"unknown parameter '{base}' (parameters: {known})")
         p = self.by_name[base]
+        listing = ", ".join(p.component_names()[:8]) + (", ..." if p.size > 8 else "")
+        if s == base:
+            raise KeyError(f"'{s}' is a {p.type_name} of {p.size} components; name one of them: {listing}")
         raise KeyError(f"'{s}' is not a component of parameter '{base}' ({p.type_name}); "
-                       f"components: {', '.join(p.component_names()[:8])}"
-                       + (" ..." if p.size > 8 else ""))
+                       f"components: {listing}")
 
     def values_dict(self, vec) -> dict[str, object]:
         return {p.name: p.nested(vec[self.offsets[p.name]:self.offsets[p.name] + p.size])
@@ -163,12 +173,75 @@ def parse_rv_scale(spec) -> tuple[float | None, tuple[tuple[str, float], ...]]:
     return default, tuple(named)
 
 
+# ---------------------------------------------------------------- option values
+#
+# One rule per kind of numeric option, shared by every command's argparse
+# ``type=`` (adelta.cli) and the Python API (adelta.api, adelta.fit).  Each
+# raises ValueError with a message that starts with ``what`` (an option name
+# such as ``--repeat``), or with "must be ..." when ``what`` is empty (argparse
+# prefixes the option itself).
+
+
+def _message(what: str, text: str) -> str:
+    return f"{what} {text}" if what else text
+
+
+def _float(what: str, value) -> float:
+    if isinstance(value, bool):
+        raise ValueError(_message(what, f"must be a number, got {value!r}"))
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(_message(what, f"must be a number, got {value!r}")) from None
+
+
+def finite_number(what: str, value) -> float:
+    """``value`` as a finite float (NaN and infinities refused)."""
+    v = _float(what, value)
+    if not math.isfinite(v):
+        raise ValueError(_message(what, f"must be a finite number, got {value!r}"))
+    return v
+
+
 def positive_number(what: str, value) -> float:
     """``value`` as a finite positive float; ValueError naming ``what``."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what} must be a number, got {value!r}") from None
+    v = _float(what, value)
     if not math.isfinite(v) or v <= 0:
-        raise ValueError(f"{what} must be a positive number, got {value!r}")
+        raise ValueError(_message(what, f"must be a positive number, got {value!r}"))
     return v
+
+
+def integer(what: str, value, minimum: int | None = None) -> int:
+    """``value`` as an int (an int, a numpy integer, or a string of digits;
+    never a bool or a float), at least ``minimum`` when given."""
+    bound = "" if minimum is None else f" >= {minimum}"
+    if isinstance(value, bool):
+        raise ValueError(_message(what, f"must be an integer{bound}, got {value!r}"))
+    if isinstance(value, (int, np.integer)):
+        v = int(value)
+    else:
+        try:
+            v = int(str(value).strip(), 10)
+        except ValueError:
+            raise ValueError(_message(what, f"must be an integer{bound}, got {value!r}")) from None
+    if minimum is not None and v < minimum:
+        raise ValueError(_message(what, f"must be an integer{bound}, got {value!r}"))
+    return v
+
+
+def count(what: str, value) -> int:
+    """An integer >= 1 (iterations, restarts, samples, repeats, jobs)."""
+    return integer(what, value, 1)
+
+
+def seed_value(what: str, value) -> int:
+    """An integer >= 0 (a random seed)."""
+    return integer(what, value, 0)
+
+
+def positive_numbers(what: str, value) -> list[float]:
+    """A comma list of positive numbers (``1e-1,1e-2``), or a sequence."""
+    parts = [p for p in str(value).split(",") if p.strip()] if isinstance(value, str) else list(value)
+    if not parts:
+        raise ValueError(_message(what, f"must be one or more positive numbers, got {value!r}"))
+    return [positive_number(what, p) for p in parts]
