@@ -17,7 +17,10 @@ Each ``--param NAME[=LO:HI]`` names a constant of the shader that becomes a
 The range is the one given, or inferred and reported on stderr: [0, 1] for a
 vec3/vec4 whose components all lie in [0, 1] (a colour), [0, 2v] for a
 positive value v (the largest component for vectors), [v - 1, v + 1]
-otherwise.  Every other byte of the file is kept.
+otherwise; an inferred end at which the shader renders a NaN or infinite
+pixel (a divisor at 0, say; probed on the numpy backend at 32x32 with the
+other parameters at their values) is moved towards the value until it
+renders finite values.  Every other byte of the file is kept.
 
 Errors (exit status 2): a name with no global ``const`` or ``#define``, a
 name that is not a constant (a function, a mutable global, a function-like
@@ -92,6 +95,43 @@ def infer_range(base: str, values) -> tuple[float, float, str]:
     if all(v >= 0.0 for v in vals) and max(vals) > 0.0:
         return 0.0, 2.0 * max(vals), "twice the value"
     return min(vals) - 1.0, max(vals) + 1.0, "the value +- 1"
+
+
+PROBE_SIZE = (32, 32)
+_INWARD = (0.05, 0.1, 0.25, 0.5, 1.0)  # fractions of the way from an end to the initial value
+
+
+def _renders_finite(shader, vec) -> bool:
+    import numpy as np
+    return bool(np.isfinite(shader.render(PROBE_SIZE, vec, backend="numpy")).all())
+
+
+def _finite_ends(shader, base, p, lo: float, hi: float, why: str) -> tuple[float, float, str]:
+    """An inferred range moved inwards where the shader, with every
+    component of ``p`` at an end (the others at their initial values),
+    renders a NaN or infinite pixel (numpy, ``PROBE_SIZE``): each such end
+    is moved towards the initial value until it renders finite."""
+    off = shader.layout.offsets[p.name]
+
+    def finite_at(value):
+        vec = base.copy()
+        vec[off:off + p.size] = value
+        return _renders_finite(shader, vec)
+
+    bounds, moved = [lo, hi], []
+    for k, towards in ((0, min(p.init)), (1, max(p.init))):
+        end = bounds[k]
+        if finite_at(end):
+            continue
+        for f in _INWARD:
+            candidate = end + (towards - end) * f
+            if candidate != end and finite_at(candidate):
+                bounds[k] = candidate
+                break
+        moved.append(f"{p.name} = {_fmt(end)} does not render finite values")
+    if bounds[0] >= bounds[1]:
+        return lo, hi, why
+    return bounds[0], bounds[1], why + "".join(f"; {m}" for m in moved)
 
 
 class _Lines:
@@ -313,9 +353,13 @@ def import_glsl(path, params, out_path=None) -> ImportResult:
     missing = [s.name for s in specs if s.lo is None]
     if missing:
         first = Shader.from_source(render({}), out_name)  # initial values of the new params
+        base = first.layout.init_vector()
+        probe = _renders_finite(first, base)
         for name in missing:
             p = first.layout.by_name[name]
             lo, hi, why = infer_range(p.base, p.init)
+            if probe:  # an end where the shader is not finite would stop every fit that reaches it
+                lo, hi, why = _finite_ends(first, base, p, lo, hi, why)
             ranges[name] = (lo, hi)
             notes.append(f"{path}: note: parameter '{name}' gets the inferred range "
                          f"[{_fmt(lo)}, {_fmt(hi)}] ({why}); choose another with "

@@ -735,7 +735,7 @@ def test_preprocessor_errors(src, message, line, col):
 # ------------------------------------------------------------------ syntax errors
 
 @pytest.mark.parametrize("src, message, line, col", [
-    ("void f() {\n    float x = 1.0\n    x += 2.0;\n}", "expected ';' after expression", 3, 5),
+    ("void f() {\n    float x = 1.0\n    x += 2.0;\n}", "expected ';' after expression", 2, 18),
     ("void f() { if (a) x; y; else z; }", "unexpected 'else'", 1, 25),
     ("void f() {\n    float x = 1.0;\n", "unexpected end of input (missing '}'?)", 2, 19),
     ("void f() { int a b; }", "expected ';' after declaration", 1, 18),

@@ -228,7 +228,7 @@ def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4
           spsa_iters: int | None = None, time_budget: float | None = None, backend: str | None = None,
           seed: int = 0, jobs: int | None = None, dask: str | None = None, include_init: bool = False,
           resamples: int = 10000, loss: str = "multiscale", fp64: bool = False, quiet: bool = True,
-          stream=None, rv_scale=None) -> BenchResult:
+          stream=None, rv_scale=None, resample: bool = False) -> BenchResult:
     from adelta.api import Shader, default_backend
     from adelta.fit.command import _parse_size
     from adelta.fit.optimize import FitConfig
@@ -248,7 +248,8 @@ def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4
     except ValueError as exc:
         raise AdeltaError(str(exc)) from None
     shader.default_scales(1.0, rv_overrides)  # unknown names fail here
-    target = read_image(str(target_path), size=size)
+    target = read_image(str(target_path), size=size, resample=resample,
+                        report=lambda note: stream.write(note + "\n"))
     size = (target.shape[1], target.shape[0])
     base = shader.layout.init_vector()
     inits = initial_vectors(shader.layout, base, restarts + (0 if include_init else 1), seed)
@@ -417,7 +418,7 @@ def cmd_bench(args) -> int:
               variants=args.variants, fd_steps=_steps(args.fd_steps), spsa_steps=_steps(args.spsa_steps),
               spsa_iters=args.spsa_iters, time_budget=args.time_budget, backend=args.backend, seed=args.seed,
               jobs=args.jobs, dask=args.dask, include_init=args.include_init, resamples=args.resamples,
-              loss=args.loss, quiet=args.quiet, rv_scale=args.rv_scale)
+              loss=args.loss, quiet=args.quiet, rv_scale=args.rv_scale, resample=args.resample)
     if not args.quiet:
         sys.stdout.write(table_markdown(r.table))
     return 0

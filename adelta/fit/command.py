@@ -62,7 +62,7 @@ from adelta.diagnostics import AdeltaError, FileError
 from adelta.fit.loss import LOSSES, l2
 from adelta.fit.optimize import DEFAULT_LR, METHODS, FitConfig, NonFiniteError, RestartResult
 from adelta.fit.restarts import Progress, best_result, initial_vectors, run_restarts
-from adelta.params import parse_rv_scale, positive_number
+from adelta.params import finite_number, integer, parse_rv_scale, positive_number
 
 OUTPUT_FILES = ("params.json", "fitted.adsl", "fitted.glsl", "render.png", "loss.csv",
                 "convergence.png", "summary.json")
@@ -90,16 +90,13 @@ class FitResult:
 # ------------------------------------------------------------------ validation
 
 def _check_positive_int(name, value, minimum=1):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise AdeltaError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
+    from adelta.api import checked
+    return checked(lambda what, v: integer(what, v, minimum), name, value)
 
 
 def _check_positive_float(name, value):
-    try:
-        return positive_number(name, value)
-    except ValueError as exc:
-        raise AdeltaError(str(exc)) from None
+    from adelta.api import checked
+    return checked(positive_number, name, value)
 
 
 def _parse_size(size):
@@ -498,7 +495,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
         time: float = 0.0, step: float | None = None, lr: float = DEFAULT_LR, loss: str = "multiscale",
         rv_scale=None,
         fp64: bool = False, quiet: bool = False, jobs: int | None = None, prune: bool = True,
-        callback=None, stream=None) -> FitResult:
+        callback=None, stream=None, resample: bool = False) -> FitResult:
     """Fit the parameters of ``shader_path`` to ``target_path`` (an image
     file, or an HxWx3 array, top row first) and write OUTDIR (``None``:
     write nothing).  The keyword options are the command's (``adelta fit
@@ -532,12 +529,8 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
         step = _check_positive_float("--step", step)
     if time_budget is not None:
         time_budget = _check_positive_float("--time-budget", time_budget)
-    try:
-        time = float(time)
-    except (TypeError, ValueError):
-        raise AdeltaError(f"--time must be a number, got {time!r}") from None
-    if not math.isfinite(time):
-        raise AdeltaError(f"--time must be finite, got {time!r}")
+    from adelta.api import checked
+    time = checked(finite_number, "--time", time)
     size = _parse_size(size)
     backend = backend or default_backend()
     if backend not in ("numpy", "opencl"):
@@ -559,7 +552,8 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
                               f"requested size {size[0]}x{size[1]}")
     else:
         target_file = str(target_path)
-        target = read_image(target_file, size=size)
+        target = read_image(target_file, size=size, resample=resample,
+                            report=lambda note: stream.write(note + "\n"))
     size = (target.shape[1], target.shape[0])
     init_file = init if isinstance(init, (str, os.PathLike)) else None
     out = None
@@ -715,7 +709,8 @@ def cmd_fit(args) -> int:
                      restarts=args.restarts, seed=args.seed, method=args.method,
                      random_vars=not args.no_random_vars, time_budget=args.time_budget, init=args.init,
                      backend=args.backend, freeze=args.freeze, time=args.time, step=args.step, lr=args.lr,
-                     rv_scale=args.rv_scale, loss=args.loss, fp64=args.fp64, quiet=args.quiet, jobs=args.jobs)
+                     rv_scale=args.rv_scale, loss=args.loss, fp64=args.fp64, quiet=args.quiet, jobs=args.jobs,
+                     resample=args.resample)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

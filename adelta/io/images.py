@@ -104,10 +104,10 @@ def _read_npy(path: Path, max_pixels: int) -> np.ndarray:
     return data.astype(np.float32)
 
 
-def _read_oiio(path: Path, max_pixels: int) -> tuple[np.ndarray, int, bool, bool]:
+def _read_oiio(path: Path, max_pixels: int, notes: list[str]) -> tuple[np.ndarray, int, bool, bool]:
     """Pixels as float32 H x W x C, the alpha channel's index (-1 if none),
     whether colour is unassociated with alpha, and whether the file stores
-    integers."""
+    integers; what was converted besides is added to ``notes``."""
     # Ask for alpha as stored: PNG (and some TIFFs) keep colour unassociated,
     # and OIIO would otherwise premultiply on read.  Readers that honour the hint set the same attribute in the
     # spec they return; EXR ignores it because its colour is premultiplied.
@@ -131,6 +131,9 @@ def _read_oiio(path: Path, max_pixels: int) -> tuple[np.ndarray, int, bool, bool
         orientation = spec.get_int_attribute("Orientation", 1)
         unassociated = spec.get_int_attribute("oiio:UnassociatedAlpha", 0) == 1
         integer = spec.format.basetype not in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE)
+        bits = spec.get_int_attribute("oiio:BitsPerSample", 8 * spec.format.size())
+        if integer and bits != 8:
+            notes.append(f"{bits}-bit values scaled to [0, 1]")
         alpha = spec.alpha_channel
         names = tuple(spec.channelnames)
     finally:
@@ -138,10 +141,14 @@ def _read_oiio(path: Path, max_pixels: int) -> tuple[np.ndarray, int, bool, bool
     pixels = np.asarray(pixels, dtype=np.float32)
     if pixels.ndim == 2:
         pixels = pixels[:, :, None]
+    kept = pixels.shape[2]
     pixels = _select_channels(path, pixels, alpha, names)
+    if pixels.shape[2] < kept:
+        notes.append(f"{kept - pixels.shape[2]} extra channel(s) ignored")
     alpha = pixels.shape[2] - 1 if pixels.shape[2] in (2, 4) else -1
     if orientation != 1:
         pixels = _reorient(path, pixels, orientation)
+        notes.append(f"turned upright (orientation tag {orientation})")
     return pixels, alpha, unassociated, integer
 
 
@@ -196,8 +203,17 @@ def _check_size_argument(size) -> tuple[int, int]:
     return width, height
 
 
+def same_aspect(a: tuple[int, int], b: tuple[int, int]) -> bool:
+    """Whether sizes ``a`` and ``b`` (width, height) have the same aspect
+    ratio to within half a pixel (512x256 and 64x32 do; 255x128 and 64x32
+    too)."""
+    (aw, ah), (bw, bh) = a, b
+    return round(bw * ah / aw) == bh or round(bh * aw / ah) == bw
+
+
 def read_image(path: PathLike, size: tuple[int, int] | None = None,
-               max_pixels: int = DEFAULT_MAX_PIXELS) -> np.ndarray:
+               max_pixels: int = DEFAULT_MAX_PIXELS, *, resample: bool = False,
+               report=None) -> np.ndarray:
     """Read an image as an ``H x W x 3`` float32 array, top row first.
 
     Formats: whatever OpenImageIO reads (PNG, JPEG, TIFF, EXR, HDR, ...),
@@ -213,7 +229,15 @@ def read_image(path: PathLike, size: tuple[int, int] | None = None,
     ``ImageBufAlgo.resize``, which maps the full image onto the new size:
     a lanczos3 filter when shrinking in both directions, blackman-harris
     otherwise.  Lanczos overshoots slightly at edges, so results from
-    integer files are clipped back to [0, 1].
+    integer files are clipped back to [0, 1].  A size of another aspect
+    ratio than the image's (``same_aspect``) is a ``FileError`` unless
+    ``resample`` is true, which stretches the image.
+
+    ``report``, when given, is called once with one line,
+    ``"PATH: note: ..."``, listing every conversion that changed what the
+    file holds: resampling, alpha composited (where some pixel is not
+    opaque), grey expanded, a bit depth other than 8, extra channels
+    dropped, an orientation applied.
 
     Raises ``FileError`` for a missing, empty, unreadable, truncated or
     corrupt file, a file that is not an image, an image with no pixels, one
@@ -224,29 +248,47 @@ def read_image(path: PathLike, size: tuple[int, int] | None = None,
     if size is not None:
         size = _check_size_argument(size)
     _check_readable_file(path)
+    notes: list[str] = []
     if path.suffix.lower() == ".npy":
         pixels = _read_npy(path, max_pixels)
         alpha, unassociated, integer = -1, False, False
     else:
-        pixels, alpha, unassociated, integer = _read_oiio(path, max_pixels)
+        pixels, alpha, unassociated, integer = _read_oiio(path, max_pixels, notes)
 
     bad = ~np.isfinite(pixels).all(axis=2)
     if bad.any():
         raise FileError(str(path), f"{int(bad.sum())} of {bad.size} pixels have NaN or infinite values")
 
+    source = (pixels.shape[1], pixels.shape[0])
+    if size is not None and not resample and not same_aspect(source, size):
+        keep = (size[0], max(1, round(size[0] * source[1] / source[0])))
+        raise FileError(str(path), f"the image is {source[0]}x{source[1]}, and the size {size[0]}x{size[1]} "
+                                   f"has another aspect ratio; give a size of the same shape (such as "
+                                   f"{keep[0]}x{keep[1]}), or --resample (resample=True) to stretch it")
+
     if alpha >= 0:
         a = pixels[:, :, alpha:alpha + 1]
         colour = pixels[:, :, :alpha]
         colour = colour * a + (1.0 - a) if unassociated else colour + (1.0 - a)
+        translucent = int(np.count_nonzero(a < 1.0))
+        if translucent:
+            notes.append(f"alpha composited over white ({translucent} of {a.size} pixels not opaque)")
     else:
         colour = pixels
     if colour.shape[2] == 1:
         colour = np.repeat(colour, 3, axis=2)
+        notes.append("grey expanded to RGB")
 
-    if size is not None and size != (colour.shape[1], colour.shape[0]):
+    if size is not None and size != source:
         colour = _resize(path, colour, size)
         if integer:
             colour = np.clip(colour, 0.0, 1.0)
+        how = "downsampled" if size[0] <= source[0] and size[1] <= source[1] else "upsampled"
+        if not same_aspect(source, size):
+            how = "stretched (--resample)"
+        notes.append(f"{how} from {source[0]}x{source[1]} to {size[0]}x{size[1]}")
+    if notes and report is not None:
+        report(f"{path}: note: the image was converted: {', '.join(notes)}")
     return np.ascontiguousarray(colour, dtype=np.float32)
 
 

@@ -3,8 +3,10 @@
 The message names the offending token and, when few tokens could follow,
 what was expected, in the grammar's own spelling (``';'``, ``identifier``)
 and never in Lark's terminal names.  A few common mistakes get their own
-wording: a missing ``;`` or ``)``, an undeclared struct used as a type, end
-of input inside a block (with a note pointing at the unclosed ``{``).
+wording: a missing ``;`` (located just after the token it should follow,
+when the next token is on a later line) or ``)``, an undeclared struct used
+as a type, end of input inside a block (with a note pointing at the unclosed
+``{``).
 """
 
 from __future__ import annotations
@@ -44,11 +46,28 @@ def syntax_error(err: UnexpectedToken, tokens: list[PPToken], source: SourceFile
         message = "expected ';' after declaration"
     elif after_expression and (closer := next((c for c in ("')'", "']'", "':'") if c in expected), None)):
         message = f"expected {closer}"
+    elif expected == {"';'"}:
+        message = f"expected ';' before {_describe(err.token)}"
     else:
         message = f"unexpected {_describe(err.token)}"
         if err.token.type != "STRINGCONST":
             message += _expectation(expected)
+    if message.startswith("expected ';'"):
+        span = _after_previous_token(err, tokens, source, span)
     return AdeltaError(message, span)
+
+
+def _after_previous_token(err: UnexpectedToken, tokens: list[PPToken], source: SourceFile, span: Span) -> Span:
+    """Where a missing ';' goes: just after the token before the offending
+    one, when that token ends on an earlier line (the ';' is missing at the
+    end of that line, not at the start of the next statement)."""
+    index = getattr(err.token, "index", None)
+    if not index or index > len(tokens):
+        return span
+    prev = tokens[index - 1].span
+    if prev.end_line >= span.line:
+        return span
+    return Span(source, prev.end_line, prev.end_col, prev.end_line, prev.end_col + 1)
 
 
 def _readable_names(parser: Lark) -> dict[str, str]:
