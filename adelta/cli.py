@@ -3,6 +3,12 @@
 Every user error (bad source, bad file, bad option) is printed as one
 located message on stderr and exits with status 2, without a traceback;
 ``ADELTA_DEBUG=1`` shows tracebacks for debugging adelta itself.
+
+Numeric options are checked alike in every command (``_RULES``: finite,
+positive, integer counts; adelta.params holds the rules the Python API
+shares), and a negative or scientific value may follow its option
+(``--time -1e-3``).  ``render`` and ``grad`` refuse a result with no finite
+pixel, naming the parameter value that causes it.
 """
 
 from __future__ import annotations
@@ -64,6 +70,7 @@ def _argparse_type(rule):
         except ValueError as exc:
             raise argparse.ArgumentTypeError(str(exc)) from None
     parse.__name__ = rule.__name__
+    parse.rule = rule
     return parse
 
 

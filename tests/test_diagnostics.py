@@ -107,3 +107,39 @@ def test_bad_option_exits_2(tmp_path, capsys):
     assert "bad size" in capsys.readouterr().err
     assert main(["grad", str(p), "--size", "4x4", "--param", "nope", "-o", str(tmp_path / "g.npy")]) == 2
     assert "unknown parameter" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("source,line,col,message", [
+    ("param float r = 0.5 in [0.0, 1.0]\n" + MAIN + "  fragColor = vec4(r);\n}\n", 1, 34, "expected ';' before 'void'"),
+    ("param float r = 0.5;\n" + MAIN + "  float x = r * 2.0\n  fragColor = vec4(x);\n}\n", 3, 20,
+     "expected ';' after expression"),
+    ("param float r = 0.5;\n" + MAIN + "  float x;\n  x = r   // a comment\n\n  fragColor = vec4(x);\n}\n", 4, 8,
+     "expected ';' after expression"),
+])
+def test_missing_semicolon_is_located_after_the_previous_token(tmp_path, capsys, source, line, col, message):
+    code, err, path = run(tmp_path, capsys, source)
+    assert code == 2, err
+    assert err.startswith(f"{path}:{line}:{col}: error: {message}"), err
+
+
+def test_a_whole_vector_where_a_component_is_wanted_lists_the_components(tmp_path, capsys):
+    p = tmp_path / "ok.adsl"
+    p.write_text("param vec2 center = vec2(0.5) in [0.0, 1.0];\n" + MAIN
+                 + "  fragColor = vec4(center, 0.0, 1.0);\n}\n")
+    code = main(["grad", str(p), "--size", "4x4", "--param", "center", "-o", str(tmp_path / "g.npy")])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "not a component of parameter 'center'" not in err, err
+    assert "'center' is a vec2" in err and "center.x, center.y" in err, err
+
+
+def test_info_warns_about_an_initial_value_outside_its_range(tmp_path, capsys):
+    code, err, path = run(tmp_path, capsys, "param float r = 1.5 in [0.0, 1.0];\nparam vec2 c = vec2(0.5, -2.0) "
+                          "in [0.0, 1.0];\nparam float ok = 0.5 in [0.0, 1.0];\n" + MAIN
+                          + "  fragColor = vec4(r + c.x + ok);\n}\n")
+    assert code == 0, err
+    lines = [ln for ln in err.splitlines() if ": warning: " in ln]
+    assert len(lines) == 2, err
+    assert lines[0].startswith(f"{path}:1:17: warning: ") and "'r'" in lines[0] and "[0.0, 1.0]" in lines[0], err
+    assert lines[1].startswith(f"{path}:2:16: warning: ") and "c.y = -2.0" in lines[1], err
+    assert "'ok'" not in err

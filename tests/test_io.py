@@ -398,8 +398,66 @@ def test_resize_shape(tmp_path):
     path = write_image_file(tmp_path / "n.png", noise(40, 60))
     assert read_image(path, size=(30, 20)).shape == (20, 30, 3)
     assert read_image(path, size=(120, 80)).shape == (80, 120, 3)
-    assert read_image(path, size=(90, 10)).shape == (10, 90, 3)
+    assert read_image(path, size=(90, 10), resample=True).shape == (10, 90, 3)
     assert read_image(path, size=(60, 40)).shape == (40, 60, 3)
+
+
+# --- conversions of a target: an aspect change refused, the rest reported ---
+
+def test_target_aspect_ratio_change_is_an_error_unless_resampled(tmp_path):
+    path = write_image_file(tmp_path / "wide.png", noise(256, 512))
+    err = expect_file_error(path, "512x256", "64x64", "aspect ratio", "--resample", size=(64, 64))
+    assert "64x32" in str(err)  # the size of the same shape is suggested
+    assert read_image(path, size=(64, 64), resample=True).shape == (64, 64, 3)
+    assert read_image(path, size=(64, 32)).shape == (32, 64, 3)
+    odd = write_image_file(tmp_path / "odd.png", noise(128, 255))  # within half a pixel of 2:1
+    assert read_image(odd, size=(64, 32)).shape == (32, 64, 3)
+
+
+def _grey_png(path: Path) -> Path:
+    return write_raw(path, (noise(16, 16)[:, :, :1] * 255).astype(np.uint8), oiio.UINT8)
+
+
+def _alpha_png(path: Path) -> Path:
+    pixels = np.full((16, 16, 4), 255, np.uint8)
+    pixels[:4, :4, 3] = 128
+    return write_raw(path, pixels, oiio.UINT8)
+
+
+def _sixteen_bit_tif(path: Path) -> Path:
+    return write_raw(path, (noise(16, 16) * 65535).astype(np.uint16), oiio.UINT16)
+
+
+@pytest.mark.parametrize("make,size,fragment", [
+    (lambda p: write_image_file(p / "t.png", noise(16, 16)), (32, 32), "upsampled from 16x16 to 32x32"),
+    (lambda p: write_image_file(p / "t.png", noise(16, 16)), (8, 8), "downsampled from 16x16 to 8x8"),
+    (lambda p: write_image_file(p / "t.png", noise(16, 32)), (16, 16), "stretched (--resample) from 32x16"),
+    (lambda p: _grey_png(p / "g.png"), None, "grey expanded to RGB"),
+    (lambda p: _alpha_png(p / "a.png"), None, "alpha composited over white (16 of 256 pixels"),
+    (lambda p: _sixteen_bit_tif(p / "t.tif"), None, "16-bit"),
+], ids=["upsampled", "downsampled", "stretched", "grey", "alpha", "16bit"])
+def test_every_target_conversion_is_reported_on_one_line(tmp_path, make, size, fragment):
+    path = make(tmp_path)
+    lines = []
+    read_image(path, size=size, resample=True, report=lines.append)
+    assert len(lines) == 1, lines
+    assert lines[0].startswith(f"{path}: note: ") and fragment in lines[0], lines
+
+
+def test_several_conversions_share_the_one_line(tmp_path):
+    lines = []
+    read_image(_grey_png(tmp_path / "g.png"), size=(32, 32), report=lines.append)
+    assert len(lines) == 1 and "grey expanded" in lines[0] and "upsampled" in lines[0], lines
+
+
+def test_unconverted_target_is_not_reported(tmp_path):
+    lines = []
+    for path in (write_image_file(tmp_path / "t.png", noise(16, 16)),
+                 write_image_file(tmp_path / "t.exr", noise(16, 16))):
+        read_image(path, size=(16, 16), report=lines.append)
+    opaque = np.full((16, 16, 4), 255, np.uint8)  # an alpha channel that changes nothing
+    read_image(write_raw(tmp_path / "o.png", opaque, oiio.UINT8), report=lines.append)
+    assert lines == []
 
 
 def test_resize_same_size_is_identity(tmp_path):

@@ -250,6 +250,202 @@ def test_render_replaces_an_existing_output_atomically(tmp_path, capsys):
     assert leftovers(tmp_path) == []
 
 
+# ---------------------------------------------------------------- 2b. numeric options (issue 20, items 10, 13, 17)
+
+ROOT_TARGET = ROOT / "targets" / "disk.png"
+
+# The cases the issue names: each was accepted (exit 0, or a NaN output).
+BAD_OPTION_VALUES = [
+    ("render", "--time", "nan"), ("render", "--time", "inf"), ("render", "--time", "-inf"),
+    ("render", "--repeat", "0"), ("render", "--repeat", "-3"),
+    ("grad", "--step", "0"), ("grad", "--samples", "0"), ("grad", "--rv-scale", "-1"),
+    ("grad", "--repeat", "0"), ("fit", "--rv-scale", "-1"), ("fit", "--time", "nan"),
+    ("bench", "--restarts", "0"), ("bench", "--time-budget", "-1"), ("metric", "--samples-lhs", "0"),
+    ("metric", "--half-length", "inf"), ("metric", "--step", "1e-2,0"), ("bench", "--fd-steps", "nan"),
+]
+
+
+def _command_line(command, option, value, tmp_path):
+    grad = ["--param", "radius", "--method", "fd"] if command == "grad" else []
+    target = [ROOT_TARGET] if command in ("fit", "bench") else []
+    size = ["--size", "8x8"] if command in ("render", "grad", "metric") else []
+    out = [] if command == "metric" else ["-o", tmp_path / "out"]
+    return [command, DISK, *target, *size, *grad, "--backend", "numpy", *out, option, value]
+
+
+@pytest.mark.parametrize("command,option,value", BAD_OPTION_VALUES,
+                         ids=[f"{c}{o}={v}" for c, o, v in BAD_OPTION_VALUES])
+def test_meaningless_option_value_is_an_error_naming_the_option(tmp_path, capsys, command, option, value):
+    code, err = run_cli(capsys, *_command_line(command, option, value, tmp_path))
+    assert code == 2, err
+    assert f"argument {option}: " in err or err.startswith(f"adelta: error: adelta {command}: {option}"), err
+    assert not (tmp_path / "out").exists()
+
+
+def _numeric_options():
+    """(command, option, rule) for every option of every command with a
+    value rule: an option added later is covered without a new line here."""
+    from adelta.cli import build_parser
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    for command, parser in sub.choices.items():
+        for action in parser._actions:
+            if action.option_strings and getattr(action.type, "rule", None) is not None:
+                yield command, action.option_strings[-1], action.type.rule.__name__
+
+
+BAD_BY_RULE = {
+    "finite_number": ["nan", "inf", "-inf", "x"],
+    "positive_number": ["0", "-1e-3", "nan", "inf", "x"],
+    "count": ["0", "-3", "1.5", "nan"],
+    "seed_value": ["-1", "1.5"],
+    "integer": ["1.5", "x"],
+    "_number_list_text": ["0", "1e-2,-1", "nan", ","],
+    "_rv_scale_text": ["0", "-1", "0.05,radius=-2", "nan"],
+}
+
+
+def test_every_numeric_option_has_a_rule():
+    from adelta.cli import build_parser
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    plain = [(c, a.option_strings[-1]) for c, p in sub.choices.items() for a in p._actions
+             if a.type in (int, float)]
+    assert plain == []
+    rules = {r for _, _, r in _numeric_options()}
+    assert rules <= set(BAD_BY_RULE), rules
+    assert {"finite_number", "positive_number", "count", "seed_value", "_rv_scale_text"} <= rules
+
+
+@pytest.mark.parametrize("command,option,rule", list(_numeric_options()),
+                         ids=[f"{c}{o}" for c, o, _ in _numeric_options()])
+def test_every_numeric_option_refuses_what_its_rule_refuses(tmp_path, capsys, command, option, rule):
+    for value in BAD_BY_RULE[rule]:
+        code, err = run_cli(capsys, *_command_line(command, option, value, tmp_path))
+        assert code == 2, (value, err)
+        assert option in err, (value, err)
+
+
+def test_negative_and_scientific_values_follow_their_option(tmp_path, capsys):
+    out = tmp_path / "t.npy"
+    code, err = run_cli(capsys, *render_args(out), "--time", "-1e-3")
+    assert code == 0, err
+    code, err = run_cli(capsys, *render_args(out), "--time", "-.5")
+    assert code == 0, err
+    # refused for its value, not read as an option ("expected one argument")
+    code, err = run_cli(capsys, "grad", DISK, "--size", "8x8", "--param", "radius", "--method", "fd",
+                        "--step", "-1e-3", "-o", out)
+    assert code == 2 and "must be a positive number" in err and "expected one argument" not in err, err
+
+
+def test_python_api_refuses_what_the_options_refuse():
+    from adelta.diagnostics import AdeltaError
+    from adelta.fit import fit
+    shader = Shader.load(str(DISK))
+    for kw in ({"step": 0.0, "method": "fd"}, {"samples": 0, "method": "spsa"}, {"time": float("nan")},
+               {"rv_scale": -1.0, "random_vars": True}):
+        with pytest.raises(AdeltaError):
+            shader.grad((4, 4), "radius", **kw)
+    with pytest.raises(AdeltaError, match="time"):
+        shader.render((4, 4), time=float("inf"))
+    for kw in ({"iters": 0}, {"restarts": -3}, {"time": float("nan")}, {"step": 0.0}, {"rv_scale": "0.05,radius=0"}):
+        with pytest.raises(AdeltaError):
+            fit(str(DISK), str(ROOT_TARGET), None, **kw)
+
+
+@pytest.fixture
+def imported_plain(tmp_path):
+    """shadertoy_plain.glsl with CELL (a divisor) a parameter in [0, 0.5]."""
+    out = tmp_path / "plain.adsl"
+    assert main(["import", str(ROOT / "corpus" / "shadertoy_plain.glsl"), "--param", "CELL=0:0.5",
+                 "--quiet", "-o", str(out)]) == 0
+    params = tmp_path / "low.json"
+    params.write_text('{"CELL": 0.0}')
+    return out, params
+
+
+@pytest.mark.parametrize("command", ["render", "grad"])
+def test_render_with_no_finite_pixel_is_an_error_naming_the_parameter(tmp_path, capsys, imported_plain, command):
+    shader, params = imported_plain
+    out = tmp_path / "out.npy"
+    extra = ["--param", "CELL"] if command == "grad" else []
+    code, err = run_cli(capsys, command, shader, "--size", "16x16", "--backend", "numpy", "--params", params,
+                        *extra, "-o", out)
+    assert code == 2, err
+    assert "every pixel of the render is NaN or infinite" in err, err
+    assert "CELL = 0" in err and "low end of its range" in err, err
+    assert not out.exists()
+
+
+def test_import_infers_no_range_end_where_the_shader_is_not_finite(tmp_path, capsys):
+    out = tmp_path / "plain.adsl"
+    code, err = run_cli(capsys, "import", ROOT / "corpus" / "shadertoy_plain.glsl", "--param", "CELL", "-o", out)
+    assert code == 0, err
+    shader = Shader.load(str(out))
+    p = shader.layout.by_name["CELL"]
+    assert 0.0 < p.lo < p.init[0] < p.hi, (p.lo, p.hi)
+    assert "CELL = 0.0 does not render finite values" in err, err
+    for end in (p.lo, p.hi):
+        assert np.isfinite(shader.render((24, 16), {"CELL": end})).all()
+
+
+def test_grad_rv_scale_takes_per_parameter_scales(tmp_path, capsys):
+    out = tmp_path / "g.npy"
+    base = ["grad", DISK, "--size", "16x16", "--backend", "numpy", "--param", "radius", "--random-vars", "-o", out]
+    code, err = run_cli(capsys, *base, "--rv-scale", "0.05,radius=2")
+    assert code == 0, err
+    shader = Shader.load(str(DISK))
+    want = shader.grad((16, 16), "radius", random_vars=True, rv_scale="0.05,radius=2")
+    np.testing.assert_array_equal(np.load(out), want)
+    assert not np.array_equal(want, shader.grad((16, 16), "radius", random_vars=True, rv_scale=0.05))
+    code, err = run_cli(capsys, *base, "--rv-scale", "0.05,nope=2")
+    assert code == 2 and "unknown parameter 'nope'" in err, err
+
+
+@pytest.mark.parametrize("comp,width", [("radius", 0.6 - 0.02), ("back.x", 1.0)])
+def test_grad_step_is_range_normalised(comp, width):
+    """--step is a fraction of the component's range (fit's unit); parameter
+    units for an unbounded one; the map stays d/d(parameter)."""
+    shader = Shader.load(str(DISK))
+    size, step = (16, 16), 0.05
+    vec = shader.layout.init_vector()
+    i = shader.layout.component(comp)
+    h = step * width
+    up, down = vec.copy(), vec.copy()
+    up[i] += h
+    down[i] -= h
+    want = (shader.render(size, up).astype(np.float64).sum(axis=2)
+            - shader.render(size, down).astype(np.float64).sum(axis=2)) / (2 * h)
+    got = shader.grad(size, comp, method="fd", step=step)
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-3)
+    from adelta.cli import build_parser
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    assert "range-normalised" in next(a for a in sub.choices["grad"]._actions if a.dest == "step").help
+
+
+def test_fit_target_of_another_aspect_ratio_is_an_error_unless_resampled(tmp_path, capsys):
+    wide = tmp_path / "wide.png"
+    from adelta.io.images import write_image
+    write_image(wide, np.ones((16, 32, 3), np.float32))
+    for command in ("fit", "bench"):
+        code, err = run_cli(capsys, command, DISK, wide, "--size", "16x16", "-o", tmp_path / "out")
+        assert code == 2, err
+        assert err.startswith(f"{wide}: error: ") and "aspect ratio" in err and "--resample" in err, err
+    from adelta.cli import build_parser
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    for command in ("fit", "bench"):
+        assert any(a.dest == "resample" for a in sub.choices[command]._actions), command
+
+
+def test_fit_reports_a_converted_target(tmp_path, capsys):
+    import OpenImageIO as oiio
+    grey = tmp_path / "grey.png"
+    buf = oiio.ImageBuf(oiio.ImageSpec(8, 8, 1, oiio.UINT8))
+    assert buf.write(str(grey))
+    code, err = run_cli(capsys, "fit", DISK, grey, "--size", "16x16", "--iters", "1", "--backend", "numpy",
+                        "--no-random-vars", "--quiet", "-o", tmp_path / "out")
+    assert code == 0, err
+    assert f"{grey}: note: the image was converted: grey expanded to RGB, upsampled from 8x8 to 16x16" in err, err
+
+
 # ---------------------------------------------------------------- 3. numerical extremes
 
 SIZE = (16, 16)                     # pixel centres (i + 0.5) / 16 are exact binary fractions

@@ -4,7 +4,10 @@ adelta compares a shader's ``fragColor.rgb`` with a target image directly,
 so every image enters the program as one thing: an ``H x W x 3`` float32
 array, top row first, with 8- and 16-bit files mapped to [0, 1] as stored
 (display-referred sRGB values, no linearisation), greyscale expanded to RGB
-and alpha composited over white.  Anything wrong with an input file, from a
+and alpha composited over white; a resize to another aspect ratio is refused
+unless asked for (``resample``), and every conversion that changes what the
+file holds is reported as one line naming the file (``report``), so a target
+is never converted silently.  Anything wrong with an input file, from a
 missing file to a truncated one, is reported as a ``FileError`` naming the
 file, never as an OpenImageIO message without context or a traceback.
 
