@@ -7,6 +7,11 @@ after continuity analysis, whether it is a Dirac parameter.  Parameter
 values travel through adelta as flat float64 vectors in declaration order;
 ``ParamLayout`` maps names and components (``center.y``, ``r[3]``,
 ``col[2].z``) to offsets in that vector.
+
+The option-value rules (``finite_number``, ``positive_number``, ``count``,
+``seed_value``, ``positive_numbers``, ``parse_rv_scale``) live here too: the
+command line's argparse types and the Python API check values with the same
+functions.
 """
 
 from __future__ import annotations
