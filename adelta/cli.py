@@ -47,10 +47,11 @@ def _number_list_text(what, text):
 
 
 # What each numeric option's value may be, by option name, in every command:
-# an option added to any command with one of these names gets its rule
-# (``_Parser.add_argument``), a ``type=float`` option with another name is
-# checked to be finite and a ``type=int`` one to be an integer.  Each rule
-# is an adelta.params validator, which the Python API uses too.
+# an option added to any command with one of these names (and no ``type=``
+# of its own beyond float or int) gets its rule (``_Parser.add_argument``),
+# a ``type=float`` option with another name is checked to be finite and a
+# ``type=int`` one to be an integer.  Each rule is an adelta.params
+# validator, which the Python API uses too.
 _RULES = {
     "--time": finite_number, "--seed": seed_value,
     "--repeat": count, "--samples": count, "--spp": count, "--iters": count, "--restarts": count,
@@ -80,12 +81,15 @@ class _Parser(argparse.ArgumentParser):
         self._negative_number_matcher = _NEGATIVE_NUMBER
 
     def add_argument(self, *names, **kwargs):
-        command = self.prog.split()[-1]
-        rule = next((r for r in (_COMMAND_RULES.get((command, n)) or _RULES.get(n) for n in names) if r), None)
-        if rule is None and kwargs.get("type") in (float, int):
-            rule = finite_number if kwargs["type"] is float else integer
-        if rule is not None:
-            kwargs["type"] = _argparse_type(rule)
+        kind = kwargs.get("type")
+        if kind in (None, float, int) and kwargs.get("action") in (None, "store", "append"):
+            command = self.prog.split()[-1]
+            rule = next((r for r in (_COMMAND_RULES.get((command, n)) or _RULES.get(n) for n in names) if r),
+                        None)
+            if rule is None and kind is not None:
+                rule = finite_number if kind is float else integer
+            if rule is not None:
+                kwargs["type"] = _argparse_type(rule)
         return super().add_argument(*names, **kwargs)
 
     def error(self, message):
