@@ -61,6 +61,19 @@ def parse_size(text: str) -> tuple[int, int]:
     return size
 
 
+def as_size(size) -> tuple[int, int]:
+    """A (width, height) pair or a 'WxH' string, checked as ``--size`` is."""
+    if isinstance(size, str):
+        return parse_size(size)
+    try:
+        w, h = size
+        if isinstance(w, bool) or isinstance(h, bool) or int(w) != w or int(h) != h:
+            raise ValueError
+    except (TypeError, ValueError):
+        raise AdeltaError(f"bad size {size!r}: expected (width, height) or 'WxH'") from None
+    return parse_size(f"{int(w)}x{int(h)}")
+
+
 class NumpyBackend:
     name = "numpy"
 
@@ -199,7 +212,7 @@ class Shader:
         """The image, HxWx3 float32, top row first.  From the OpenCL backend
         it is a strided view of the planes the kernel wrote (no copy);
         ``np.ascontiguousarray`` makes an interleaved copy."""
-        w, h = size
+        w, h = size = as_size(size)
         time = checked(finite_number, "time", time)
         dtype = np.float64 if fp64 else np.float32
         be = get_backend(backend)
@@ -345,7 +358,7 @@ class Shader:
         seed = checked(seed_value, "seed", seed)
         time = checked(finite_number, "time", time)
         rv_default, rv_overrides = checked(lambda _, v: parse_rv_scale(v), "rv_scale", rv_scale)
-        w, h = size
+        w, h = size = as_size(size)
         vec = self.values(params)
         dtype = np.float64 if fp64 else np.float32
         be = get_backend(backend)

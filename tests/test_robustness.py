@@ -346,6 +346,9 @@ def test_python_api_refuses_what_the_options_refuse():
             shader.grad((4, 4), "radius", **kw)
     with pytest.raises(AdeltaError, match="time"):
         shader.render((4, 4), time=float("inf"))
+    for size in ((0, 4), (4, -1), (4.5, 4), (4,)):
+        with pytest.raises(AdeltaError, match="bad size"):
+            shader.render(size)
     for kw in ({"iters": 0}, {"restarts": -3}, {"time": float("nan")}, {"step": 0.0}, {"rv_scale": "0.05,radius=0"}):
         with pytest.raises(AdeltaError):
             fit(str(DISK), str(ROOT_TARGET), None, **kw)
