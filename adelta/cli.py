@@ -424,7 +424,12 @@ def cmd_grad(args):
     render = lambda v: shader.render(size, v, backend=backend, time=args.time, fp64=args.fp64)  # noqa: E731
     if not _all_finite(g):  # a render with no finite pixel is the cause to name first
         _require_finite(render(vec), "render", render, shader, vec)
-    _require_finite(g, f"{args.method} gradient", None, shader, vec)
+    hint = None
+    if args.method in ("fd", "spsa") or args.random_vars:
+        hint = (f"; try a smaller --step (now {args.step if args.step is not None else 'the default'})"
+                if args.method in ("fd", "spsa") else "") + \
+               ("; try a smaller --rv-scale" if args.random_vars else "")
+    _require_finite(g, f"{args.method} gradient", None, shader, vec, hint)
     _write_grad(args.output, g)
     return 0
 
@@ -434,9 +439,10 @@ def _all_finite(a) -> bool:
     return bool(np.isfinite(a).all())
 
 
-def _require_finite(image, what, render, shader, vec):
+def _require_finite(image, what, render, shader, vec, hint=None):
     """An image (or gradient map) with no finite pixel is an error naming
-    the likely cause; one with some non-finite pixels a warning."""
+    the likely cause (``hint`` added); one with some non-finite pixels a
+    warning."""
     import numpy as np
     bad = ~np.isfinite(image)
     if image.ndim == 3:
@@ -444,7 +450,7 @@ def _require_finite(image, what, render, shader, vec):
     if not bad.any():
         return
     if bad.all():
-        raise AdeltaError(shader.non_finite_message(vec, what, render))
+        raise AdeltaError(shader.non_finite_message(vec, what, render) + (hint or ""))
     print(f"adelta: warning: {int(bad.sum())} of {bad.size} pixels of the {what} are NaN or infinite",
           file=sys.stderr)
 
