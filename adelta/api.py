@@ -300,8 +300,10 @@ class Shader:
         if suspects:
             listed = ", ".join(f"{names[i]} = {vec[i]:g} ({where(i)})" for i in suspects[:6])
             return f"{head} (check the values at the ends of their ranges: {listed})"
+        if vec.size == 0:
+            return f"{head} (the shader has no parameters: it computes NaN or infinity at every pixel)"
         shown = ", ".join(f"{names[i]} = {vec[i]:g}" for i in range(min(vec.size, 6)))
-        return f"{head} at these values ({shown or 'no parameters'}{', ...' if vec.size > 6 else ''})"
+        return f"{head} with {shown}{', ...' if vec.size > 6 else ''}"
 
     def default_scales(self, rv_scale: float = DEFAULT_RV_SCALE, overrides=()) -> np.ndarray:
         """Initial random-variable scale of every component, in parameter
