@@ -270,7 +270,11 @@ def run_info(path: Path) -> tuple[int, str]:
     return code, err.getvalue()
 
 
-LIMIT_S = 20.0  # the reproducers ran for minutes; a budget error takes 3-5 s with start-up
+# A safety net against a hang only, far above what any reproducer takes: the
+# compiler's budgets count work (IR instructions built, macro tokens
+# expanded), so each reproducer stops after the same amount of work on any
+# machine, however loaded; no test's outcome depends on this limit.
+LIMIT_S = 900.0
 
 
 def run_info_limited(path: Path, seconds: float = LIMIT_S, memory: int = 1 << 30) -> tuple[int | None, str]:
@@ -300,7 +304,7 @@ def run_info_limited(path: Path, seconds: float = LIMIT_S, memory: int = 1 << 30
 def test_limited_runner_compiles_a_corpus_file():
     """The harness of the budget reproducers below works (so that their
     failures are the bugs', not the harness's)."""
-    code, err = run_info_limited(S.CORPUS_DIR / "disk.adsl", seconds=60.0)
+    code, err = run_info_limited(S.CORPUS_DIR / "disk.adsl")
     assert code == 0, err
 
 
@@ -377,8 +381,56 @@ def test_compile_budget_gives_a_located_error(tmp_path, name):
     path = tmp_path / f"{name}.adsl"
     path.write_text(OVER_BUDGET[name])
     code, err = run_info_limited(path)
-    assert code is not None, f"still compiling after {LIMIT_S:g} s"
+    assert code is not None, f"still compiling after {LIMIT_S:g} s (the safety net: a hang)"
     assert code == 0 or err.startswith(f"{path}:"), err
+    if name != "huge_local_array":
+        assert code == 2 and "exceeds the compile budget" in err, err
+
+
+def test_compile_budget_counts_work_not_seconds(monkeypatch, tmp_path):
+    """The budget is a count of IR instructions requested while lowering
+    (``Builder.work``), so the error is the same on any machine: with the
+    budget set to 3000 the nested-loop reproducer stops at the same place,
+    naming the budget, every time; a program under the budget reports the
+    work it used."""
+    from adelta.diagnostics import AdeltaError
+    from adelta.parser import parse_file
+    from adelta.sema import lower
+
+    path = tmp_path / "loops.adsl"
+    path.write_text(OVER_BUDGET["nested_loops_16M_iterations"])
+    monkeypatch.setattr(lower, "MAX_WORK", 3000)
+    messages = []
+    for _ in range(2):
+        with pytest.raises(AdeltaError) as info:
+            lower.elaborate(parse_file(str(path)))
+        messages.append(info.value.format())
+    assert messages[0] == messages[1]
+    first = messages[0].split("\n")[0]
+    assert first.startswith(f"{path}:4:"), first
+    assert "exceeds the compile budget" in first and "more than 3000 IR instructions" in first, first
+
+    small = tmp_path / "small.adsl"
+    small.write_text(MAIN + "  float x = 0.0;\n  for (int i = 0; i < 40; i++) x += fragCoord.x;\n"
+                     "  fragColor = vec4(x);\n}\n")
+    work = lower.elaborate(parse_file(str(small))).work
+    assert 0 < work <= 3000
+    assert lower.elaborate(parse_file(str(small))).work == work
+
+
+def test_corpus_shaders_are_well_under_the_compile_budget():
+    """Legitimate shaders use a small fraction of the budget (the largest,
+    raymarch/siggraph_logo, about a ninth), so it can stop pathological
+    programs early without refusing real ones."""
+    from adelta.parser import parse_file
+    from adelta.sema.lower import MAX_WORK, elaborate
+
+    used = {p.relative_to(S.CORPUS_DIR).as_posix(): elaborate(parse_file(str(p))).work
+            for p in sorted(S.CORPUS_DIR.rglob("*.adsl"))}
+    for name in ("celtic_knot.adsl", "tf_logo_cast.adsl", "raymarch/siggraph_logo.adsl"):
+        assert name in used
+    print("compile budget used:", used)
+    assert max(used.values()) < MAX_WORK / 4, used
 
 
 def test_macro_expansion_bomb_gives_a_located_error(tmp_path):

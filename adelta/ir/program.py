@@ -84,6 +84,16 @@ def _py(value, type_: str):
     return bool(value)
 
 
+class WorkBudgetExceeded(Exception):
+    """Raised by ``Builder`` when it has done more than ``max_work`` work;
+    ``span`` is the span of the instruction being built then."""
+
+    def __init__(self, max_work: int, span: Span):
+        super().__init__(max_work, span)
+        self.max_work = max_work
+        self.span = span
+
+
 class Builder:
     """Creates a ``Program`` instruction by instruction, sharing and folding."""
 
@@ -93,10 +103,28 @@ class Builder:
         for k, ins in enumerate(self.program.instrs):
             self._index.setdefault(ins.key(), k)
         self.span: Span = NO_SPAN  # the span given to new instructions
+        # Work done: every instruction requested (operations, constants and
+        # leaves), whether new, shared with an existing one, simplified or
+        # folded.  Deterministic, unlike seconds: the compile budget of
+        # ``adelta.sema.lower`` counts it: past ``max_work`` every request
+        # raises ``WorkBudgetExceeded``.
+        self.work = 0
+        self.max_work: float = math.inf
+        self.exceeded_at: Span | None = None
+
+    def _count(self) -> None:
+        self.work += 1
+        if self.work > self.max_work:
+            # the first span is kept: code that runs while the exception
+            # unwinds (``finally``) builds more and raises again
+            if self.exceeded_at is None:
+                self.exceeded_at = self.span
+            raise WorkBudgetExceeded(int(self.max_work), self.exceeded_at)
 
     # ------------------------------------------------------------ leaves
 
     def const(self, value, type_: str = "f") -> int:
+        self._count()
         value = _py(value, type_)
         if type_ == "f" and value == 0.0:
             value = 0.0 if math.copysign(1.0, value) > 0 else -0.0
@@ -114,6 +142,7 @@ class Builder:
         return self.const(value, "b")
 
     def leaf(self, op: Op, attr, type_: str = "f") -> int:
+        self._count()
         return self._add(Instr(op, (), type_, attr))
 
     # ------------------------------------------------------------ queries
@@ -142,6 +171,7 @@ class Builder:
     # ------------------------------------------------------------ ops
 
     def op(self, op: Op, *args: int, attr=None) -> int:
+        self._count()
         info = OPS[op]
         types = tuple(self.program.instrs[a].type for a in args)
         type_ = info.result(types) if args else "f"

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 from adelta.diagnostics import AdeltaError, Diagnostic, Span, NO_SPAN
 from adelta.ir.ops import Op
-from adelta.ir.program import Builder, Program
+from adelta.ir.program import Builder, Program, WorkBudgetExceeded
 from adelta.params import ParamInfo, BASE_SIZES
 from adelta.parser import ast as A
 from adelta.sema import builtins as B
@@ -44,9 +44,15 @@ from adelta.sema.types import (
 from adelta.sema.values import Frame, LoopState, Val, Var
 
 MAX_ITERATIONS = 4096  # of one loop
-MAX_TOTAL_ITERATIONS = 16_384  # unrolled loop iterations in one program (about 3 s of lowering)
+MAX_TOTAL_ITERATIONS = 16_384  # unrolled loop iterations in one program
 MAX_INSTRUCTIONS = 1_000_000
-MAX_INLINED_CALLS = 20_000  # inlined function calls in one program (about 3 s)
+MAX_INLINED_CALLS = 20_000  # inlined function calls in one program
+# The compile budget: IR instructions requested while lowering (new, shared,
+# simplified or folded; ``Builder.work``), unrolled iterations and inlined
+# calls included.  It counts work, not seconds, so the error is the same on
+# any machine.  The largest corpus shader (raymarch/siggraph_logo) needs
+# about 27 000; 250 000 is a few seconds of lowering.
+MAX_WORK = 250_000
 MAX_VALUE_COMPONENTS = 1 << 16  # scalar components of one variable
 
 UNIFORMS: dict[str, tuple[Type, list[tuple[str, str]]]] = {
@@ -97,6 +103,8 @@ class Elaborated:
     conversions: dict[int, tuple[object, Type]] = field(default_factory=dict)
     # The type of every checked expression node: id(node) -> Type.
     expr_types: dict[int, Type] = field(default_factory=dict)
+    # The compile budget this program used (``Builder.work``; at most MAX_WORK).
+    work: int = 0
 
 
 class _Stop(Exception):
@@ -111,6 +119,7 @@ class Elaborator:
     def __init__(self, unit: A.TranslationUnit, pruned: frozenset[str] = frozenset()):
         self.unit = unit
         self.b = Builder()
+        self.b.max_work = MAX_WORK
         self.structs: dict[str, StructType] = {}
         self.functions: dict[str, list[FuncSig]] = {}
         self.globals: dict[str, Var] = {}
@@ -168,7 +177,7 @@ class Elaborator:
         self.check_recursion()
         program = self.lower_main(main)
         return Elaborated(program, self.params, self.functions, self.structs, self.prunable,
-                          self.animate, main.node, self.conversions, self.expr_types)
+                          self.animate, main.node, self.conversions, self.expr_types, self.b.work)
 
     # ================================================================ declarations
 
@@ -1205,5 +1214,9 @@ def elaborate(unit: A.TranslationUnit, pruned=frozenset()) -> Elaborated:
         return Elaborator(unit, frozenset(pruned)).run()
     except RecursionError:
         raise err(unit.span, "the program is nested too deeply to compile") from None
+    except WorkBudgetExceeded as e:
+        raise err(e.span, f"the program exceeds the compile budget: lowering it builds more than "
+                  f"{e.max_work} IR instructions (unrolled loop iterations and inlined calls "
+                  f"included); reduce the loop trip counts or the calls") from None
     finally:
         sys.setrecursionlimit(old)
