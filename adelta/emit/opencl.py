@@ -1,7 +1,7 @@
 """OpenCL C kernels from an IR program, vectorised across pixels.
 
 PoCL on a CPU does not vectorise scalar code across work-items (see
-``notes/stack.md``: scalar trig is ~8x slower than explicit ``float8``), so
+``docs/platform.md``: scalar trig is ~8x slower than explicit ``float8``), so
 the emitted kernels vectorise by hand: each work-item computes ``VW``
 horizontally adjacent pixels (``VW`` = 4, 8 or 16: the runtime picks the
 device's native float width, ``runtime.opencl.native_vector_width``; the

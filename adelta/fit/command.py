@@ -381,7 +381,7 @@ def ciede2000(render, target) -> dict:
     """Mean and 95th percentile of CIEDE2000 between two sRGB images
     (display values clipped to [0, 1]; sRGB -> XYZ -> L*a*b*, D65)."""
     import warnings
-    import matplotlib  # noqa: F401  (before colour: see notes/stack.md)
+    import matplotlib  # noqa: F401  (before colour: see docs/platform.md)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*related API features are not available.*")
         import colour

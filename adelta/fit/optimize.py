@@ -1,6 +1,7 @@
 """One restart of a fit: Adam on range-normalised parameters over the
-multi-scale loss schedule (paper section 8.2; the reference
-implementation's defaults, ``notes/reference-implementation.md``).
+multi-scale loss schedule (paper section 8.2; the defaults of the paper's
+reference implementation: Adam beta 0.9/0.999, eps 1e-8, learning rate
+0.01 on range-normalised parameters).
 
 Variables
     Each free parameter component i is optimised as

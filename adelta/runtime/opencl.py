@@ -5,7 +5,7 @@
 array}`` result, bottom row first), plus ``reduce=True`` for the fitting
 loop, which only needs each output's sum over the image.
 
-Facts about PoCL this module is built around (``notes/stack.md``):
+Facts about PoCL this module is built around (``docs/platform.md``):
 
 * PoCL links every kernel with the system ``ld`` at first launch and kills
   the process (SIGABRT, no Python exception) when it is missing, so the
