@@ -126,10 +126,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--step", default=None,
                    help="fd/spsa step in range-normalised units; a comma list (1e-1,1e-2,1e-3,1e-4,1e-5) "
                         "reports the best (FD*, SPSA*) (default fd 1e-3, spsa 1e-2)")
-    p.add_argument("--samples-rhs", type=int, default=100000,
-                   help="box-filter samples of the line's ends (paper default 100000: slow)")
-    p.add_argument("--samples-lhs", type=int, default=10000,
-                   help="midpoint-rule points along the line (paper default 10000: slow)")
+    p.add_argument("--samples-rhs", type=int, default=None,
+                   help="box-filter samples of the line's ends (default 8000; the paper's 100000 "
+                        "take about 12x as long)")
+    p.add_argument("--samples-lhs", type=int, default=None,
+                   help="midpoint-rule points along the line (default 800; paper 10000)")
     p.add_argument("--half-length", type=float, default=2e-3,
                    help="half length of the line, range-normalised (default 2e-3; paper: 3e-3 for olympic rings)")
     p.add_argument("--lhs-filter", choices=("axis", "box"), default="axis",
@@ -139,7 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="evaluation backend (default: opencl, or $ADELTA_BACKEND)")
     p.add_argument("--fp64", action="store_true", help="evaluate in double precision")
     p.add_argument("--time", type=float, default=0.0, help="value of iTime (default 0)")
-    p.add_argument("--json", action="store_true", help="print a JSON object")
+    p.add_argument("--json", action="store_true",
+                   help="print a JSON object (strict JSON: error, standard_error, ...)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
 
     p = sub.add_parser("bench", help="restarts per method: success times (Table 4) and convergence (Figure 8)")
     p.add_argument("file", help="the .adsl shader")

@@ -2,8 +2,8 @@
 
     >>> from adelta.evaluate.metric import gradient_error
     >>> r = gradient_error("corpus/disk.adsl", (64, 64), method="adelta",
-    ...                    samples_rhs=2000, samples_lhs=500)
-    >>> r.error, r.seconds
+    ...                    samples_rhs=2000, samples_lhs=200)
+    >>> r.error, r.standard_error, r.seconds
 
 The gradient theorem says that the integral of the gradient of the
 pre-filtered image along a curve equals the difference of the pre-filtered
@@ -41,15 +41,39 @@ LHS  the integral from a to b of grad(K f) . (b - a) by the midpoint rule
        methods (double-filtering along the axis).
 
 The image is the sum over channels R+G+B.  Error = pixel mean of
-|LHS - RHS|.  The metric is evaluated without random variables.
+|LHS - RHS|.  The metric is evaluated without random variables (so it has
+no ``--rv-scale``): it measures the gradient of the pre-filtered image
+itself.
+
+Standard error.  The samples of each side are summed in 20 interleaved
+batches (fewer with fewer samples); the standard error of the error is
+the delete-one-batch jackknife over them (batch b of both sides left out
+together), which keeps the correlation between pixels (one jitter per
+sample for the whole image).  It is somewhat conservative: 1.2-1.3x the
+spread of 16 independent repetitions in a check at 24x24.  It is None
+(``null``) with a single sample on either side.  The error itself is
+biased upwards by the sampling noise (the mean of |LHS - RHS| counts the
+noise too), roughly as 1/sqrt(samples), so compare methods at the same
+counts: two errors differ when their gap is several times the standard
+errors.
+
+Non-finite values.  Non-finite parameters are errors naming the
+component (``--params`` goes through the strict parameter-file loader);
+a right-hand side or gradient that is NaN or infinite at some pixel is an
+error saying which and at how many pixels; with several FD/SPSA steps a
+step whose gradient is not finite gets no error (None, ``null`` in JSON,
+its reason in ``non_finite_steps``) and the best finite step is reported.
+Nothing prints or returns a bare NaN.
 
 Costs: one RHS sample = 2 renders; one LHS point = 2 gradient evaluations
 (ours, AD: one program with every component as a ``wrt``, combined with
 the direction on the host), 2n renders (FD) or 2 renders (SPSA, one
-perturbation).  The paper's counts (1e5, 1e4) take minutes to hours at
-paper resolutions; use ``--samples-rhs`` / ``--samples-lhs`` for quick
-estimates (the error is biased upwards by the sampling noise, roughly as
-1/sqrt(samples)).
+perturbation).  The defaults, 8000 RHS samples and 800 LHS points
+(``DEFAULT_SAMPLES_RHS``, ``DEFAULT_SAMPLES_LHS``), take 10-25 s per
+method at 64x64 on a 2-core CPU (FD* with five steps about 80 s) and rank
+ours against FD and FD* on disks with standard errors a fifth or less of
+the gap; the paper's counts (1e5, 1e4) take about 12x as long.  Progress
+goes to stderr (``progress`` callback; ``--quiet`` silences the command).
 
 FD and SPSA steps are in range-normalised units; ``steps`` may list several
 (FD*, SPSA*: the paper reports the best of 1e-1 .. 1e-5), each scored
@@ -75,6 +99,9 @@ METHODS = ("adelta", "ad", "fd", "spsa")
 DEFAULT_HALF_LENGTH = 2e-3
 PAPER_SAMPLES_RHS = 100_000
 PAPER_SAMPLES_LHS = 10_000
+DEFAULT_SAMPLES_RHS = 8_000
+DEFAULT_SAMPLES_LHS = 800
+SE_BATCHES = 20   # interleaved batches behind the standard error
 DEFAULT_STEPS = {"fd": 1e-3, "spsa": 1e-2}
 PAPER_STEPS = (1e-1, 1e-2, 1e-3, 1e-4, 1e-5)
 OX, OY = "adelta_metric_ox", "adelta_metric_oy"
@@ -84,6 +111,7 @@ OX, OY = "adelta_metric_ox", "adelta_metric_oy"
 class MetricResult:
     method: str
     error: float
+    standard_error: float | None   # None with a single sample on either side
     seconds: float
     rhs_seconds: float
     lhs_seconds: float
@@ -92,18 +120,26 @@ class MetricResult:
     size: tuple[int, int]
     half_length: float
     step: float | None = None
-    errors_by_step: dict = field(default_factory=dict)
+    errors_by_step: dict = field(default_factory=dict)           # step -> error, None if non-finite
+    standard_errors_by_step: dict = field(default_factory=dict)
+    non_finite_steps: dict = field(default_factory=dict)         # step -> why its error is None
     rhs: np.ndarray | None = None   # HxW, top row first
     lhs: np.ndarray | None = None
 
     def to_json(self) -> dict:
-        out = {"method": self.method, "error": self.error, "seconds": self.seconds,
-               "rhs_seconds": self.rhs_seconds, "lhs_seconds": self.lhs_seconds,
+        """A JSON-safe dict: every number finite (``json.dumps(...,
+        allow_nan=False)`` accepts it); a step whose gradient was not finite
+        has ``null`` and a reason in ``non_finite_steps``."""
+        out = {"method": self.method, "error": self.error, "standard_error": self.standard_error,
+               "seconds": self.seconds, "rhs_seconds": self.rhs_seconds, "lhs_seconds": self.lhs_seconds,
                "samples_rhs": self.samples_rhs, "samples_lhs": self.samples_lhs,
                "size": list(self.size), "half_length": self.half_length}
         if self.step is not None:
             out["step"] = self.step
             out["errors_by_step"] = {f"{k:g}": v for k, v in self.errors_by_step.items()}
+            out["standard_errors_by_step"] = {f"{k:g}": v for k, v in self.standard_errors_by_step.items()}
+            if self.non_finite_steps:
+                out["non_finite_steps"] = {f"{k:g}": v for k, v in self.non_finite_steps.items()}
         return out
 
 
@@ -203,14 +239,70 @@ def _steps_for(method, step):
     return [float(s) for s in step]
 
 
+class _Batches:
+    """Sums of per-sample images in ``n`` interleaved batches (sample k goes
+    to batch k mod n), so that the mean and its standard error come from
+    one pass: the batches are independent estimates of the same quantity
+    (for the midpoint rule, coarser rules on shifted points)."""
+
+    def __init__(self, n_batches: int, shape):
+        self.n = n_batches
+        self.sums = np.zeros((self.n,) + tuple(shape))
+        self.counts = np.zeros(self.n)
+        self.k = 0
+
+    def add(self, image) -> None:
+        b = self.k % self.n
+        self.sums[b] += image
+        self.counts[b] += 1
+        self.k += 1
+
+    def mean(self) -> np.ndarray:
+        return self.sums.sum(axis=0) / self.counts.sum()
+
+    def left_out(self):
+        """The mean without batch b, for each b."""
+        total, count = self.sums.sum(axis=0), self.counts.sum()
+        for b in range(self.n):
+            yield (total - self.sums[b]) / (count - self.counts[b])
+
+
+def _batches(samples_rhs: int, samples_lhs: int) -> int:
+    """Batches on each side (the same number, paired by the jackknife)."""
+    return max(1, min(SE_BATCHES, samples_rhs, samples_lhs))
+
+
+def _error_and_se(lhs: _Batches, rhs: _Batches) -> tuple[float, float | None, np.ndarray]:
+    """Error = pixel mean of |LHS - RHS|, and its standard error by the
+    delete-one-batch jackknife (batch b of both sides left out together):
+    it keeps the pixels' correlation (one jitter per sample for the whole
+    image) and the kink of |.| where LHS and RHS nearly agree.  None with
+    fewer than two batches."""
+    lhs_mean, rhs_mean = lhs.mean(), rhs.mean()
+    error = float(np.mean(np.abs(lhs_mean - rhs_mean)))
+    if lhs.n < 2:
+        return error, None, lhs_mean
+    loo = np.array([np.mean(np.abs(lo - ro)) for lo, ro in zip(lhs.left_out(), rhs.left_out())])
+    se = math.sqrt((lhs.n - 1) / lhs.n * float(np.sum((loo - loo.mean()) ** 2)))
+    return error, se, lhs_mean
+
+
+def _non_finite(what: str, image: np.ndarray) -> str:
+    bad = int(np.count_nonzero(~np.isfinite(image)))
+    return f"{what} is not finite at {bad} of {image.size} pixels"
+
+
 def gradient_error(shader_path_or_shader, size, params=None, method: str = "adelta", step=None,
-                   samples_rhs: int = PAPER_SAMPLES_RHS, samples_lhs: int = PAPER_SAMPLES_LHS,
+                   samples_rhs: int = DEFAULT_SAMPLES_RHS, samples_lhs: int = DEFAULT_SAMPLES_LHS,
                    half_length: float = DEFAULT_HALF_LENGTH, seed: int = 0, backend: str | None = None,
                    fp64: bool = False, time: float = 0.0, lhs_filter: str = "axis",
-                   keep_maps: bool = False) -> MetricResult:
+                   keep_maps: bool = False, progress=None) -> MetricResult:
     """The section 7.3 error of ``method``'s gradient of R+G+B (see the
-    module docstring).  ``step``: a number or a list (FD*/SPSA*: the best
-    is reported, every one in ``errors_by_step``)."""
+    module docstring), with its standard error.  ``step``: a number or a
+    list (FD*/SPSA*: the best is reported, every one in ``errors_by_step``).
+    ``progress(phase, done, total)``, if given, is called after each sample
+    (phase ``"rhs"`` or ``"lhs"``).  Non-finite parameters, or renders or
+    gradients that make the metric non-finite, raise ``AdeltaError``."""
     from adelta.api import Shader, default_backend
     if method not in METHODS:
         raise AdeltaError(f"--method: unknown method '{method}' (choose {', '.join(METHODS)})")
@@ -228,23 +320,36 @@ def gradient_error(shader_path_or_shader, size, params=None, method: str = "adel
     n = ev.n
     if n == 0:
         raise AdeltaError("the shader has no parameters")
+    theta0 = shader.values(params)
+    bad = [name for name, v in zip(shader.layout.component_names, theta0) if not math.isfinite(v)]
+    if bad:
+        raise AdeltaError(f"the parameters are not finite: {', '.join(bad[:5])}"
+                          + (f" and {len(bad) - 5} more" if len(bad) > 5 else ""))
+    report = progress or (lambda phase, done, total: None)
     rng = np.random.default_rng([int(seed), 0x4D45])
-    x0 = ev.x_of(shader.values(params))
+    x0 = ev.x_of(theta0)
     d = rng.standard_normal(n)
     d /= np.linalg.norm(d)
     xa, xb = x0 - half_length * d, x0 + half_length * d
     xi = 0.1 * math.sqrt(half_length ** 2 / n)
+    shape = (ev.h, ev.w)
 
     # ---- RHS: box-filtered f(b) - f(a)
     t0 = _time.perf_counter()
-    rhs = np.zeros((ev.h, ev.w))
+    nb = _batches(samples_rhs, samples_lhs)
+    rhs_b = _Batches(nb, shape)
     rrng = np.random.default_rng([int(seed), 0x524853])
-    for _ in range(samples_rhs):
+    for k in range(samples_rhs):
         o = rrng.uniform(-1.0, 1.0, 2)
         jit = rrng.uniform(-xi, xi, n)
-        rhs += ev.image(xb + jit, o[0], o[1]) - ev.image(xa + jit, o[0], o[1])
-    rhs /= samples_rhs
+        rhs_b.add(ev.image(xb + jit, o[0], o[1]) - ev.image(xa + jit, o[0], o[1]))
+        report("rhs", k + 1, samples_rhs)
+    rhs = rhs_b.mean()
     rhs_seconds = _time.perf_counter() - t0
+    if not np.all(np.isfinite(rhs)):
+        raise AdeltaError("the metric is not finite: " + _non_finite(
+            "the right-hand side (renders at the line's ends)", rhs)
+            + "; the shader renders NaN or infinity near these parameters")
 
     # ---- LHS: midpoint rule along the line
     t0 = _time.perf_counter()
@@ -253,26 +358,26 @@ def gradient_error(shader_path_or_shader, size, params=None, method: str = "adel
     d_theta = seg * ev.width            # the same in parameter units
     ts = (np.arange(samples_lhs) + 0.5) / samples_lhs
     steps = _steps_for(method, step)
-    lhs_by_step = {s: np.zeros((ev.h, ev.w)) for s in steps}
-    lhs = np.zeros((ev.h, ev.w))
+    lhs_by_step = {s: _Batches(nb, shape) for s in steps}
+    lhs_b = _Batches(nb, shape)
     if method == "adelta" and lhs_filter == "axis":
         # each pixel's axis, chosen once at the line's centre without jitter
         _, axis_map = ev.directional("adelta", x0, d_theta, 0.0, 0.0)
         take_x = np.where(axis_map == 1.0, 1.0, np.where(axis_map == 0.0, 0.0, 0.5))
-    for t in ts:
+    for k, t in enumerate(ts):
         o = lrng.uniform(-1.0, 1.0, 2)
         jit = lrng.uniform(-xi, xi, n)
         x = xa + t * seg + jit
         if method == "adelta" and lhs_filter == "axis":
             g_x, _ = ev.directional("adelta_x", x, d_theta, 0.0, o[1])  # x kernels, y jittered
             g_y, _ = ev.directional("adelta_y", x, d_theta, o[0], 0.0)  # y kernels, x jittered
-            lhs += take_x * g_x + (1.0 - take_x) * g_y
+            lhs_b.add(take_x * g_x + (1.0 - take_x) * g_y)
         elif method in ("adelta", "ad"):
             g, _ = ev.directional(method, x, d_theta, o[0], o[1])
-            lhs += g
+            lhs_b.add(g)
         elif method == "fd":
             for s in steps:
-                acc = np.zeros((ev.h, ev.w))
+                acc = np.zeros(shape)
                 for i in range(n):
                     if seg[i] == 0.0:
                         continue
@@ -280,73 +385,148 @@ def gradient_error(shader_path_or_shader, size, params=None, method: str = "adel
                     e[i] = s
                     diff = ev.image(x + e, o[0], o[1]) - ev.image(x - e, o[0], o[1])
                     acc += diff / (2.0 * s) * seg[i]
-                lhs_by_step[s] += acc
+                lhs_by_step[s].add(acc)
         else:  # spsa, one perturbation per point
             delta = lrng.choice(np.array([-1.0, 1.0]), size=n)
             for s in steps:
                 diff = ev.image(x + s * delta, o[0], o[1]) - ev.image(x - s * delta, o[0], o[1])
-                lhs_by_step[s] += diff / (2.0 * s) * float(np.dot(delta, seg))
+                lhs_by_step[s].add(diff / (2.0 * s) * float(np.dot(delta, seg)))
+        report("lhs", k + 1, samples_lhs)
     lhs_seconds = _time.perf_counter() - t0
 
-    errors_by_step = {}
+    errors_by_step: dict = {}
+    ses_by_step: dict = {}
+    problems: dict = {}
     best_step = None
     if steps:
+        maps = {}
         for s in steps:
-            m = lhs_by_step[s] / samples_lhs
-            errors_by_step[s] = float(np.mean(np.abs(m - rhs)))
-        best_step = min(steps, key=lambda s: errors_by_step[s])
-        lhs = lhs_by_step[best_step] / samples_lhs
-        error = errors_by_step[best_step]
+            m = lhs_by_step[s].mean()
+            if not np.all(np.isfinite(m)):
+                errors_by_step[s] = ses_by_step[s] = None
+                problems[s] = _non_finite(f"{method} at step {s:g}", m)
+                continue
+            errors_by_step[s], ses_by_step[s], maps[s] = _error_and_se(lhs_by_step[s], rhs_b)
+        finite = [s for s in steps if errors_by_step[s] is not None]
+        if not finite:
+            raise AdeltaError("the metric is not finite: " + "; ".join(problems.values()))
+        best_step = min(finite, key=lambda s: errors_by_step[s])
+        lhs, error, se = maps[best_step], errors_by_step[best_step], ses_by_step[best_step]
     else:
-        lhs /= samples_lhs
-        error = float(np.mean(np.abs(lhs - rhs)))
+        lhs = lhs_b.mean()
+        if not np.all(np.isfinite(lhs)):
+            raise AdeltaError("the metric is not finite: " + _non_finite(
+                f"the {method} gradient (left-hand side)", lhs))
+        error, se, lhs = _error_and_se(lhs_b, rhs_b)
     seconds = _time.perf_counter() - t_start
-    return MetricResult(method=method, error=error, seconds=seconds, rhs_seconds=rhs_seconds,
-                        lhs_seconds=lhs_seconds, samples_rhs=samples_rhs, samples_lhs=samples_lhs,
-                        size=(ev.w, ev.h), half_length=half_length, step=best_step,
-                        errors_by_step=errors_by_step,
+    return MetricResult(method=method, error=error, standard_error=se, seconds=seconds,
+                        rhs_seconds=rhs_seconds, lhs_seconds=lhs_seconds, samples_rhs=samples_rhs,
+                        samples_lhs=samples_lhs, size=(ev.w, ev.h), half_length=half_length,
+                        step=best_step, errors_by_step=errors_by_step,
+                        standard_errors_by_step=ses_by_step, non_finite_steps=problems,
                         rhs=np.ascontiguousarray(rhs[::-1]) if keep_maps else None,
                         lhs=np.ascontiguousarray(lhs[::-1]) if keep_maps else None)
 
 
 # ------------------------------------------------------------------ command line
 
-def _read_params(path):
+class ProgressPrinter:
+    """Progress of ``adelta metric`` on a stream (stderr): a one-line
+    counter on a terminal, otherwise a plain line every 10% of each phase
+    (or every 5 s)."""
+
+    def __init__(self, stream):
+        self.stream = stream
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self.t0 = _time.monotonic()
+        self.phase = None
+        self.next_tenth = 1
+        self.last = 0.0
+        self.width = 0
+
+    def __call__(self, phase: str, done: int, total: int) -> None:
+        now = _time.monotonic()
+        if phase != self.phase:
+            self.phase, self.next_tenth, self.last = phase, 1, now
+        frac = done / total
+        what = "samples of the line's ends" if phase == "rhs" else "points along the line"
+        text = f"adelta metric: {phase} {frac * 100:3.0f}% ({done}/{total} {what}), {now - self.t0:.1f} s"
+        if self.tty:
+            if now - self.last < 0.1 and done < total:
+                return
+            self.last = now
+            self.stream.write("\r" + text + " " * max(0, self.width - len(text)))
+            self.width = len(text)
+        else:
+            if frac * 10 < self.next_tenth and now - self.last < 5.0:
+                return
+            while self.next_tenth <= frac * 10:
+                self.next_tenth += 1
+            self.last = now
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty and self.width:
+            self.stream.write("\r" + " " * self.width + "\r")
+            self.stream.flush()
+
+
+def _read_params(path, shader):
+    """The parameter vector of ``--params`` (the strict loader: unknown
+    names, wrong shapes, NaN and infinity are errors naming the key)."""
     if path is None:
         return None
-    from adelta.diagnostics import FileError
+    from adelta.io.paramfile import load_params
+    vec, warnings = load_params(path, shader.layout)
+    for w in warnings:
+        print(f"{path}: warning: {w}", file=sys.stderr)
+    return vec
+
+
+def _parse_steps(text):
+    if text is None:
+        return None
     try:
-        with open(path, encoding="utf-8") as fh:
-            return json.load(fh)
-    except OSError as e:
-        raise FileError(str(path), f"cannot read file: {e.strerror}") from None
-    except json.JSONDecodeError as e:
-        raise FileError(str(path), f"not valid JSON: {e}") from None
+        vals = [float(s) for s in str(text).split(",") if s.strip()]
+    except ValueError:
+        raise AdeltaError(f"--step: expected numbers, got '{text}'") from None
+    if not vals or any(not (v > 0 and math.isfinite(v)) for v in vals):
+        raise AdeltaError("--step values must be positive numbers")
+    return vals
+
+
+def _pm(error: float, se: float | None) -> str:
+    return f"{error:.4g} +- {se:.2g}" if se is not None else f"{error:.4g} (+- unknown: one sample)"
 
 
 def cmd_metric(args) -> int:
     from adelta.api import parse_size
+    from adelta.cli import _load
     size = parse_size(args.size)
-    step = None
-    if args.step is not None:
-        try:
-            vals = [float(s) for s in str(args.step).split(",") if s.strip()]
-        except ValueError:
-            raise AdeltaError(f"--step: expected numbers, got '{args.step}'") from None
-        if not vals or any(not (v > 0 and math.isfinite(v)) for v in vals):
-            raise AdeltaError("--step values must be positive numbers")
-        step = vals
-    r = gradient_error(args.file, size, params=_read_params(args.params), method=args.method, step=step,
-                       samples_rhs=args.samples_rhs, samples_lhs=args.samples_lhs,
-                       half_length=args.half_length, seed=args.seed, backend=args.backend,
-                       fp64=args.fp64, time=args.time, lhs_filter=args.lhs_filter)
+    step = _parse_steps(args.step)
+    shader = _load(args.file)
+    params = _read_params(args.params, shader)
+    samples_rhs = DEFAULT_SAMPLES_RHS if args.samples_rhs is None else args.samples_rhs
+    samples_lhs = DEFAULT_SAMPLES_LHS if args.samples_lhs is None else args.samples_lhs
+    printer = None if args.quiet else ProgressPrinter(sys.stderr)
+    try:
+        r = gradient_error(shader, size, params=params, method=args.method, step=step,
+                           samples_rhs=samples_rhs, samples_lhs=samples_lhs,
+                           half_length=args.half_length, seed=args.seed, backend=args.backend,
+                           fp64=args.fp64, time=args.time, lhs_filter=args.lhs_filter, progress=printer)
+    finally:
+        if printer is not None:
+            printer.close()
     if args.json:
-        print(json.dumps(r.to_json()))
+        print(json.dumps(r.to_json(), allow_nan=False))
     else:
         extra = f" (step {r.step:g})" if r.step is not None else ""
-        print(f"{r.method}{extra}: error {r.error:.6g}  ({r.seconds:.2f} s: rhs {r.rhs_seconds:.2f} s "
-              f"x {r.samples_rhs}, lhs {r.lhs_seconds:.2f} s x {r.samples_lhs}; {size[0]}x{size[1]})")
+        print(f"{r.method}{extra}: error {_pm(r.error, r.standard_error)} (standard error)  "
+              f"({r.seconds:.2f} s: rhs {r.rhs_seconds:.2f} s x {r.samples_rhs}, "
+              f"lhs {r.lhs_seconds:.2f} s x {r.samples_lhs}; {size[0]}x{size[1]})")
         for s, e in r.errors_by_step.items():
-            print(f"  step {s:g}: {e:.6g}")
+            why = r.non_finite_steps.get(s)
+            print(f"  step {s:g}: " + (f"not finite ({why})" if why else _pm(e, r.standard_errors_by_step[s])))
     sys.stdout.flush()
     return 0
