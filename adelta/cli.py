@@ -118,7 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="worker processes for the restarts (default: one per core)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
-    p = sub.add_parser("metric", help="the paper's gradient error metric (section 7.3)")
+    p = sub.add_parser("metric", help="the paper's gradient error metric (section 7.3) and its standard error")
     p.add_argument("file", help="the .adsl shader")
     p.add_argument("--size", required=True, help="image size WIDTHxHEIGHT")
     p.add_argument("--params", metavar="P.json", help="parameters the line goes through (default: the file's)")

@@ -83,7 +83,7 @@ def test_metric_json_is_strict_and_has_a_standard_error():
 def test_metric_human_output_shows_the_standard_error():
     code, out, err = run(["metric", DISK] + TINY + ["--quiet"])
     assert code == 0, err
-    assert "+-" in out and "standard error" in out
+    assert out.startswith("method adelta: error ") and "+-" in out and "standard error" in out, out
 
 
 def test_metric_prints_progress_on_stderr_unless_quiet():
@@ -119,3 +119,14 @@ def test_metric_defaults_are_the_documented_ones():
     args = build_parser().parse_args(["metric", DISK, "--size", "8x8"])
     assert args.samples_rhs is None and args.samples_lhs is None
     assert (DEFAULT_SAMPLES_RHS, DEFAULT_SAMPLES_LHS) == (8000, 800)
+
+
+def test_metric_ranks_ours_below_fd_on_the_heldout_disk_beyond_the_standard_errors():
+    """On a disk not used while developing (benchmarks/heldout/disk.adsl),
+    ours is below FD at its default step by more than two standard errors
+    of each, at small counts (the defaults are checked at 64x64 in
+    docs/results.md)."""
+    kw = dict(backend="numpy", samples_rhs=300, samples_lhs=60, seed=0)
+    ours = gradient_error(HELDOUT_DISK, (24, 24), method="adelta", **kw)
+    fd = gradient_error(HELDOUT_DISK, (24, 24), method="fd", **kw)
+    assert ours.error + 2 * ours.standard_error < fd.error - 2 * fd.standard_error, (ours, fd)

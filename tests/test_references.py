@@ -31,7 +31,8 @@ PATH_WORD = re.compile(r"(?<![\w./:~$-])((?:\.\./)+[\w.-][\w./-]*|[A-Za-z_][\w.-
 def tracked_text_files() -> list[Path]:
     out = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
     files = [ROOT / name for name in out.decode().split("\0") if name]
-    return [f for f in files if f.suffix in TEXT_SUFFIXES and f.is_file()]
+    this = Path(__file__).resolve()  # its examples of dangling references are on purpose
+    return [f for f in files if f.suffix in TEXT_SUFFIXES and f.is_file() and f.resolve() != this]
 
 
 def top_level_dirs() -> set[str]:

@@ -70,9 +70,10 @@ Costs: one RHS sample = 2 renders; one LHS point = 2 gradient evaluations
 the direction on the host), 2n renders (FD) or 2 renders (SPSA, one
 perturbation).  The defaults, 8000 RHS samples and 800 LHS points
 (``DEFAULT_SAMPLES_RHS``, ``DEFAULT_SAMPLES_LHS``), take 10-25 s per
-method at 64x64 on a 2-core CPU (FD* with five steps about 80 s) and rank
-ours against FD and FD* on disks with standard errors a fifth or less of
-the gap; the paper's counts (1e5, 1e4) take about 12x as long.  Progress
+method at 64x64 on a 2-core CPU (FD* with five steps about a minute) and
+rank ours below FD and FD* on a held-out disk by 3-5 combined standard
+errors (``docs/results.md``); the paper's counts (1e5, 1e4) take about 12x
+as long.  Progress
 goes to stderr (``progress`` callback; ``--quiet`` silences the command).
 
 FD and SPSA steps are in range-normalised units; ``steps`` may list several
@@ -522,7 +523,7 @@ def cmd_metric(args) -> int:
         print(json.dumps(r.to_json(), allow_nan=False))
     else:
         extra = f" (step {r.step:g})" if r.step is not None else ""
-        print(f"{r.method}{extra}: error {_pm(r.error, r.standard_error)} (standard error)  "
+        print(f"method {r.method}{extra}: error {_pm(r.error, r.standard_error)} (standard error)  "
               f"({r.seconds:.2f} s: rhs {r.rhs_seconds:.2f} s x {r.samples_rhs}, "
               f"lhs {r.lhs_seconds:.2f} s x {r.samples_lhs}; {size[0]}x{size[1]})")
         for s, e in r.errors_by_step.items():
