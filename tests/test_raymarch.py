@@ -208,3 +208,79 @@ def test_normal_components_live_together():
             if isinstance(ins.attr, tuple) and len(ins.attr) == 2 and ins.attr[0] == "tag"
             and isinstance(ins.attr[1], tuple) and len(ins.attr[1]) == 3 and ins.attr[1][1] == "n"]
     assert sorted(t[2] for t in tags) == [0, 1, 2]
+
+
+RAYMARCHED = sorted(str(p) for p in __import__("pathlib").Path("corpus/raymarch").glob("*.adsl")
+                    if "raymarch(" in p.read_text())  # not sphere_cast.adsl: analytic ray casting
+
+
+@pytest.mark.parametrize("path", RAYMARCHED)
+def test_grad_command_with_random_variables_on_each_ray_marched_shader(path, tmp_path):
+    """`adelta grad --random-vars` on every ray-marched corpus shader (issue
+    20 item 1: a fixed camera's ray origin is a constant, whose tags the
+    random-variable rewrite folded away, and the gradient transform found
+    no ray origin).  Their Dirac parameters all move the march, so none
+    takes a random variable (D.4): the map is the noise-free one."""
+    from adelta.cli import main
+    s = Shader.load(path)
+    comp = s.layout.component_names[s.dirac_components[0]]
+    out = tmp_path / "g.npy"
+    assert main(["grad", path, "--size", "16x16", "--param", comp, "--random-vars", "--backend", "numpy",
+                 "-o", str(out)]) == 0
+    g = np.load(out)
+    assert np.isfinite(g).all() and np.any(g != 0)
+    np.testing.assert_array_equal(g, s.grad((16, 16), comp, backend="numpy"))
+
+
+# sphere_march with a noisy parameter the march does not read: a disc in the
+# background, whose radius takes a random variable
+SPOT_MARCH = open(MARCH).read().replace(
+    "param vec3  back", "param float spot = 0.25 in [0.05, 0.6];\nparam vec3  back").replace(
+    "vec3 col = back;", "vec3 col = length(uv - vec2(0.3, 0.2)) < spot ? vec3(0.9) : back;")
+
+
+def test_random_variable_gradient_of_a_ray_marched_shader():
+    """With a random variable on the background disc's radius, the mean over
+    noise draws of the image's total gradient matches the central
+    difference of the noisy render with the same draws (measured:
+    3985 +- 100 against 4151 +- 260 over 32 draws); the marched radius,
+    which takes no random variable, keeps its noise-free gradient where the
+    scale is small."""
+    from adelta.api import EvalInputs, get_backend
+    s = Shader.from_source(SPOT_MARCH, "spot_march.adsl")
+    spot, radius = s.layout.component("spot"), s.layout.component("radius")
+    assert s.program.meta["raymarch_params"] == [0, 1, 2, 3] and spot in s.dirac_components
+    size, be, base = (48, 48), get_backend("opencl"), s.layout.init_vector()
+    noisy = s.forward_program(True)
+    scales = s.default_scales(0.05)
+    assert scales[spot] > 0 and scales[radius] == 0
+
+    def total(v, seed):
+        out = be.evaluate(noisy, *size, EvalInputs(v, s.uniforms(*size), scales=scales, seed=seed, iteration=0),
+                          dtype=np.float64)
+        return sum(out[c].sum() for c in "rgb")
+
+    h = 2e-3
+    e = np.zeros_like(base)
+    e[spot] = h
+    draws = range(32)
+    ours = [s.grad(size, "spot", backend="opencl", random_vars=True, seed=k).astype(np.float64).sum() for k in draws]
+    fd = [(total(base + e, k) - total(base - e, k)) / (2 * h) for k in draws]
+    err = 3 * np.hypot(np.std(ours), np.std(fd)) / np.sqrt(len(draws))
+    assert abs(np.mean(ours) - np.mean(fd)) <= err + 0.05 * abs(np.mean(fd)), (np.mean(ours), np.mean(fd), err)
+    small = s.grad(size, "radius", backend="opencl", random_vars=True, rv_scale=1e-4)
+    np.testing.assert_allclose(small.sum(), s.grad(size, "radius", backend="opencl").sum(), rtol=1e-3)
+
+
+def test_rewritten_programs_keep_every_ray_march_tag():
+    """The cause of issue 20 item 1: re-emitting a program (the
+    random-variable rewrite, ``passes.rebuild``) folded a tag of a constant
+    (the fixed camera's ray origin) into the constant itself."""
+    from adelta.ir.passes import rebuild
+
+    def tags(program):
+        return sorted(ins.attr[1] for ins in program.instrs
+                      if isinstance(ins.attr, tuple) and len(ins.attr) == 2 and ins.attr[0] == "tag")
+    s = Shader.load(MARCH)
+    assert tags(rebuild(s.program)) == tags(s.forward_program(True)) == tags(s.program)
+    assert sum(t[1] == "ro" for t in tags(s.program)) == 3

@@ -152,7 +152,12 @@ class Builder:
         simplified = self._simplify(op, args, type_) if attr is None else None
         if simplified is not None:
             return simplified
-        if args and all(_is_const(self.program.instrs[a]) for a in args) and info.numpy is not None:
+        # A tag is a distinct copy whatever its value (``tag``): a pass that
+        # re-emits a program (``passes.rebuild``) keeps it even where its
+        # operand is a constant (a fixed camera's ray origin), since the
+        # gradient transform finds the ray-march's parts by their tags.
+        if args and all(_is_const(self.program.instrs[a]) for a in args) and info.numpy is not None \
+                and not is_tag(attr):
             return self._fold(op, args, type_)
         return self._add(Instr(op, tuple(args), type_, attr))
 
@@ -318,6 +323,11 @@ def stop_gradient(b: "Builder", v: int) -> int:
     if b.instr(v).op is Op.CONST:
         return v
     return b._add(Instr(Op.ADD, (v, b.f(0.0)), "f", STOPGRAD))
+
+
+def is_tag(attr) -> bool:
+    """Whether ``attr`` is that of a ``tag``."""
+    return isinstance(attr, tuple) and len(attr) == 2 and attr[0] == "tag"
 
 
 def tag(b: "Builder", v: int, label) -> int:
