@@ -9,6 +9,13 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
 from contextlib import redirect_stdout
 from pathlib import Path
 
@@ -203,3 +210,55 @@ def test_forced_axis_gradients_agree_with_the_chosen_axis_where_it_is_chosen():
     assert not np.allclose(forced["x"], chosen[wrt[0].name])
     with pytest.raises(ValueError):
         gradient_program(shader.program, wrt, axis="z")
+
+
+@pytest.mark.parametrize("jobs,signum", [(1, signal.SIGINT), (2, signal.SIGINT), (2, signal.SIGTERM)])
+def test_interrupted_bench_writes_the_finished_restarts(tmp_path, jobs, signum):
+    """Issue 20 item 2: Ctrl-C (or SIGTERM) once restarts have finished (a
+    progress line says so) exits 130 with the tables and the plot of the
+    finished restarts, marked partial; the pool's workers do not run on."""
+    out = tmp_path / "b"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "adelta.cli", "bench", DISK, DISK_PNG, "--size", "16x16",
+                             "--restarts", "100", "--iters", "100", "--variants", "ours_norv", "--backend", "numpy",
+                             "--jobs", str(jobs), "--resamples", "50", "-o", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    lines = []
+    guard = threading.Timer(300, proc.kill)  # a hang guard only
+    guard.start()
+    try:
+        for line in proc.stderr:
+            lines.append(line)
+            done = re.search(r"\((\d+)/100 restarts done\)", line)
+            if done and int(done.group(1)) >= 1:
+                break
+        proc.send_signal(signum)
+        stdout, err = proc.communicate(timeout=120)
+    finally:
+        guard.cancel()
+        if proc.poll() is None:
+            proc.kill()
+    err = "".join(lines) + err
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted after" in err
+    data = json.loads((out / "table.json").read_text())
+    assert data["partial"] is True and 1 <= data["finished_restarts"] < data["planned_restarts"] == 100
+    assert len(data["runs"]["ours_norv"]) == data["finished_restarts"]
+    assert all(r["stopped"] != "interrupted" for r in data["runs"]["ours_norv"])
+    assert "partial" in (out / "table.md").read_text() and "partial" in stdout
+    assert (out / "convergence.png").stat().st_size > 0
+
+
+def test_bench_with_an_unreachable_dask_scheduler_is_a_plain_error(tmp_path, capsys):
+    """Issue 20 item 4: a closed port is an error naming the address (exit
+    2), not an internal error after distributed's 30 s default."""
+    with socket.socket() as sock:  # a port nothing listens on once closed
+        sock.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{sock.getsockname()[1]}"
+    rc = main(["bench", DISK, DISK_PNG, "--size", "16x16", "--restarts", "1", "--iters", "1", "--variants", "ours",
+               "--backend", "numpy", "--dask", address, "-o", str(tmp_path / "d")])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert f"cannot reach the Dask scheduler at '{address}'" in err and "Traceback" not in err
+    assert "internal error" not in err
+    assert not (tmp_path / "d").exists()

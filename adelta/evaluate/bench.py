@@ -37,7 +37,20 @@ one that succeeds is drawn, whose success time is added; averaged over
 
 Restarts run on a local process pool (``--jobs``, default one per core) or,
 with ``--dask ADDRESS``, on an existing Dask cluster
-(``distributed.Client(ADDRESS)``; install ``dask[distributed]``).
+(``distributed.Client(ADDRESS)``; install ``dask[distributed]``).  A
+scheduler that does not answer within ``DASK_CONNECT_TIMEOUT_S`` (5 s), or
+a malformed address, is an error naming the address (exit status 2).
+
+Progress goes to stderr as ``adelta fit`` shows it
+(``adelta.fit.command.ProgressPrinter``: a bar on a terminal, plain lines
+otherwise; ``--quiet`` silences it), counting every variant's restarts.
+Ctrl-C or SIGTERM stops the benchmark: pool workers are told to stop, get
+``INTERRUPT_GRACE_S`` (2 s) to return and are then terminated (Dask tasks
+are cancelled); the restarts that had finished are summarised and written
+as usual, the tables and the plot marked partial (``table.json``:
+``partial``, ``finished_restarts``, ``planned_restarts``), and the command
+exits 130.  A restart the interrupt cut short is left out.  Outputs are
+written atomically.
 """
 
 from __future__ import annotations
@@ -53,6 +66,7 @@ from pathlib import Path
 import numpy as np
 
 from adelta.diagnostics import AdeltaError
+from adelta.io.atomic import atomic_path, atomic_write_text
 from adelta.params import parse_rv_scale
 
 PAPER_STEPS = (1e-1, 1e-2, 1e-3, 1e-4, 1e-5)
@@ -167,10 +181,14 @@ def expected_time_closed_form(success_times, runtimes) -> float:
 # ------------------------------------------------------------------ running restarts
 
 _PROBLEMS: dict = {}
+DASK_CONNECT_TIMEOUT_S = 5.0   # how long to try to reach a --dask scheduler
+INTERRUPT_GRACE_S = 2.0        # how long interrupted workers get to return before they are terminated
 
 
-def run_task(config, target, restart: int, x0, time_budget: float | None):
-    """One restart of one variant (in a pool worker or a Dask worker)."""
+def run_task(config, target, restart: int, x0, time_budget: float | None, control=None):
+    """One restart of one variant (in this process, a pool worker or a Dask
+    worker); ``control`` (an ``adelta.fit.optimize.Control``) may stop it
+    and receives its progress."""
     from adelta.fit.optimize import Control, Problem, optimise_restart
     key = (config.shader_path, config.size, config.method, config.random_vars, config.step,
            config.iters, config.backend, config.fp64, config.seed, config.loss)
@@ -180,10 +198,12 @@ def run_task(config, target, restart: int, x0, time_budget: float | None):
         # Warm-up: one iteration compiles the kernels, so that compilation
         # is not counted in the first restart's times.
         problem.config = replace(config, iters=1, deadline=None)
-        optimise_restart(problem, restart, x0, Control())
+        if optimise_restart(problem, restart, x0, Control()).stopped == "interrupted":
+            del _PROBLEMS[key]
+            raise KeyboardInterrupt  # a Ctrl-C caught by the warm-up restart
     deadline = None if time_budget is None else _time.monotonic() + float(time_budget)
     problem.config = replace(config, deadline=deadline)
-    r = optimise_restart(problem, restart, x0, Control())
+    r = optimise_restart(problem, restart, x0, control or Control())
     return {"restart": r.restart, "loss": float(r.loss), "init_loss": float(r.init_loss),
             "iterations": int(r.iterations), "seconds": float(r.seconds), "stopped": r.stopped,
             "log_seconds": np.asarray(r.log_seconds, dtype=np.float64).tolist(),
@@ -192,26 +212,147 @@ def run_task(config, target, restart: int, x0, time_budget: float | None):
             "theta": np.asarray(r.theta, dtype=np.float64).tolist(), "error": r.error}
 
 
-def _submit_all(tasks, jobs: int | None, dask: str | None):
-    """tasks: list of (key, args); returns {key: result}."""
-    if dask:
+def _task_control(index: int, sink):
+    """A Control that reports as task ``index`` to ``sink`` (in this process)."""
+    from adelta.fit.optimize import Control
+    from adelta.fit.restarts import Progress
+
+    class TaskControl(Control):
+        def report(self, restart, iteration, seconds, loss, best, done=False):
+            if sink is not None:
+                sink(Progress(index, iteration, seconds, loss, best, done))
+    return TaskControl()
+
+
+_WORKER: dict = {}  # a pool worker's control, set by _init_worker
+
+
+def _init_worker(stop, messages):
+    """Pool workers ignore SIGINT (the parent stops them through ``stop``)
+    and send throttled progress through ``messages``
+    (``adelta.fit.restarts``' worker control, reporting the task index)."""
+    import signal
+    from adelta.fit.restarts import _WorkerControl
+
+    class TaskWorkerControl(_WorkerControl):
+        index = 0
+
+        def report(self, restart, *args, **kw):
+            super().report(self.index, *args, **kw)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _WORKER["control"] = TaskWorkerControl(stop, messages)
+
+
+def _pool_task(index: int, *args):
+    control = _WORKER["control"]
+    control.index = index
+    return run_task(*args, control=control)
+
+
+def _run_local(tasks, on_progress):
+    """Every task in this process, in order; Ctrl-C ends the one running
+    (``optimise_restart`` returns it as interrupted) and the rest."""
+    results = {}
+    for index, (key, args) in enumerate(tasks):
         try:
-            from distributed import Client
-        except ImportError:
-            raise AdeltaError("--dask needs the 'distributed' package: pip install 'dask[distributed]'") from None
-        with Client(dask) as client:
-            futures = {key: client.submit(run_task, *args, pure=False)
-                       for i, (key, args) in enumerate(tasks)}
-            return {key: f.result() for key, f in futures.items()}
+            r = run_task(*args, control=_task_control(index, on_progress))
+        except KeyboardInterrupt:  # building the programs or the kernels
+            return results, True
+        if r["stopped"] == "interrupted":
+            return results, True
+        results[key] = r
+    return results, False
+
+
+def _run_pool(tasks, jobs: int, on_progress):
+    """The tasks on a local process pool (spawn).  On Ctrl-C the workers are
+    told to stop, get INTERRUPT_GRACE_S to return, and are terminated
+    (one still building its kernels would take minutes)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    from adelta.fit.restarts import _drain
+    ctx = mp.get_context("spawn")
+    stop, messages = ctx.Event(), ctx.Queue()
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
+                               initargs=(stop, messages))
+    interrupted = False
+    try:
+        futures = {pool.submit(_pool_task, index, *args): key for index, (key, args) in enumerate(tasks)}
+        try:
+            while not all(f.done() for f in futures):
+                _drain(messages, on_progress, 0.1)
+            _drain(messages, on_progress, 0.0)
+        except KeyboardInterrupt:
+            interrupted = True
+            stop.set()
+            for f in futures:
+                f.cancel()
+            deadline = _time.monotonic() + INTERRUPT_GRACE_S
+            try:
+                while not all(f.done() for f in futures) and _time.monotonic() < deadline:
+                    _drain(messages, None, 0.1)
+            except KeyboardInterrupt:  # a second Ctrl-C: stop waiting
+                pass
+        results = {}
+        for f, key in futures.items():
+            if interrupted and not (f.done() and not f.cancelled() and f.exception() is None):
+                continue  # cancelled, or its worker terminated
+            r = f.result()  # a worker's error is raised here
+            if r["stopped"] != "interrupted":
+                results[key] = r
+        return results, interrupted
+    finally:
+        processes = list((getattr(pool, "_processes", None) or {}).values())
+        if interrupted:
+            for p in processes:
+                p.terminate()
+        pool.shutdown(wait=not interrupted, cancel_futures=True)
+        for p in processes:
+            p.join(timeout=INTERRUPT_GRACE_S)
+        messages.close()
+        messages.cancel_join_thread()
+
+
+def _run_dask(tasks, address: str, on_progress):
+    """The tasks on the Dask scheduler at ``address``; progress as each
+    finishes.  An unreachable scheduler is an AdeltaError naming it."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise AdeltaError("--dask needs the 'distributed' package: pip install 'dask[distributed]'") from None
+    from adelta.fit.restarts import Progress
+    try:
+        client = Client(address, timeout=DASK_CONNECT_TIMEOUT_S)
+    except (OSError, ValueError, TypeError) as exc:  # refused / timed out (OSError), a malformed address
+        raise AdeltaError(f"--dask: cannot reach the Dask scheduler at '{address}': {exc}") from None
+    results, interrupted = {}, False
+    with client:
+        futures = {client.submit(run_task, *args, pure=False): (index, key)
+                   for index, (key, args) in enumerate(tasks)}
+        try:
+            for f in as_completed(list(futures)):
+                index, key = futures[f]
+                r = f.result()
+                results[key] = r
+                if on_progress is not None:
+                    on_progress(Progress(index, r["iterations"], r["seconds"], r["loss"], r["loss"], True))
+        except KeyboardInterrupt:
+            interrupted = True
+            client.cancel([f for f in futures if not f.done()])
+    return results, interrupted
+
+
+def _submit_all(tasks, jobs: int | None, dask: str | None, on_progress=None):
+    """tasks: list of (key, args); returns ({key: result} of the finished
+    ones, interrupted).  ``on_progress`` gets ``adelta.fit.restarts.Progress``
+    messages whose ``restart`` is the task's index."""
+    if dask:
+        return _run_dask(tasks, dask, on_progress)
     from adelta.fit.restarts import available_cores
     jobs = min(len(tasks), available_cores()) if jobs is None else max(1, int(jobs))
     if jobs <= 1:
-        return {key: run_task(*args) for key, args in tasks}
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-        futures = {key: pool.submit(run_task, *args) for key, args in tasks}
-        return {key: f.result() for key, f in futures.items()}
+        return _run_local(tasks, on_progress)
+    return _run_pool(tasks, jobs, on_progress)
 
 
 # ------------------------------------------------------------------ the benchmark
@@ -221,6 +362,7 @@ class BenchResult:
     table: dict
     outdir: str | None = None
     runs: dict = field(default_factory=dict)
+    interrupted: bool = False   # Ctrl-C / SIGTERM: the table has the restarts that finished before it
 
 
 def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4, iters: int = 300,
@@ -229,6 +371,9 @@ def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4
           seed: int = 0, jobs: int | None = None, dask: str | None = None, include_init: bool = False,
           resamples: int = 10000, loss: str = "multiscale", fp64: bool = False, quiet: bool = True,
           stream=None, rv_scale=None) -> BenchResult:
+    """Run the benchmark (the module docstring) and write OUTDIR (``None``:
+    nothing).  A KeyboardInterrupt (Ctrl-C) while the restarts run ends
+    them: the result holds the finished ones, ``interrupted`` set."""
     from adelta.api import Shader, default_backend
     from adelta.fit.command import _parse_size
     from adelta.fit.optimize import FitConfig
@@ -254,9 +399,10 @@ def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4
     inits = initial_vectors(shader.layout, base, restarts + (0 if include_init else 1), seed)
     if not include_init:
         inits = inits[1:]
-    tasks = []
+    tasks, task_iters = [], []
     for v in vlist:
         it = (spsa_iters or iters) if v.method == "spsa" else iters
+        task_iters += [it] * len(inits)
         cfg = FitConfig(shader_path=shader_path, size=size, iters=it, method=v.method,
                         random_vars=v.random_vars, step=v.step, backend=backend, seed=seed,
                         loss=loss, fp64=fp64, rv_scale=rv_default, rv_overrides=rv_overrides)
@@ -266,18 +412,48 @@ def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4
         stream.write(f"adelta bench: {len(vlist)} variant(s) x {len(inits)} restart(s) at "
                      f"{size[0]}x{size[1]}, {'dask ' + dask if dask else 'local pool'}\n")
         stream.flush()
-    results = _submit_all(tasks, jobs, dask)
-    runs = {v.name: [results[(v.name, k)] for k in range(len(inits))] for v in vlist}
-    table = summarise(runs, vlist, resamples=resamples, seed=seed)
-    table.update({"shader": shader_path, "target": str(target_path), "size": list(size),
-                  "restarts": len(inits), "iters": iters, "spsa_iters": spsa_iters or iters,
-                  "time_budget": time_budget, "backend": backend, "include_init": include_init,
-                  "rv_scale": rv_scale if rv_scale is None or isinstance(rv_scale, (int, float)) else str(rv_scale),
-                  "wall_seconds": _time.monotonic() - t_start, "seed": seed, "loss": loss,
-                  "cpu_cores": os.cpu_count()})
-    if outdir is not None:
-        write_outputs(Path(outdir), table, runs, vlist)
-    return BenchResult(table, str(outdir) if outdir is not None else None, runs)
+    progress = _progress(stream, task_iters, quiet)
+    try:
+        results, interrupted = _submit_all(tasks, jobs, dask, progress)
+    finally:
+        progress.close()
+    from adelta.fit.command import _signals_deferred
+    with _signals_deferred() as got:  # from here a Ctrl-C waits for the tables
+        runs = {v.name: [results[(v.name, k)] for k in range(len(inits)) if (v.name, k) in results]
+                for v in vlist}
+        table = summarise(runs, vlist, resamples=resamples, seed=seed)
+        table.update({"shader": shader_path, "target": str(target_path), "size": list(size),
+                      "partial": interrupted, "finished_restarts": len(results), "planned_restarts": len(tasks),
+                      "restarts": len(inits), "iters": iters, "spsa_iters": spsa_iters or iters,
+                      "time_budget": time_budget, "backend": backend, "include_init": include_init,
+                      "rv_scale": rv_scale if rv_scale is None or isinstance(rv_scale, (int, float))
+                      else str(rv_scale),
+                      "wall_seconds": _time.monotonic() - t_start, "seed": seed, "loss": loss,
+                      "cpu_cores": os.cpu_count()})
+        if outdir is not None:
+            write_outputs(Path(outdir), table, runs, vlist)
+    interrupted = interrupted or bool(got)
+    if interrupted and not quiet:
+        where = f"; wrote {outdir} (partial)" if outdir is not None else ""
+        stream.write(f"adelta bench: interrupted after {len(results)} of {len(tasks)} restarts{where}\n")
+        stream.flush()
+    return BenchResult(table, str(outdir) if outdir is not None else None, runs, interrupted)
+
+
+def _progress(stream, task_iters: list[int], quiet: bool):
+    """``adelta fit``'s progress printer over every task (variant x
+    restart) of the benchmark; iterations counted in units of the longest
+    task's, so that a variant with fewer (``--spsa-iters``) weighs as much.
+    A callable for ``_submit_all``, with the printer's ``close``."""
+    from dataclasses import replace as _replace
+    from adelta.fit.command import ProgressPrinter
+    longest = max(task_iters)
+    printer = ProgressPrinter(stream, len(task_iters), longest, None, quiet, name="bench")
+
+    def on_progress(msg):
+        printer(_replace(msg, iteration=msg.iteration * longest // task_iters[msg.restart]))
+    on_progress.close = printer.close
+    return on_progress
 
 
 def summarise(runs: dict, vlist: list[Variant], resamples: int = 10000, seed: int = 0) -> dict:
@@ -285,15 +461,19 @@ def summarise(runs: dict, vlist: list[Variant], resamples: int = 10000, seed: in
     threshold = 2.0 * lmin
     per = {}
     for v in vlist:
-        rs = runs[v.name]
+        rs = runs[v.name]  # none where an interrupt came before any of the variant's restarts finished
         st = [success_time(r["log_seconds"], r["log_loss"], threshold) for r in rs]
         rt = [r["log_seconds"][-1] if r["log_seconds"] else r["seconds"] for r in rs]
+
+        def median(values):
+            return float(np.median(values)) if len(values) else math.inf
         per[v.name] = {"family": v.family, "method": v.method, "random_vars": v.random_vars, "step": v.step,
-                       "best_loss": min(r["loss"] for r in rs), "median_final_loss": float(np.median([r["loss"] for r in rs])),
+                       "best_loss": min((r["loss"] for r in rs), default=math.inf),
+                       "median_final_loss": median([r["loss"] for r in rs]),
                        "successes": sum(t is not None for t in st), "restarts": len(rs),
                        "success_times": st, "runtimes": rt,
-                       "median_runtime": float(np.median(rt)),
-                       "median_iterations": float(np.median([r["iterations"] for r in rs])),
+                       "median_runtime": median(rt),
+                       "median_iterations": median([r["iterations"] for r in rs]),
                        "median_success_time": median_success_time(st),
                        "expected_time_to_success": expected_time_to_success(st, rt, resamples, seed)}
     columns = {}
@@ -318,12 +498,16 @@ def _fmt(t) -> str:
 def table_markdown(table: dict) -> str:
     w, h = table.get("size", ["?", "?"])
     cols = list(table["columns"])
-    lines = [f"# adelta bench: {Path(str(table.get('shader', ''))).name}", "",
+    partial = (f" (partial: interrupted after {table.get('finished_restarts')} of "
+               f"{table.get('planned_restarts')} restarts)") if table.get("partial") else ""
+    lines = [f"# adelta bench: {Path(str(table.get('shader', ''))).name}{partial}", "",
              f"Scale: {w}x{h}, {table.get('restarts')} restarts per variant, {table.get('iters')} iterations per "
              f"restart (SPSA {table.get('spsa_iters')}), time budget per restart "
              f"{table.get('time_budget') or 'none'}, backend {table.get('backend')}, "
              f"random-variable scale {table.get('rv_scale') or 0.05}, "
              f"{table.get('cpu_cores')} CPU cores; seconds of wall time per restart. "
+             + ("Partial: the restarts that finished before the interrupt only (a restart it cut short is "
+                "left out). " if table.get("partial") else "") +
              f"L_min = {table['L_min']:.4g}, success = running min L2 < {table['threshold']:.4g} (2 x L_min). "
              f"Expected time: {table.get('resamples')} resampling trials. × = never succeeded.", "",
              "| Shader | " + " | ".join(f"Med. {c}" for c in cols) + " | "
@@ -365,6 +549,8 @@ def convergence_plot(path: Path, table: dict, runs: dict, vlist: list[Variant]) 
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for j, (name, label) in enumerate(shown.items()):
         rs = runs[name]
+        if not rs:  # interrupted before any of its restarts finished
+            continue
         colour = colours[j % len(colours)]
         tmax = max((r["log_seconds"][-1] for r in rs if r["log_seconds"]), default=1.0)
         grid = np.linspace(0.0, tmax, 400)
@@ -386,17 +572,24 @@ def convergence_plot(path: Path, table: dict, runs: dict, vlist: list[Variant]) 
     ax.set_xlabel("seconds (wall time per restart)")
     ax.set_ylabel("log10(L2 / L_min)")
     w, h = table.get("size", ["?", "?"])
-    ax.set_title(f"{Path(str(table.get('shader', ''))).stem} {w}x{h}: median of {table.get('restarts')} restarts")
-    ax.legend(fontsize=8)
+    partial = (f" (partial: {table.get('finished_restarts')} of {table.get('planned_restarts')} restarts)"
+               if table.get("partial") else "")
+    ax.set_title(f"{Path(str(table.get('shader', ''))).stem} {w}x{h}: median of {table.get('restarts')} "
+                 f"restarts{partial}")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
     plt.close(fig)
 
 
 def write_outputs(out: Path, table: dict, runs: dict, vlist: list[Variant]) -> None:
+    """table.md, table.json and convergence.png in ``out``, each written
+    atomically (``adelta.io.atomic``)."""
     out.mkdir(parents=True, exist_ok=True)
-    (out / "table.md").write_text(table_markdown(table), encoding="utf-8")
-    (out / "table.json").write_text(json.dumps(_jsonable(dict(table, runs=runs)), indent=1), encoding="utf-8")
+    atomic_write_text(out / "table.md", table_markdown(table))
+    atomic_write_text(out / "table.json", json.dumps(_jsonable(dict(table, runs=runs)), indent=1))
     convergence_plot(out / "convergence.png", table, runs, vlist)
 
 
@@ -413,11 +606,23 @@ def _steps(text):
 
 
 def cmd_bench(args) -> int:
-    r = bench(args.file, args.target, args.output, size=args.size, restarts=args.restarts, iters=args.iters,
-              variants=args.variants, fd_steps=_steps(args.fd_steps), spsa_steps=_steps(args.spsa_steps),
-              spsa_iters=args.spsa_iters, time_budget=args.time_budget, backend=args.backend, seed=args.seed,
-              jobs=args.jobs, dask=args.dask, include_init=args.include_init, resamples=args.resamples,
-              loss=args.loss, quiet=args.quiet, rv_scale=args.rv_scale)
+    """``adelta bench``: 0, or 130 when interrupted (Ctrl-C / SIGTERM) after
+    writing the restarts that finished (the tables marked partial)."""
+    import signal
+    import threading
+    from adelta.fit.command import _raise_interrupt
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        r = bench(args.file, args.target, args.output, size=args.size, restarts=args.restarts, iters=args.iters,
+                  variants=args.variants, fd_steps=_steps(args.fd_steps), spsa_steps=_steps(args.spsa_steps),
+                  spsa_iters=args.spsa_iters, time_budget=args.time_budget, backend=args.backend, seed=args.seed,
+                  jobs=args.jobs, dask=args.dask, include_init=args.include_init, resamples=args.resamples,
+                  loss=args.loss, quiet=args.quiet, rv_scale=args.rv_scale)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     if not args.quiet:
         sys.stdout.write(table_markdown(r.table))
-    return 0
+    return 130 if r.interrupted else 0

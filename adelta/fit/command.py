@@ -170,11 +170,13 @@ def _make_outdir(out: Path) -> None:
 
 class ProgressPrinter:
     """Progress on a stream: a one-line bar on a terminal, plain lines every
-    ~10% (or 5 s) otherwise."""
+    ~10% (or 5 s) otherwise, headed by the command's ``name`` (``adelta
+    bench`` uses it too)."""
 
     def __init__(self, stream, restarts: int, iters: int, time_budget: float | None, quiet: bool,
-                 callback=None):
+                 callback=None, name: str = "fit"):
         self.stream = stream
+        self.name = name
         self.quiet = quiet
         self.callback = callback
         self.tty = bool(getattr(stream, "isatty", lambda: False)())
@@ -217,7 +219,7 @@ class ProgressPrinter:
             self.last_draw = now
             n = 24
             filled = int(round(frac * n))
-            text = (f"fit [{'#' * filled}{'-' * (n - filled)}] {frac * 100:3.0f}%  "
+            text = (f"{self.name} [{'#' * filled}{'-' * (n - filled)}] {frac * 100:3.0f}%  "
                     f"restarts {len(self.finished)}/{self.restarts}  best L2 {self.best:.3e}  {elapsed:.1f} s")
             pad = max(0, self.width - len(text))
             self.width = len(text)
@@ -228,7 +230,7 @@ class ProgressPrinter:
                 while self.next_tenth <= frac * 10:
                     self.next_tenth += 1
                 self.last_line = now
-                self.stream.write(f"adelta fit: {frac * 100:.0f}% ({len(self.finished)}/{self.restarts} "
+                self.stream.write(f"adelta {self.name}: {frac * 100:.0f}% ({len(self.finished)}/{self.restarts} "
                                   f"restarts done), best L2 {self.best:.4e}, {elapsed:.1f} s\n")
                 self.stream.flush()
 
