@@ -262,3 +262,13 @@ def test_bench_with_an_unreachable_dask_scheduler_is_a_plain_error(tmp_path, cap
     assert f"cannot reach the Dask scheduler at '{address}'" in err and "Traceback" not in err
     assert "internal error" not in err
     assert not (tmp_path / "d").exists()
+
+
+def test_metric_of_a_ray_marched_shader():
+    """The metric's jittered program is a rebuilt one, as the random
+    variables' is: a fixed camera's ray origin lost its tags there too
+    (issue 20 item 1's cause) and the metric crashed on every ray-marched
+    corpus shader."""
+    r = gradient_error(str(ROOT / "corpus" / "raymarch" / "sphere_march.adsl"), (16, 16), method="adelta",
+                       samples_rhs=8, samples_lhs=2, backend="numpy")
+    assert math.isfinite(r.error)
