@@ -276,9 +276,11 @@ def _run_pool(tasks, jobs: int, on_progress):
     pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
                                initargs=(stop, messages))
     interrupted = False
+    futures = {}
     try:
-        futures = {pool.submit(_pool_task, index, *args): key for index, (key, args) in enumerate(tasks)}
         try:
+            for index, (key, args) in enumerate(tasks):
+                futures[pool.submit(_pool_task, index, *args)] = key
             while not all(f.done() for f in futures):
                 _drain(messages, on_progress, 0.1)
             _drain(messages, on_progress, 0.0)
