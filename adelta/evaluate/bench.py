@@ -447,13 +447,12 @@ def _progress(stream, task_iters: list[int], quiet: bool):
     restart) of the benchmark; iterations counted in units of the longest
     task's, so that a variant with fewer (``--spsa-iters``) weighs as much.
     A callable for ``_submit_all``, with the printer's ``close``."""
-    from dataclasses import replace as _replace
     from adelta.fit.command import ProgressPrinter
     longest = max(task_iters)
     printer = ProgressPrinter(stream, len(task_iters), longest, None, quiet, name="bench")
 
     def on_progress(msg):
-        printer(_replace(msg, iteration=msg.iteration * longest // task_iters[msg.restart]))
+        printer(replace(msg, iteration=msg.iteration * longest // task_iters[msg.restart]))
     on_progress.close = printer.close
     return on_progress
 
