@@ -82,12 +82,14 @@ class NonFiniteError(AdeltaError):
 # ------------------------------------------------------------------ Adam
 
 class Adam:
-    """Adam (Kingma and Ba) with the paper's defaults."""
+    """Adam (Kingma and Ba) with the paper's defaults; ``lr`` may be one
+    rate per variable."""
 
-    def __init__(self, n: int, lr: float = DEFAULT_LR, beta1: float = 0.9, beta2: float = 0.999,
+    def __init__(self, n: int, lr=DEFAULT_LR, beta1: float = 0.9, beta2: float = 0.999,
                  eps: float = 1e-8):
         self.n = int(n)
-        self.lr, self.beta1, self.beta2, self.eps = float(lr), float(beta1), float(beta2), float(eps)
+        self.lr = np.broadcast_to(np.asarray(lr, dtype=np.float64), (self.n,)).copy()
+        self.beta1, self.beta2, self.eps = float(beta1), float(beta2), float(eps)
         self.reset()
 
     def reset(self) -> None:
@@ -108,13 +110,46 @@ class Adam:
 
 # ------------------------------------------------------------------ schedule
 
-def stage_schedule(iters: int, n_stages: int, cycles: int = CYCLES) -> list[tuple[int, int]]:
-    """(loss stage, iteration budget) for each stage of a run."""
-    iters = int(iters)
+MIN_STAGE_ITERS = 8      # a stage shorter than this is mostly Adam's warm-up
+STALE_FRACTION = 0.2     # the reference's 9 stale stages of 44 iterations, of 2000
+MIN_STALE_ITERS = 50
+IMPROVE_TOL = 1e-3       # a new best counts as progress when 0.1% lower
+REJECT_RISE = 0.25       # a step that raises the stage objective by more is taken back ...
+SHRINK = 0.5             # ... and the steps shrink by this factor,
+GROW = 1.25              # growing back by this factor (to at most 1) per kept step
+
+
+def stage_plan(iters: int, n_stages: int, cycles: int = CYCLES) -> list[int]:
+    """The loss stage of each planned stage of a run of ``iters``
+    iterations: ``cycles`` cycles of the ``n_stages`` stages, fewer whole
+    cycles when stages would get under ``MIN_STAGE_ITERS`` iterations, and
+    below one cycle an evenly spread subset that ends at the last stage."""
     if n_stages <= 1:
-        return [(0, max(1, iters))]
-    total = n_stages * cycles
-    return [(k % n_stages, max(1, (k + 1) * iters // total - k * iters // total)) for k in range(total)]
+        return [0]
+    m = min(n_stages * cycles, max(1, int(iters) // MIN_STAGE_ITERS))
+    if m >= n_stages:
+        return [k % n_stages for k in range((m // n_stages) * n_stages)]
+    if m == 1:
+        return [n_stages - 1]
+    return [round(j * (n_stages - 1) / (m - 1)) for j in range(m)]
+
+
+def stage_budget(remaining: int, stages_left: int) -> int:
+    """Iterations of the next stage: what is left, spread evenly over the
+    stages left (so that a stage that ends early passes its iterations on)."""
+    return max(1, -(-int(remaining) // max(1, int(stages_left))))
+
+
+def stage_schedule(iters: int, n_stages: int, cycles: int = CYCLES) -> list[tuple[int, int]]:
+    """(loss stage, iteration budget) of each planned stage when no stage
+    ends early."""
+    plan = stage_plan(iters, n_stages, cycles)
+    out, left = [], int(iters)
+    for k, stage in enumerate(plan):
+        b = min(left, stage_budget(left, len(plan) - k)) if left > 0 else 1
+        out.append((stage, b))
+        left -= b
+    return out
 
 
 MIN_PATIENCE = 5  # iterations; the reference's 25% assumes ~44-iteration stages (2000 iterations)
@@ -122,6 +157,12 @@ MIN_PATIENCE = 5  # iterations; the reference's 25% assumes ~44-iteration stages
 
 def patience(budget: int) -> int:
     return min(budget, max(MIN_PATIENCE, math.ceil(PATIENCE * budget)))
+
+
+def stale_window(iters: int) -> int:
+    """Iterations without a new best (``IMPROVE_TOL``) after which a run
+    has converged."""
+    return max(MIN_STALE_ITERS, math.ceil(STALE_FRACTION * int(iters)))
 
 
 # ------------------------------------------------------------------ config
@@ -144,6 +185,8 @@ class FitConfig:
     frozen: tuple[int, ...] = ()
     seed: int = 0
     deadline: float | None = None  # time.monotonic() value; None: no time budget
+    time_budget: float | None = None  # seconds, counted from the end of this process's kernel builds
+    early_stop: bool = True         # stage patience and the "converged" rule
     rv_scale: float | None = None   # None: adelta.api.DEFAULT_RV_SCALE
     rv_overrides: tuple = ()        # ((parameter or component name, fraction), ...)
 
@@ -174,9 +217,10 @@ class RestartResult:
     log_iteration: np.ndarray    # int, one row per logged evaluation
     log_seconds: np.ndarray
     log_loss: np.ndarray
-    stopped: str  # iterations | converged | schedule done | time budget | interrupted | non-finite
+    stopped: str  # iterations | converged | time budget | interrupted | non-finite
     stages: int = 0
     error: str | None = None     # the NonFiniteError message, when stopped == "non-finite"
+    stop_rule: str = ""          # the rule that stopped it, in words
 
 
 # ------------------------------------------------------------------ the problem
@@ -216,6 +260,8 @@ class Problem:
         bounded = np.isfinite(width) & (width > 0)
         self.lo = np.where(bounded, lo, 0.0)
         self.width_norm = np.where(bounded, width, 1.0)
+        self.range_lo = np.where(np.isfinite(lo), lo, -np.inf)   # the constraints of the fit
+        self.range_hi = np.where(np.isfinite(hi), hi, np.inf)
         frozen = set(config.frozen)
         self.free = np.array([i for i in range(n) if i not in frozen], dtype=int)
         dirac = set(self.shader.dirac_components)
@@ -227,6 +273,15 @@ class Problem:
         self.scales0 = np.zeros(n)
         self.scales0[self.rv] = defaults[self.rv]
         self.n_vars = self.free.size + self.rv.size
+        nf = self.free.size
+        self.dirac_free = np.array([j for j, i in enumerate(self.free) if i in dirac], dtype=int)
+        # the Adam variable of each scale's parameter (a scale's step is capped like it)
+        self.rv_owner = np.array([int(np.nonzero(self.free == i)[0][0]) for i in self.rv], dtype=int)
+        zlo = (self.range_lo[self.free] - self.lo[self.free]) / self.width_norm[self.free]
+        zhi = (self.range_hi[self.free] - self.lo[self.free]) / self.width_norm[self.free]
+        self.z_lo = np.concatenate([zlo, np.zeros(self.rv.size)])
+        self.z_hi = np.concatenate([zhi, np.full(self.rv.size, np.inf)])
+        self._budget_end = None  # set when the kernels are built (``warm_up``)
 
         self.forward = self.shader.program
         self._cached = None  # (theta bytes, image) of the last noiseless render
@@ -260,13 +315,47 @@ class Problem:
             dz = np.asarray(z) - z_base
             theta[self.free] += dz[:nf] * self.width_norm[self.free]
             scales[self.rv] = scales_base[self.rv] + dz[nf:] * self.width_norm[self.rv]
-            scales[self.rv] = np.maximum(scales[self.rv], 0.0)
-        return theta, scales
+        scales[self.rv] = np.maximum(scales[self.rv], 0.0)
+        return self.project(theta), scales
+
+    def project(self, theta: np.ndarray) -> np.ndarray:
+        """``theta`` with every free component clipped into its declared
+        range (values already inside are returned bit for bit)."""
+        theta = np.array(theta, dtype=np.float64)
+        theta[self.free] = np.clip(theta[self.free], self.range_lo[self.free], self.range_hi[self.free])
+        return theta
 
     def clamp_vars(self, z: np.ndarray) -> np.ndarray:
-        z = np.array(z)
-        z[self.free.size:] = np.maximum(z[self.free.size:], 0.0)
-        return z
+        """Adam variables projected onto the constraints: bounded
+        components inside their range, scales >= 0."""
+        return np.clip(np.asarray(z, dtype=np.float64), self.z_lo, self.z_hi)
+
+    def step_caps(self, theta, lr: float, ctx=(0, 0)) -> np.ndarray:
+        """The largest step of each Adam variable (normalised units): ``lr``,
+        or less for a free Dirac component whose step of ``lr`` would move an
+        edge more than ``stepscale.MAX_EDGE_PX`` pixels (measured by
+        rendering it moved; see ``adelta.fit.stepscale``).  A scale gets its
+        parameter's cap."""
+        from adelta.fit.stepscale import MAX_EDGE_PX, edge_motion
+        caps = np.full(self.n_vars, float(lr))
+        if self.dirac_free.size == 0:
+            return caps
+        theta = np.asarray(theta, dtype=np.float64)
+        base = self.render(theta, ctx=ctx)
+        for j in self.dirac_free:
+            i = self.free[j]
+            h = float(lr) * self.width_norm[i]
+            moved = theta.copy()
+            moved[i] = theta[i] + h if theta[i] + h <= self.range_hi[i] else theta[i] - h
+            try:
+                d = edge_motion(base, self.render(moved, ctx=ctx))
+            except NonFiniteError:
+                continue  # a point the fit may never visit: leave the step as it is
+            if d > MAX_EDGE_PX:
+                caps[j] = float(lr) * MAX_EDGE_PX / d
+        caps[self.free.size:] = caps[self.rv_owner]
+        self._cached = (theta.tobytes(), base)
+        return caps
 
     # -------------------------------------------------------------- evaluation
 
@@ -311,10 +400,28 @@ class Problem:
             return
         self._warm = True
         theta = np.asarray(theta, dtype=np.float64)
-        self.render(theta, self.scales0, 0, 0, (-1, 0))
-        if self.config.method in ("adelta", "ad") and self.n_vars:
-            self.gradient(theta, self.scales0, 0, 0, 0, np.random.default_rng(0), (-1, 0))
-        self._cached = None
+        try:
+            self.render(theta, ctx=(-1, 0))
+            if self.random_vars:
+                self.render(theta, self.scales0, 0, 0, (-1, 0))
+            if self.config.method in ("adelta", "ad") and self.n_vars:
+                self.gradient(theta, self.scales0, 0, 0, 0, np.random.default_rng(0), (-1, 0))
+        except NonFiniteError:
+            pass  # the kernels are built; the restart reports the values itself
+        finally:
+            self._cached = None
+            self._budget_end = _time.monotonic()
+
+    @property
+    def deadline(self) -> float | None:
+        """When restarts must stop (``time.monotonic()``): ``config.deadline``,
+        or ``config.time_budget`` seconds after this process built its
+        kernels, whichever is earlier; None without either."""
+        ends = [self.config.deadline]
+        if self.config.time_budget is not None and self._budget_end is not None:
+            ends.append(self._budget_end + float(self.config.time_budget))
+        ends = [e for e in ends if e is not None]
+        return min(ends) if ends else None
 
     def _seed_planes(self) -> dict[str, np.ndarray]:
         """dL/d(colour) planes, kept across iterations and allocated as the
@@ -361,7 +468,9 @@ class Problem:
             for j in range(self.n_vars):
                 e = np.zeros(self.n_vars)
                 e[j] = h
-                g[j] = (loss_at(z + e) - loss_at(z - e)) / (2.0 * h)
+                zp, zm = self.clamp_vars(z + e), self.clamp_vars(z - e)  # one-sided at a bound
+                if zp[j] > zm[j]:
+                    g[j] = (loss_at(zp) - loss_at(zm)) / (zp[j] - zm[j])
             return g
         delta = rng.choice(np.array([-1.0, 1.0]), size=self.n_vars)
         return (loss_at(z + h * delta) - loss_at(z - h * delta)) / (2.0 * h) * delta
@@ -387,105 +496,133 @@ class Control:
 
 def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                      control: Control | None = None) -> RestartResult:
-    """Run one restart from ``theta0``; never raises for Ctrl-C, a time
+    """Run one restart from ``theta0`` (free components outside their
+    range are first projected into it); never raises for Ctrl-C, a time
     budget or a non-finite value: the result says why it stopped and holds
     the best parameters found before that."""
     cfg = problem.config
     control = control or Control()
     t0 = _time.perf_counter()
     noise_seed, rng = restart_seeds(cfg.seed, restart)
-    theta0 = np.asarray(theta0, dtype=np.float64).copy()
+    theta0 = problem.project(np.asarray(theta0, dtype=np.float64))
     log_it: list[int] = []
     log_s: list[float] = []
     log_l: list[float] = []
     state = {"theta": theta0, "scales": problem.scales0.copy(), "loss": math.inf, "image": None}
     steps = 0
     stages_run = 0
-    stopped = "iterations"
+    stopped, rule = "iterations", f"iterations: all {cfg.iters} done"
     error = None
     init_loss = math.inf
+    window = stale_window(cfg.iters)
 
     def log(it, loss):
         log_it.append(it)
         log_s.append(_time.perf_counter() - t0)
         log_l.append(loss)
 
+    def halted() -> str | None:
+        if control.should_stop():
+            return "interrupted"
+        if problem.deadline is not None and _time.monotonic() >= problem.deadline:
+            return "time budget"
+        return None
+
     try:
-        problem.warm_up(theta0)  # kernels built before the clock starts
+        problem.warm_up(theta0)  # kernels built before the clock (and the time budget) starts
         t0 = _time.perf_counter()
         img = problem.render(theta0, ctx=(restart, 0))
         init_loss = problem.l2.value(img)
         state.update(loss=init_loss, image=img)
         log(0, init_loss)
         control.report(restart, 0, log_s[-1], init_loss, init_loss)
-        schedule = stage_schedule(cfg.iters, problem.loss.n_stages)
-        stale = 0
+        plan = stage_plan(cfg.iters, problem.loss.n_stages)
+        per_cycle = min(len(plan), problem.loss.n_stages)
         adam = Adam(problem.n_vars, lr=cfg.lr)
-        def halted() -> str | None:
-            if control.should_stop():
-                return "interrupted"
-            if cfg.deadline is not None and _time.monotonic() >= cfg.deadline:
-                return "time budget"
-            return None
-
-        for stage, budget in schedule:
-            if steps >= cfg.iters:
-                break
+        caps = np.full(problem.n_vars, cfg.lr)
+        progress_best, progress_step = init_loss, 0   # the "converged" rule's reference
+        trust = 1.0   # the step's factor (REJECT_RISE), kept from stage to stage
+        k = 0
+        while steps < cfg.iters:
             if (reason := halted()) is not None:
                 stopped = reason
                 break
-            stages_run += 1
-            best_at_start = state["loss"]
+            if k < len(plan):   # the plan, then (iterations left after early stage ends) full stages
+                stage, stages_left = plan[k], len(plan) - k
+            else:
+                stage, stages_left = problem.loss.n_stages - 1, 1
+            budget = min(stage_budget(cfg.iters - steps, stages_left), cfg.iters - steps)
             theta_base, scales_base = state["theta"], state["scales"]
+            if k % per_cycle == 0 or k >= len(plan):
+                caps = problem.step_caps(theta_base, cfg.lr, (restart, steps))
+                adam.lr = np.minimum(cfg.lr, caps)
+            k += 1
+            stages_run += 1
             z_base = problem.to_vars(theta_base, scales_base)
             z = z_base
-            stage_best = problem.loss.value(state["image"], stage)
+            stage_best = current = problem.loss.value(state["image"], stage)
+            current_loss = state["loss"]
             wait = patience(budget)
             since = 0
             adam.reset()
-            for _ in range(min(budget, cfg.iters - steps)):
+            for _ in range(budget):
                 theta, scales = problem.from_vars(z, theta_base, scales_base, z_base)
                 g = problem.gradient(theta, scales, stage, noise_seed, steps, rng, (restart, steps))
-                z = problem.clamp_vars(adam.step(z, g))
+                z_new = problem.clamp_vars(z + trust * np.clip(adam.step(z, g) - z, -caps, caps))
                 steps += 1
-                theta, scales = problem.from_vars(z, theta_base, scales_base, z_base)
+                theta, scales = problem.from_vars(z_new, theta_base, scales_base, z_base)
                 img = problem.render(theta, ctx=(restart, steps))
                 loss = problem.l2.value(img)
-                log(steps, loss)
-                if loss < state["loss"]:
-                    state = {"theta": theta, "scales": scales, "loss": loss, "image": img}
-                control.report(restart, steps, log_s[-1], loss, state["loss"])
                 objective = loss if problem.loss is problem.l2 else problem.loss.value(img, stage)
+                if objective > current * (1.0 + REJECT_RISE) + 1e-12:
+                    trust *= SHRINK            # taken back: the point stays where it was
+                    loss, objective = current_loss, current
+                else:
+                    z, current, current_loss = z_new, objective, loss
+                    trust = min(1.0, trust * GROW)
+                    if loss < state["loss"]:
+                        state = {"theta": theta, "scales": scales, "loss": loss, "image": img}
+                log(steps, loss)
+                if state["loss"] < progress_best * (1.0 - IMPROVE_TOL):
+                    progress_best, progress_step = state["loss"], steps
+                control.report(restart, steps, log_s[-1], loss, state["loss"])
                 if objective < stage_best:
                     stage_best, since = objective, 0
                 else:
                     since += 1
-                if since >= wait or halted() is not None:
+                if halted() is not None:
                     break
-            stale = 0 if state["loss"] < best_at_start else stale + 1
-            if (reason := halted()) is not None:
-                stopped = reason
-                break
-            if stale >= STALE_STAGES and 2 * steps >= cfg.iters:
+                if cfg.early_stop and (since >= wait or steps - progress_step >= window):
+                    break
+            if cfg.early_stop and steps - progress_step >= window and steps < cfg.iters:
                 stopped = "converged"
+                rule = (f"converged: the best L2 fell by less than {IMPROVE_TOL:.1%} in the last "
+                        f"{window} iterations")
                 break
-        else:
-            if steps < cfg.iters:
-                stopped = "schedule done"
+        if stopped == "iterations" and steps < cfg.iters and (reason := halted()) is not None:
+            stopped = reason
     except KeyboardInterrupt:
         stopped = "interrupted"
     except NonFiniteError as exc:
         stopped = "non-finite"
         error = exc.message
+    if stopped == "time budget":
+        rule = f"time budget: {steps} of {cfg.iters} iterations in the time given"
+    elif stopped == "interrupted":
+        rule = f"interrupted after {steps} of {cfg.iters} iterations"
+    elif stopped == "non-finite":
+        rule = f"non-finite value after {steps} iterations"
     seconds = _time.perf_counter() - t0
     try:
         control.report(restart, steps, seconds, log_l[-1] if log_l else math.inf, state["loss"], done=True)
     except KeyboardInterrupt:
         stopped = "interrupted"
+        rule = f"interrupted after {steps} of {cfg.iters} iterations"
     return RestartResult(restart=restart, theta=state["theta"], scales=state["scales"], loss=state["loss"],
                          init_loss=init_loss, iterations=steps, seconds=seconds,
                          log_iteration=np.array(log_it, dtype=np.int64), log_seconds=np.array(log_s),
-                         log_loss=np.array(log_l), stopped=stopped, stages=stages_run, error=error)
+                         log_loss=np.array(log_l), stopped=stopped, stages=stages_run, error=error,
+                         stop_rule=rule)
 
 
 def full_l2(problem: Problem, theta) -> float:
