@@ -86,7 +86,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="output directory (created)")
     p.add_argument("--size", default=None, help="fitting size WIDTHxHEIGHT (default: the target's)")
     p.add_argument("--iters", type=int, default=400,
-                   help="iterations per restart, all stages together (default 400)")
+                   help="iterations per restart, all stages together (default 400); a restart "
+                        "stops sooner only when its best L2 fell by less than 0.1%% in the last "
+                        "max(50, 20%% of --iters) iterations")
+    p.add_argument("--no-early-stop", action="store_true",
+                   help="run exactly --iters gradient steps per restart (no convergence stop)")
     p.add_argument("--restarts", type=int, default=1, help="restarts, run in parallel (default 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of restarts, noise and spsa (default 0)")
     p.add_argument("--method", choices=("adelta", "ad", "fd", "spsa"), default="adelta",
@@ -94,7 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-random-vars", action="store_true",
                    help="do not add optimised random variables to the Dirac parameters")
     p.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
-                   help="stop after this many seconds of wall time")
+                   help="stop after this many seconds of wall time, counted once the kernels are "
+                        "built; a fit that ran no iteration is an error")
     p.add_argument("--init", default=None, metavar="P.json", help="starting parameters of restart 0")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted fit: start from OUTDIR/params.json with the "

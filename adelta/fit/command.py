@@ -182,6 +182,7 @@ class ProgressPrinter:
         self.iters = iters
         self.budget = time_budget
         self.t0 = _time.monotonic()
+        self.clock = None   # when the first restart began iterating (kernels built)
         self.done: dict[int, int] = {}
         self.finished: set[int] = set()
         self.best = math.inf
@@ -194,11 +195,15 @@ class ProgressPrinter:
         total = self.restarts * self.iters
         done = sum(self.iters if k in self.finished else min(v, self.iters) for k, v in self.done.items())
         frac = done / total if total else 1.0
-        if self.budget:
-            frac = max(frac, (_time.monotonic() - self.t0) / self.budget)
+        if self.budget and self.clock is not None:
+            frac = max(frac, (_time.monotonic() - self.clock) / self.budget)
+        if len(self.finished) < self.restarts:
+            frac = min(frac, 0.99)   # 100% only once every restart is done
         return min(1.0, frac)
 
     def __call__(self, msg: Progress) -> None:
+        if self.clock is None:
+            self.clock = _time.monotonic()
         self.done[msg.restart] = msg.iteration
         if msg.done:
             self.finished.add(msg.restart)
@@ -401,18 +406,73 @@ def _loss_csv(results: list[RestartResult]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def read_loss_csv(path) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """An earlier fit's ``loss.csv``: {restart: (iterations, seconds, losses)}."""
+    rows: dict[int, list[tuple[int, float, float]]] = {}
+    try:
+        with open(path, encoding="utf-8") as fh:
+            lines = fh.read().splitlines()
+    except OSError as e:
+        raise FileError(str(path), f"cannot read the earlier fit's loss history: {e.strerror or e}") from None
+    if not lines or lines[0].strip() != "restart,iteration,seconds,loss":
+        raise FileError(str(path), "not a loss history (expected the header restart,iteration,seconds,loss)")
+    for n, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        try:
+            r, it, sec, loss = line.split(",")
+            rows.setdefault(int(r), []).append((int(it), float(sec), float(loss)))
+        except ValueError:
+            raise FileError(f"{path}:{n}", f"bad loss history row {line!r}") from None
+    return {r: tuple(np.array(col) for col in zip(*v)) for r, v in rows.items()}
+
+
+def with_history(results: list[RestartResult], history) -> list[RestartResult]:
+    """The restarts' logs continued from an earlier run's (``--resume``):
+    restart k's new rows follow its old ones, iterations and seconds
+    counting on from the old last row; the new starting row (the old best,
+    evaluated again) is left out.  Restarts only in ``history`` are kept."""
+    from dataclasses import replace
+    if not history:
+        return results
+    out, seen = [], set()
+    for r in results:
+        seen.add(r.restart)
+        if r.restart not in history:
+            out.append(r)
+            continue
+        it0, s0, l0 = history[r.restart]
+        keep = r.log_iteration > 0
+        out.append(replace(r, log_iteration=np.concatenate([it0, r.log_iteration[keep] + it0[-1]]).astype(np.int64),
+                           log_seconds=np.concatenate([s0, r.log_seconds[keep] + s0[-1]]),
+                           log_loss=np.concatenate([l0, r.log_loss[keep]])))
+    for k in sorted(set(history) - seen):
+        it0, s0, l0 = history[k]
+        out.append(RestartResult(restart=k, theta=np.zeros(0), scales=np.zeros(0), loss=float(np.min(l0)),
+                                 init_loss=float(l0[0]), iterations=int(it0[-1]), seconds=float(s0[-1]),
+                                 log_iteration=it0.astype(np.int64), log_seconds=s0, log_loss=l0,
+                                 stopped="earlier run"))
+    return sorted(out, key=lambda r: r.restart)
+
+
 def _running_min(values: np.ndarray) -> np.ndarray:
     return np.minimum.accumulate(values) if values.size else values
 
 
-def _convergence_png(path: Path, results: list[RestartResult], title: str) -> None:
+LABELLED_RESTARTS = 10  # more restarts share one legend entry
+
+
+def convergence_figure(results: list[RestartResult], title: str):
+    """The matplotlib Figure of ``convergence.png``: a labelled thin line
+    per restart ("restart k"; one "each restart" entry beyond
+    ``LABELLED_RESTARTS``) and the median across restarts in bold."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from adelta.io.atomic import atomic_path
     fig = Figure(figsize=(6.4, 4.0), dpi=100)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     curves = []
+    many = len(results) > LABELLED_RESTARTS
     for r in results:
         if r.log_loss.size == 0:
             continue
@@ -420,7 +480,8 @@ def _convergence_png(path: Path, results: list[RestartResult], title: str) -> No
         y = _running_min(r.log_loss)
         ok = np.isfinite(y) & (y > 0)
         if ok.any():
-            ax.step(t[ok], y[ok], where="post", linewidth=0.7, alpha=0.5)
+            label = ("each restart" if not curves else None) if many else f"restart {r.restart}"
+            ax.step(t[ok], y[ok], where="post", linewidth=0.7, alpha=0.6, label=label)
             curves.append((t, y))
     if curves:
         t_end = max(float(t[-1]) for t, _ in curves)
@@ -435,16 +496,23 @@ def _convergence_png(path: Path, results: list[RestartResult], title: str) -> No
                 warnings.simplefilter("ignore", RuntimeWarning)
                 med = np.nanmedian(np.array(stack), axis=0)
             ok = np.isfinite(med) & (med > 0)
-            if ok.any():
-                ax.plot(grid[ok], med[ok], color="black", linewidth=2.2, label="median")
-                ax.legend(loc="upper right")
+            if ok.any() and len(curves) > 1:
+                ax.plot(grid[ok], med[ok], color="black", linewidth=2.2,
+                        label=f"median of {len(curves)} restarts")
         if any(np.any(y > 0) for _, y in curves):
             ax.set_yscale("log")
-    ax.set_xlabel("seconds")
+        ax.legend(loc="upper right", fontsize=8)
+    ax.set_xlabel("seconds (kernel builds excluded)")
     ax.set_ylabel("L2 (best so far)")
     ax.set_title(title, fontsize=9)
     ax.grid(True, which="both", linewidth=0.3, alpha=0.5)
     fig.tight_layout()
+    return fig
+
+
+def _convergence_png(path: Path, results: list[RestartResult], title: str) -> None:
+    from adelta.io.atomic import atomic_path
+    fig = convergence_figure(results, title)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", metadata={"Software": None})
 
@@ -485,6 +553,24 @@ def _write_outputs(out: Path, shader, pruned, vec, render_img, results, summary)
     atomic_write_text(out / "fitted.glsl", export_fitted_glsl(shader, vec, pruned))
 
 
+def _project_start(layout, base, frozen, stream, quiet) -> np.ndarray:
+    """The starting vector with every free component clipped into its
+    declared range (ranges are constraints of the fit), saying which."""
+    base = np.array(base, dtype=np.float64)
+    lo, hi = layout.lo_hi()
+    free = np.ones(layout.size, dtype=bool)
+    free[list(frozen)] = False
+    names = layout.component_names
+    for i in np.nonzero(free & np.isfinite(lo))[0]:
+        clipped = min(max(base[i], lo[i]), hi[i])
+        if clipped != base[i]:
+            if not quiet:
+                stream.write(f"adelta fit: warning: the starting value {base[i]!r} of {names[i]} is outside "
+                             f"its range [{lo[i]!r}, {hi[i]!r}]; starting from {clipped!r}\n")
+            base[i] = clipped
+    return base
+
+
 def _finite_or_none(x):
     x = float(x)
     return x if math.isfinite(x) else None
@@ -498,7 +584,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
         time: float = 0.0, step: float | None = None, lr: float = DEFAULT_LR, loss: str = "multiscale",
         rv_scale=None,
         fp64: bool = False, quiet: bool = False, jobs: int | None = None, prune: bool = True,
-        callback=None, stream=None) -> FitResult:
+        early_stop: bool = True, callback=None, stream=None, history=None) -> FitResult:
     """Fit the parameters of ``shader_path`` to ``target_path`` (an image
     file, or an HxWx3 array, top row first) and write OUTDIR (``None``:
     write nothing).  The keyword options are the command's (``adelta fit
@@ -507,7 +593,11 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
     processes (default: one per core, at most one per restart).
     ``callback(progress)`` receives ``adelta.fit.restarts.Progress``
     messages in this process; raising KeyboardInterrupt from it stops the
-    fit like Ctrl-C.  ``stream`` is where progress goes (stderr)."""
+    fit like Ctrl-C.  ``stream`` is where progress goes (stderr).
+    ``early_stop=False`` (``--no-early-stop``) runs exactly ``iters``
+    gradient steps per restart.  ``history`` (``read_loss_csv`` of an
+    earlier run, as ``--resume`` passes it): loss.csv and convergence.png
+    continue it."""
     from adelta.api import Shader, default_backend
     from adelta.io.images import read_image
     t_start = _time.monotonic()
@@ -567,6 +657,10 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
         out = _resolve_outdir(outdir, [shader_path, target_file, init_file])
     shader = Shader.load(shader_path)
     frozen = freeze_components(shader.layout, freeze)
+    if shader.layout.size == 0:
+        raise AdeltaError(f"{shader_path} has no parameters: there is nothing to fit")
+    if len(frozen) == shader.layout.size:
+        raise AdeltaError("--freeze holds every parameter: there is nothing to fit")
     shader.default_scales(1.0, rv_overrides)  # unknown names in --rv-scale fail here
     if init is None:
         base = shader.layout.init_vector()
@@ -577,14 +671,14 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
             stream.write(f"{init_file}: warning: {w}\n")
     else:
         base = shader.values(init)
+    base = _project_start(shader.layout, base, frozen, stream, quiet)
     if out is not None:
         _make_outdir(out)
 
-    deadline = None if time_budget is None else t_start + time_budget
     config = FitConfig(shader_path=shader_path, size=size, iters=iters, method=method,
                        random_vars=bool(random_vars), lr=lr, loss=loss, step=step, backend=backend,
-                       time=time, fp64=bool(fp64), frozen=frozen, seed=seed, deadline=deadline,
-                       rv_scale=rv_scale, rv_overrides=rv_overrides)
+                       time=time, fp64=bool(fp64), frozen=frozen, seed=seed, time_budget=time_budget,
+                       early_stop=bool(early_stop), rv_scale=rv_scale, rv_overrides=rv_overrides)
     inits = initial_vectors(shader.layout, base, restarts, seed, frozen)
     printer = ProgressPrinter(stream, restarts, iters, time_budget, quiet, callback)
     if not quiet:
@@ -602,37 +696,48 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
         if errors:
             raise NonFiniteError(errors[0])
         raise AdeltaError("the fit was interrupted before any parameters were evaluated")
+    if not interrupted and not errors and sum(r.iterations for r in results) == 0:
+        budget = f" within --time-budget {time_budget:g} s (kernel builds are not counted)" \
+            if time_budget is not None else ""
+        raise AdeltaError(f"no iteration ran{budget}: nothing was fitted and nothing was written; "
+                          "give the fit more time")
 
     vec = best.theta
     pruned_labels: list[str] = []
-    pruned_loss = None
+    final_shader = shader
     if prune and shader.prunable:
         from adelta.fit.prune import prune_blocks
         try:
             pr = prune_blocks(shader, vec, target, size, backend=backend, time=time, fp64=fp64)
-            pruned_labels, pruned_loss = pr.pruned, pr.loss
+            pruned_labels, final_shader = pr.pruned, pr.shader
         except KeyboardInterrupt:
             interrupted = True
-    render_img = shader.render(size, vec, backend=backend, time=time, fp64=fp64)
-    final_loss = l2(render_img, target)
+    # every output describes the final (pruned) shader: fitted.glsl draws it
+    render_img = final_shader.render(size, vec, backend=backend, time=time, fp64=fp64)
+    final_loss = l2(render_img, target) if pruned_labels else float(best.loss)
     seconds = _time.monotonic() - t_start
+    logs = with_history(results, history)
+    previous = sum(int(h[0][-1]) for h in history.values()) if history else 0
     summary = {
-        "loss": _finite_or_none(best.loss),
+        "loss": _finite_or_none(final_loss),
         "seconds": seconds,
         "restarts": restarts,
         "method": method,
         "ciede2000": ciede2000(render_img, target),
-        "iterations": int(sum(r.iterations for r in results)),
+        "iterations": previous + int(sum(r.iterations for r in results)),
         "size": [size[0], size[1]],
         "best_restart": best.restart,
         "pruned": list(pruned_labels),
-        "pruned_loss": None if pruned_loss is None else _finite_or_none(pruned_loss),
-        "render_loss": _finite_or_none(final_loss),
+        "unpruned_loss": _finite_or_none(best.loss),
+        "render_loss": _finite_or_none(l2(render_img, target)),
         "loss_kind": loss,
         "random_vars": bool(random_vars),
         "backend": backend,
         "seed": seed,
         "iters": iters,
+        "early_stop": bool(early_stop),
+        "time_budget": time_budget,
+        "resumed_after": previous if history else None,
         "lr": lr,
         "step": config.fd_step if method in ("fd", "spsa") else None,
         "frozen": [shader.layout.component_names[i] for i in frozen],
@@ -641,24 +746,28 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
                    for i in range(shader.layout.size) if best.scales[i] != 0.0},
         "per_restart": [{"restart": r.restart, "loss": _finite_or_none(r.loss),
                          "init_loss": _finite_or_none(r.init_loss), "iterations": r.iterations,
-                         "stages": r.stages, "seconds": r.seconds, "stopped": r.stopped}
+                         "stages": r.stages, "seconds": r.seconds, "stopped": r.stopped,
+                         "stop_rule": r.stop_rule}
                         for r in results],
         "errors": errors,
     }
-    result = FitResult(params=shader.layout.values_dict(vec), vector=np.array(vec), loss=float(best.loss),
+    result = FitResult(params=shader.layout.values_dict(vec), vector=np.array(vec), loss=float(final_loss),
                        seconds=seconds, method=method, size=size, best_restart=best.restart,
                        restarts=results, pruned=pruned_labels, interrupted=interrupted, errors=errors,
                        render=render_img, summary=summary, outdir=None if out is None else str(out))
     if out is not None:
         with _signals_deferred() as got:
-            _write_outputs(out, shader, pruned_labels, vec, render_img, results, summary)
+            _write_outputs(out, shader, pruned_labels, vec, render_img, logs, summary)
         if got:
             result.interrupted = True
     if not quiet:
         where = f"; wrote {out}" if out is not None else ""
         stop = " (interrupted)" if result.interrupted else ""
-        stream.write(f"adelta fit: best L2 {best.loss:.4e} (restart {best.restart}) in {seconds:.1f} s"
+        why = "; ".join(sorted({r.stop_rule for r in results if r.stop_rule}))
+        stream.write(f"adelta fit: best L2 {final_loss:.4e} (restart {best.restart}) in {seconds:.1f} s"
                      f"{stop}{where}\n")
+        if why:
+            stream.write(f"adelta fit: stopped by {why}\n")
         stream.flush()
     if errors:
         err = NonFiniteError("; ".join(errors))
@@ -675,7 +784,9 @@ def _raise_interrupt(signum, frame):
 
 def _resume_point(args):
     """``--resume``: the best parameters an earlier (interrupted) fit left in
-    OUTDIR, and the iterations it had left of ``--iters``."""
+    OUTDIR, the iterations it had left of ``--iters``, and its loss history
+    (OUTDIR/loss.csv, which the resumed fit's loss.csv and convergence.png
+    continue)."""
     params = os.path.join(args.output, "params.json")
     if args.init is not None:
         raise AdeltaError("--resume starts from OUTDIR/params.json; it cannot be combined with --init")
@@ -699,14 +810,17 @@ def _resume_point(args):
         done = summary.get("iterations", 0) if summary.get("interrupted") else 0
         if isinstance(done, int) and done > 0:
             iters = max(1, iters - done)
-    return values, iters
+    history_path = os.path.join(args.output, "loss.csv")
+    history = read_loss_csv(history_path) if os.path.isfile(history_path) else None
+    return values, iters, history
 
 
 def cmd_fit(args) -> int:
     """``adelta fit FILE TARGET -o OUTDIR [options]``: 0, or 130 when
     interrupted (Ctrl-C / SIGTERM) after writing the outputs."""
+    history = None
     if getattr(args, "resume", False):
-        args.init, args.iters = _resume_point(args)
+        args.init, args.iters, history = _resume_point(args)
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _raise_interrupt)
@@ -715,7 +829,8 @@ def cmd_fit(args) -> int:
                      restarts=args.restarts, seed=args.seed, method=args.method,
                      random_vars=not args.no_random_vars, time_budget=args.time_budget, init=args.init,
                      backend=args.backend, freeze=args.freeze, time=args.time, step=args.step, lr=args.lr,
-                     rv_scale=args.rv_scale, loss=args.loss, fp64=args.fp64, quiet=args.quiet, jobs=args.jobs)
+                     rv_scale=args.rv_scale, loss=args.loss, fp64=args.fp64, quiet=args.quiet, jobs=args.jobs,
+                     early_stop=not getattr(args, "no_early_stop", False), history=history)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
