@@ -475,3 +475,258 @@ def test_random_variable_scale_per_parameter():
     np.testing.assert_allclose(scales[[cx, cy, r]], [0.05 * width[cx], 0.2 * width[cy], 0.5 * width[r]])
     fill = shader.components_of("fill")
     assert np.all(scales[list(fill)] == 0)
+
+
+# ------------------------------------------------------------------ issue 20: iterations, steps, ranges
+
+def test_iters_are_honoured_and_no_early_stop_runs_exactly_n(disk):
+    """``--iters N`` is not cut short by short stages (the 45-stage schedule
+    used to stop a 40-iteration disk fit "converged" after 27), and with
+    ``early_stop=False`` exactly N gradient steps run."""
+    target = disk_target(disk, (32, 32))
+    r = fit(DISK, target, None, init=POOR_START, iters=40, backend="numpy", quiet=True)
+    assert r.restarts[0].iterations == 40 and r.restarts[0].stopped == "iterations"
+    assert r.summary["per_restart"][0]["stop_rule"] == "iterations: all 40 done"
+    exact = fit(DISK, target, None, init=POOR_START, iters=60, loss="l2", early_stop=False,
+                backend="numpy", quiet=True)
+    assert exact.restarts[0].iterations == 60
+    assert list(exact.restarts[0].log_iteration) == list(range(61))
+
+
+def test_stages_that_end_early_pass_their_iterations_on():
+    from adelta.fit.optimize import stage_budget, stage_plan, stale_window
+    assert stage_budget(30, 3) == 10 and stage_budget(31, 3) == 11 and stage_budget(5, 9) == 1
+    # short runs get fewer, longer stages, ending at the full-resolution stage
+    assert stage_plan(40, 9) == [0, 2, 4, 6, 8]
+    assert stage_plan(2000, 9) == [k % 9 for k in range(45)]
+    assert stage_plan(100, 9) == list(range(9))
+    assert stale_window(40) > 40 and stale_window(2000) == 400
+
+
+def test_converged_means_no_progress_over_a_window(disk):
+    """An exact fit stops "converged" only after a window of iterations
+    without a lower L2, and the summary says which rule stopped it."""
+    from adelta.fit.optimize import stale_window
+    target = disk_target(disk, (24, 24))
+    r = fit(DISK, target, None, iters=1000, loss="l2", init=TRUE_DISK, backend="numpy", quiet=True)
+    rr = r.restarts[0]
+    assert rr.stopped == "converged" and rr.iterations == stale_window(1000)
+    assert "converged" in r.summary["per_restart"][0]["stop_rule"]
+
+
+BAR = """\
+param float cx = 0.5 in [-20.0, 20.0];   // a wide range: a step of 1% of it is 19 pixels
+param float hw = 0.05 in [0.01, 0.3];
+void mainImage(out vec4 fragColor, in vec2 fragCoord) {
+    vec2 uv = fragCoord / iResolution.y;
+    fragColor = vec4(vec3(abs(uv.x - cx) < hw ? 0.0 : 1.0), 1.0);
+}
+"""
+
+
+def test_edge_motion_measures_pixels(tmp_path):
+    from adelta.fit.stepscale import edge_motion
+    path = tmp_path / "bar.adsl"
+    path.write_text(BAR)
+    s = Shader.load(str(path))
+    base = s.render((48, 48), {"cx": 0.5})
+    for px in (2, 3):
+        assert edge_motion(base, s.render((48, 48), {"cx": 0.5 + px / 48})) == pytest.approx(px, rel=0.1)
+    # a move past the bar's own width (5 pixels) is still "several pixels"
+    assert edge_motion(base, s.render((48, 48), {"cx": 0.5 + 8 / 48})) >= 3
+    assert edge_motion(base, s.render((48, 48), {"cx": 0.5 + 0.3 / 48})) <= 1.0
+    assert edge_motion(base, base) == 0.0
+
+
+def test_a_start_near_the_optimum_is_refined_not_thrown_away(tmp_path):
+    """Adam's step is 1% of the range: 19 pixels for this bar's centre.  The
+    step is capped to about a pixel of edge motion, a step that raises the
+    loss sharply is taken back, and a fit never ends worse than it began."""
+    path = tmp_path / "bar.adsl"
+    path.write_text(BAR)
+    s = Shader.load(str(path))
+    target = s.render((48, 48), {"cx": 0.5 + 2.0 / 48})   # two pixels away
+    # (without random variables: their default scale, 5% of this range, is 96 pixels)
+    for loss in ("l2", "multiscale"):
+        r = fit(str(path), target, None, iters=40, loss=loss, random_vars=False, backend="numpy", quiet=True)
+        rr = r.restarts[0]
+        assert r.loss < rr.init_loss
+        assert r.params["cx"] == pytest.approx(0.5 + 2.0 / 48, abs=0.5 / 48)
+        if loss == "l2":
+            from adelta.fit.optimize import REJECT_RISE
+            assert rr.log_loss.max() <= (1 + REJECT_RISE) * rr.init_loss + 1e-12
+    exact = fit(str(path), s.render((48, 48)), None, iters=20, loss="l2", backend="numpy", quiet=True)
+    assert exact.loss <= exact.restarts[0].init_loss == 0.0
+
+
+RANGED = """\
+param float grey = 0.9 in [0.0, 1.0];
+param float radius = 0.2 in [0.02, 0.3];
+void mainImage(out vec4 fragColor, in vec2 fragCoord) {
+    vec2 uv = fragCoord / iResolution.y;
+    fragColor = vec4(vec3(length(uv - 0.5) < radius ? 0.0 : grey), 1.0);
+}
+"""
+
+
+def test_fitted_values_stay_inside_their_ranges(tmp_path, capsys):
+    """Ranges are constraints: a target that wants grey 1.2 gets 1.0, one
+    that wants radius 0.4 gets 0.3; a start outside its range is clipped
+    into it with a warning."""
+    path = tmp_path / "ranged.adsl"
+    path.write_text(RANGED)
+    uv = (np.stack(np.meshgrid(np.arange(24), np.arange(24)[::-1]), -1) + 0.5) / 24
+
+    def target(grey, radius):
+        t = np.full((24, 24, 3), grey, np.float32)
+        t[np.linalg.norm(uv - 0.5, axis=-1) < radius] = 0.0
+        return t
+
+    for method in ("adelta", "fd"):
+        r = fit(str(path), target(1.2, 0.2), None, iters=60, loss="l2", method=method, backend="numpy",
+                quiet=True)
+        assert 0.97 < r.params["grey"] <= 1.0
+    r = fit(str(path), target(1.0, 0.4), None, iters=60, loss="l2", backend="numpy", quiet=True)
+    assert r.params["radius"] == pytest.approx(0.3) and r.params["radius"] <= 0.3
+    r = fit(str(path), target(1.0, 0.2), None, iters=3, init={"grey": 1.5, "radius": 0.25}, backend="numpy",
+            stream=sys.stderr)
+    assert "starting value 1.5 of grey is outside its range" in capsys.readouterr().err
+    assert r.params["grey"] <= 1.0
+
+
+# ------------------------------------------------------------------ issue 20: time budget, nothing to fit
+
+class _FakeClock:
+    """``time`` for adelta.fit.optimize whose ``monotonic`` counts calls
+    (``tick`` seconds each) and jumps by ``build`` seconds while kernels are
+    built: a time budget measured in work, not in wall time."""
+
+    def __init__(self, tick, build):
+        self.now, self.tick, self.build = 0.0, tick, build
+
+    def monotonic(self):
+        self.now += self.tick
+        return self.now
+
+    def perf_counter(self):
+        return time.perf_counter()
+
+
+def test_time_budget_excludes_kernel_builds(disk, monkeypatch):
+    import adelta.fit.optimize as optimize
+    clock = _FakeClock(tick=0.1, build=1000.0)
+    warm = optimize.Problem.warm_up
+
+    def slow_warm_up(self, theta):
+        clock.now += clock.build   # a long kernel build
+        warm(self, theta)
+
+    monkeypatch.setattr(optimize, "_time", clock)
+    monkeypatch.setattr(optimize.Problem, "warm_up", slow_warm_up)
+    monkeypatch.setattr("adelta.fit.command._time", clock)
+    r = fit(DISK, disk_target(disk, (16, 16)), None, iters=10**6, loss="l2", time_budget=2.0,
+            backend="numpy", quiet=True)
+    rr = r.restarts[0]
+    assert rr.stopped == "time budget" and 5 <= rr.iterations <= 20
+    assert rr.stop_rule.startswith("time budget")
+
+
+def test_a_fit_that_ran_no_iteration_fails_and_writes_nothing(disk, monkeypatch, tmp_path, capsys):
+    import adelta.fit.optimize as optimize
+    monkeypatch.setattr(optimize, "_time", _FakeClock(tick=1000.0, build=0.0))
+    out = tmp_path / "out"
+    with pytest.raises(AdeltaError, match="no iteration ran within --time-budget 5 s"):
+        fit(DISK, disk_target(disk, (16, 16)), out, iters=100, time_budget=5.0, backend="numpy", quiet=True)
+    assert not (out / "params.json").exists()
+    rc, err = run_cli(["fit", DISK, str(ROOT / "targets" / "disk.png"), "--size", "16x16", "--time-budget",
+                       "5", "--backend", "numpy", "--quiet", "-o", str(out)], capsys)
+    assert rc == 2 and "no iteration ran" in err and not (out / "params.json").exists()
+
+
+def test_a_fit_with_nothing_to_fit_is_an_error(disk, tmp_path):
+    target = disk_target(disk, (16, 16))
+    with pytest.raises(AdeltaError, match="--freeze holds every parameter"):
+        fit(DISK, target, None, freeze="center,radius,fill,back", backend="numpy", quiet=True)
+    plain = tmp_path / "plain.adsl"
+    plain.write_text("void mainImage(out vec4 o, in vec2 f) { o = vec4(1.0); }\n")
+    with pytest.raises(AdeltaError, match="has no parameters"):
+        fit(str(plain), target, None, backend="numpy", quiet=True)
+
+
+# ------------------------------------------------------------------ issue 20: pruning, resume, progress, figure
+
+DOTTED = """\
+param vec2  center = vec2(0.5, 0.5) in [0.0, 1.0];
+param float radius = 0.25 in [0.02, 0.6];
+void mainImage(out vec4 fragColor, in vec2 fragCoord) {
+    vec2 uv = fragCoord / iResolution.y;
+    vec3 col = vec3(1.0);
+    if (length(uv - center) < radius) col = vec3(0.2, 0.4, 0.8);
+    @prunable(dot) {
+        if (length(fragCoord - vec2(3.5, 3.5)) < 1.2) col = vec3(0.0);   // not in the target
+    }
+    fragColor = vec4(col, 1.0);
+}
+"""
+
+
+def test_pruned_fit_outputs_describe_the_pruned_shader(tmp_path):
+    path = tmp_path / "dotted.adsl"
+    path.write_text(DOTTED)
+    pruned = Shader.load(str(path), pruned=frozenset({"dot"}))
+    target = pruned.render((24, 24))
+    out = tmp_path / "out"
+    r = fit(str(path), target, out, iters=3, backend="numpy", quiet=True)
+    assert r.pruned == ["dot"]
+    summary = json.loads((out / "summary.json").read_text())
+    final = pruned.render((24, 24), r.vector)
+    assert np.array_equal(r.render, final)
+    assert np.abs(read_image(out / "render.png") - final).max() <= 0.5 / 255 + 1e-6
+    assert summary["loss"] == pytest.approx(l2(final, target)) == pytest.approx(r.loss)
+    assert summary["unpruned_loss"] > summary["loss"]
+
+
+def test_resume_appends_to_the_loss_history(disk, tmp_path):
+    out = tmp_path / "fit"
+
+    def stop_at_10(progress):
+        if progress.iteration == 10:
+            raise KeyboardInterrupt
+
+    first = fit(DISK, str(ROOT / "targets" / "disk.png"), out, size=(24, 24), init=POOR_START, iters=40,
+                loss="l2", backend="numpy", quiet=True, callback=stop_at_10)
+    assert first.interrupted
+    before = (out / "loss.csv").read_text().splitlines()
+    assert len(before) == 12
+    assert main(["fit", DISK, str(ROOT / "targets" / "disk.png"), "--size", "24x24", "--iters", "40",
+                 "--loss", "l2", "--backend", "numpy", "--quiet", "--resume",
+                 "-o", str(out)]) == 0
+    after = (out / "loss.csv").read_text().splitlines()
+    assert after[:12] == before
+    rows = [line.split(",") for line in after[1:]]
+    assert [int(r[1]) for r in rows] == list(range(41))
+    seconds = [float(r[2]) for r in rows]
+    assert all(b >= a for a, b in zip(seconds, seconds[1:]))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["iterations"] == 40 and summary["resumed_after"] == 10
+
+
+def test_progress_says_100_percent_only_when_every_restart_is_done():
+    import io
+    from adelta.fit.command import ProgressPrinter
+    from adelta.fit.restarts import Progress
+    stream = io.StringIO()
+    printer = ProgressPrinter(stream, restarts=1, iters=100, time_budget=1e-9, quiet=False)
+    printer(Progress(0, 0, 0.0, 1.0, 1.0))
+    printer(Progress(0, 5, 0.1, 0.5, 0.5))
+    assert "100%" not in stream.getvalue()
+    printer(Progress(0, 5, 0.1, 0.5, 0.5, done=True))
+    assert stream.getvalue().splitlines()[-1].startswith("adelta fit: 100% (1/1 restarts done)")
+
+
+def test_convergence_lines_are_labelled(disk):
+    from adelta.fit.command import convergence_figure
+    r = fit(DISK, disk_target(disk, (16, 16)), None, iters=5, restarts=2, jobs=1, backend="numpy", quiet=True)
+    fig = convergence_figure(r.restarts, "t")
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert labels == ["restart 0", "restart 1", "median of 2 restarts"]

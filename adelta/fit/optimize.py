@@ -116,6 +116,7 @@ MIN_STALE_ITERS = 50
 IMPROVE_TOL = 1e-3       # a new best counts as progress when 0.1% lower
 REJECT_RISE = 0.25       # a step that raises the stage objective by more is taken back ...
 SHRINK = 0.5             # ... and the steps shrink by this factor,
+CALIBRATION_TRIES = 3    # renders per Dirac component to find its one-pixel step
 GROW = 1.25              # growing back by this factor (to at most 1) per kept step
 
 
@@ -344,15 +345,21 @@ class Problem:
         base = self.render(theta, ctx=ctx)
         for j in self.dirac_free:
             i = self.free[j]
-            h = float(lr) * self.width_norm[i]
-            moved = theta.copy()
-            moved[i] = theta[i] + h if theta[i] + h <= self.range_hi[i] else theta[i] - h
-            try:
-                d = edge_motion(base, self.render(moved, ctx=ctx))
-            except NonFiniteError:
-                continue  # a point the fit may never visit: leave the step as it is
-            if d > MAX_EDGE_PX:
-                caps[j] = float(lr) * MAX_EDGE_PX / d
+            step = float(lr)
+            for _ in range(CALIBRATION_TRIES):   # a move past a shape's own width is underestimated
+                h = step * self.width_norm[i]
+                moved = theta.copy()
+                moved[i] = theta[i] + h if theta[i] + h <= self.range_hi[i] else theta[i] - h
+                try:
+                    d = edge_motion(base, self.render(moved, ctx=ctx))
+                except NonFiniteError:
+                    break  # a point the fit may never visit: keep the step found so far
+                if d <= MAX_EDGE_PX:
+                    break
+                step *= MAX_EDGE_PX / d
+                if d <= 1.5 * MAX_EDGE_PX:
+                    break
+            caps[j] = min(float(lr), step)
         caps[self.free.size:] = caps[self.rv_owner]
         self._cached = (theta.tobytes(), base)
         return caps
