@@ -37,4 +37,25 @@ def test_fit_prunes_the_invisible_rings(tmp_path):
     assert code == 0
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["pruned"]) >= {f"i={k}" for k in (5, 6, 7, 8, 9)}
-    assert "if (i != 5" in (out / "fitted.glsl").read_text()
+    glsl = (out / "fitted.glsl").read_text()
+    assert "if (i != 5" in glsl
+
+
+def test_pruned_export_keeps_the_arrays_whole_as_the_header_says(tmp_path):
+    """The header of olympic_rings10.adsl: the dropped rings' array entries
+    stay declared (arrays ten long); render.png is the pruned shader's."""
+    from adelta.cli import main
+    from adelta.io.images import read_image
+    header = open(PATH).read().split("param ")[0]
+    assert "stay ten long" in header
+    out = tmp_path / "fit"
+    assert main(["fit", PATH, "targets/olympic_rings.png", "--size", "96x48", "--iters", "5",
+                 "--backend", "numpy", "--quiet", "-o", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    glsl = (out / "fitted.glsl").read_text()
+    for decl in ("vec2 ring_center[10]", "float ring_radius[10]", "vec3 ring_color[10]"):
+        assert f"const {decl}" in glsl
+    params = json.loads((out / "params.json").read_text())
+    pruned = Shader.load(PATH, pruned=frozenset(summary["pruned"]))
+    final = pruned.render((96, 48), params, backend="numpy")
+    assert np.abs(read_image(out / "render.png") - np.clip(final, 0, 1)).max() <= 0.5 / 255 + 1e-6

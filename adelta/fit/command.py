@@ -9,19 +9,26 @@ the option or file otherwise), runs the restarts (``restarts.py``) with
 the optimiser of ``optimize.py``, prunes ``@prunable`` blocks
 (``prune.py``) and writes OUTDIR (spec section 3), each file atomically:
 
-``params.json``       the best parameters (parameter-file format)
+``params.json``       the best parameters (parameter-file format), each free
+                      component inside its declared range
 ``fitted.adsl``       the source with each parameter's initial value replaced
-                      by the best value, everything else byte-identical
-``fitted.glsl``       Shadertoy GLSL of the pruned shader with the values
-``render.png``        the best parameters rendered at the fitting size
+                      by the best value, everything else byte-identical:
+                      every ``@prunable`` block is kept, so that it can be
+                      fitted again (its L2 is ``summary["unpruned_loss"]``)
+``fitted.glsl``       Shadertoy GLSL of the final (pruned) shader with the values
+``render.png``        the final (pruned) shader rendered at the fitting size
 ``loss.csv``          ``restart,iteration,seconds,loss``: full-resolution L2
                       without noise; iteration 0 is the starting point,
                       iteration i the point after i gradient steps; seconds
-                      since the restart began
-``convergence.png``   best-so-far L2 against seconds, log y, a thin line per
-                      restart and the median across restarts in bold
-``summary.json``      loss, seconds, restarts, method, ciede2000 {mean, p95},
-                      iterations, size, best_restart, pruned, and more
+                      since the restart's kernels were built.  ``--resume``
+                      appends (iterations and seconds count on)
+``convergence.png``   best-so-far L2 against seconds, log y, a labelled thin
+                      line per restart and the median across restarts in bold
+``summary.json``      loss (the final, pruned shader's L2), seconds, restarts,
+                      method, ciede2000 {mean, p95}, iterations, size,
+                      best_restart, pruned, unpruned_loss, per_restart
+                      (iterations, stopped, stop_rule: which rule stopped
+                      it), and more
 
 Ctrl-C (or SIGTERM for the command) stops the restarts after their current
 iteration; the outputs are still written from the best parameters so far
@@ -31,15 +38,26 @@ written from the best finite parameters, and then ``NonFiniteError`` (exit
 2) is raised with the restart, iteration and parameter values
 (``error.result`` holds the ``FitResult``).
 
-``--time-budget`` counts wall time from the start of ``fit`` (loading and
-compiling included); restarts stop at their next iteration after it, and a
-restart that starts later only evaluates its starting point.  Pruning
-(``@prunable`` blocks) affects ``fitted.glsl`` only: ``fitted.adsl`` keeps
-every block, and ``render.png`` and ``loss`` are the unpruned shader's (the
-pruned one is within 1%, ``summary["pruned_loss"]``).
+``--time-budget`` counts wall time from the moment each process has
+built its kernels (loading and compiling are not counted); restarts stop
+at their next iteration after it, and a restart that starts later only
+evaluates its starting point.  A fit in which no restart ran an iteration
+is an error (exit 2) and writes nothing: the starting values are never
+presented as a fit.  A fit with nothing to fit (no parameters, or every
+one frozen) is an error too.
 
-The same seed and inputs give byte-identical ``params.json`` (a time
-budget or an interruption of course changes where restarts stop).
+Pruning (``@prunable`` blocks, ``prune.py``) happens after the restarts;
+``render.png``, ``loss`` (and ``FitResult.loss``), ciede2000 and
+``fitted.glsl`` all describe the pruned shader, whose L2 is within 1% of
+the unpruned one's; ``fitted.adsl`` keeps every block (see above).
+
+The same seed and inputs give byte-identical ``params.json`` on the same
+backend (a time budget or an interruption of course changes where
+restarts stop).  The numpy and OpenCL backends draw the same starting
+points and the same noise, but round differently (fp32 maths functions,
+the order of the gradient's sum over pixels); their fits agree to about
+1e-9 over tens of iterations, and a long fit, where a step is kept or
+taken back on a comparison, can amplify that into a different path.
 """
 
 from __future__ import annotations

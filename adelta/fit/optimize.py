@@ -2,12 +2,14 @@
 multi-scale loss schedule (paper section 8.2; the reference
 implementation's defaults, ``notes/reference-implementation.md``).
 
-Variables
+Variables and ranges
     Each free parameter component i is optimised as
     ``x_i = (theta_i - lo_i) / w_i`` with ``w_i = hi_i - lo_i`` (``lo = 0``,
-    ``w = 1`` for an unbounded component or a zero-width range).  Values
-    are never clipped to the range: ranges bound restarts and scale the
-    optimisation (spec section 2).  Frozen components are held.
+    ``w = 1`` for an unbounded component or a zero-width range).  A range
+    is a constraint of the fit: after every step each bounded component is
+    projected back into [lo, hi] (``Problem.clamp_vars``; a finite
+    difference at a bound is one-sided), and a starting value outside its
+    range is first clipped into it.  Frozen components are held as given.
 
 Random variables (paper section 7.2)
     With ``random_vars`` (the default) every free Dirac component becomes
@@ -16,21 +18,50 @@ Random variables (paper section 7.2)
     seed.  The scales are extra Adam variables, normalised the same way
     (``scale_i / w_i``), start at ``shader.default_scales()`` (5% of the
     range) and are kept >= 0 after each step.  Frozen Dirac components get
-    scale 0 (no noise).  The logged loss never has noise.
+    scale 0 (no noise).  The logged loss never has noise.  The draws are
+    the same on the numpy and OpenCL backends.
+
+Steps that know the image's scale
+    Adam's step is about ``lr`` (1% of the range) per variable, whatever
+    the image.  At the start of a restart and of every cycle of stages,
+    each free Dirac component is rendered moved by one such step, and its
+    step is capped so that the image's edges move at most about a pixel
+    (``adelta.fit.stepscale``; a scale gets its parameter's cap).  A step
+    that raises the stage objective (of the noiseless render) by more than
+    ``REJECT_RISE`` (25%) is taken back and later steps are halved,
+    growing back by 1.25x per kept step (to the full step at most).  A
+    taken-back step still counts as an iteration: its row in the log is the
+    point kept.  The best point is always a logged one, iteration 0
+    included, so a fit never ends worse than where it started.
 
 Schedule
-    ``--loss multiscale``: the 9 stages of ``PyramidLoss`` cycled 5 times
-    (45 stages).  Stage k gets ``floor((k+1) N / 45) - floor(k N / 45)``
-    (at least 1) of the N = ``iters`` iterations, and the run never takes
-    more than N in all.  Each stage starts from the best parameters so far
-    (and their scales) with fresh Adam moments, stops after
+    ``--loss multiscale``: cycles of the 9 stages of ``PyramidLoss``, 5 of
+    them (45 stages) when every stage gets at least ``MIN_STAGE_ITERS`` (8)
+    iterations, fewer whole cycles otherwise, and below one cycle an evenly
+    spread subset ending at the full stage (40 iterations: stages 0, 2, 4,
+    6, 8).  Each stage gets the iterations left spread evenly over the
+    stages left (``stage_budget``), so a stage that ends early passes its
+    iterations on, and iterations left after the last planned stage go to
+    further full stages.  Each stage starts from the best parameters so far
+    (and their scales) with fresh Adam moments, and ends early after
     ``ceil(0.25 * budget)`` iterations in a row (at least 5) that did not
-    improve its own objective (the stage's loss of the noiseless render),
-    and the run stops after 9 consecutive stages that did not improve the
-    best L2 once at least half of the iterations are spent.  (The
-    reference's constants assume 2000 iterations, 44 a stage; with a few
-    hundred they would stop runs after a handful of steps.)
-    ``--loss l2``: one stage of N iterations with the same patience.
+    improve its own objective.  ``--loss l2``: one stage of N iterations
+    with the same patience (and further stages after it).
+
+Stopping
+    A restart runs its N = ``iters`` gradient steps ("iterations") unless
+    its best L2 fell by less than ``IMPROVE_TOL`` (0.1%) over the last
+    ``stale_window(N) = max(50, 20% of N)`` iterations ("converged"), a
+    time budget ends ("time budget"), Ctrl-C ("interrupted") or a
+    non-finite value ("non-finite").  ``RestartResult.stop_rule`` says
+    which, in words.  ``FitConfig.early_stop=False`` (``--no-early-stop``)
+    turns off the stage patience and "converged": exactly N steps run.
+
+Time budget
+    ``FitConfig.time_budget`` seconds count from the end of this process's
+    kernel builds (``Problem.warm_up``: the noiseless and noisy renders and
+    the gradient, built once), so compilation is never part of it;
+    ``FitConfig.deadline`` is an absolute ``time.monotonic()`` limit.
 
 Iterations
     One iteration is one gradient step followed by a noiseless render at
@@ -50,7 +81,8 @@ Gradient methods
 Non-finite values
     A NaN or infinity in any render or gradient raises ``NonFiniteError``
     naming the restart, iteration, what was non-finite and the parameter
-    values; nothing is ever stepped with it.
+    values; nothing is ever stepped with it.  (A calibration render that is
+    non-finite only leaves that component's step uncapped.)
 """
 
 from __future__ import annotations

@@ -16,9 +16,10 @@ its first task.  Workers ignore SIGINT: a Ctrl-C reaches the parent, which
 sets a shared stop event; every running restart stops after its current
 iteration and returns its best so far, restarts not yet started are
 cancelled, and the caller gets the finished results with
-``interrupted=True``.  A time budget (``FitConfig.deadline``) is checked by
-each restart: a restart that starts after it only evaluates its starting
-point, so every restart has a result.  Workers send throttled progress messages (at most
+``interrupted=True``.  A time budget (``FitConfig.time_budget``, counted
+from the end of each process's kernel builds) is checked by each restart:
+a restart that starts after it only evaluates its starting point, so every
+restart has a result.  Workers send throttled progress messages (at most
 about four a second each, plus the first and last) through a queue.
 """
 
