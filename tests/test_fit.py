@@ -637,7 +637,7 @@ def test_a_fit_that_ran_no_iteration_fails_and_writes_nothing(disk, monkeypatch,
     out = tmp_path / "out"
     with pytest.raises(AdeltaError, match="no iteration ran within --time-budget 5 s"):
         fit(DISK, disk_target(disk, (16, 16)), out, iters=100, time_budget=5.0, backend="numpy", quiet=True)
-    assert not (out / "params.json").exists()
+    assert not out.exists()
     rc, err = run_cli(["fit", DISK, str(ROOT / "targets" / "disk.png"), "--size", "16x16", "--time-budget",
                        "5", "--backend", "numpy", "--quiet", "-o", str(out)], capsys)
     assert rc == 2 and "no iteration ran" in err and not (out / "params.json").exists()

@@ -690,6 +690,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
     else:
         base = shader.values(init)
     base = _project_start(shader.layout, base, frozen, stream, quiet)
+    created = out is not None and not out.exists()
     if out is not None:
         _make_outdir(out)
 
@@ -717,6 +718,9 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
     if not interrupted and not errors and sum(r.iterations for r in results) == 0:
         budget = f" within --time-budget {time_budget:g} s (kernel builds are not counted)" \
             if time_budget is not None else ""
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()   # only when still empty
         raise AdeltaError(f"no iteration ran{budget}: nothing was fitted and nothing was written; "
                           "give the fit more time")
 
