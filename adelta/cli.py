@@ -103,7 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init", default=None, metavar="P.json", help="starting parameters of restart 0")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted fit: start from OUTDIR/params.json with the "
-                        "iterations it had left (OUTDIR/summary.json)")
+                        "iterations it had left (OUTDIR/summary.json), appending to its loss.csv "
+                        "and convergence.png")
     p.add_argument("--backend", choices=("opencl", "numpy"), default=None,
                    help="evaluation backend (default: opencl, or $ADELTA_BACKEND)")
     p.add_argument("--freeze", default=None, metavar="NAME,...",

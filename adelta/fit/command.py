@@ -91,7 +91,7 @@ DEFAULT_ITERS = 400
 class FitResult:
     params: dict                 # the best parameters, parameter-file shape
     vector: np.ndarray           # the same, flat (shader.layout order)
-    loss: float                  # their full-resolution L2 (no noise)
+    loss: float                  # the final (pruned) shader's full-resolution L2 (no noise)
     seconds: float               # wall time of the whole fit
     method: str
     size: tuple[int, int]
