@@ -424,9 +424,15 @@ def test_cli_fit_runs_and_sigint_leaves_the_outputs(tmp_path):
                              "--backend", "numpy"],
                             stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
     try:
-        first = proc.stderr.readline()      # printed as the restarts start
-        assert first.startswith("adelta fit: disk.adsl to 32x32")
-        time.sleep(1.0)
+        # The header (after the target's conversion note), then a progress
+        # line, which reports iterations already done: interrupt after it.
+        lines = []
+        while not any(line.startswith("adelta fit: disk.adsl to 32x32") for line in lines):
+            lines.append(proc.stderr.readline())
+            assert lines[-1], lines
+        while "best L2" not in lines[-1]:
+            lines.append(proc.stderr.readline())
+            assert lines[-1], lines
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     finally:
