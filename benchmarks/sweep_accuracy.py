@@ -5,7 +5,8 @@ few settings, and a Pareto plot.
     .venv/bin/python benchmarks/sweep_accuracy.py -o out/sweep   # ~1-2 min on 2 cores
 
 Writes OUT/sweep.json, OUT/sweep.md and OUT/pareto.png.  Every setting
-runs the same restarts (seed 0) from the same poor start.
+runs the same restarts (seed 0) from the same poor start; the kernels are
+built once before the timed fits.
 """
 
 from __future__ import annotations
@@ -43,6 +44,11 @@ def main() -> None:
     args = ap.parse_args()
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
+    # Build every kernel once (PoCL caches it), so that the seconds below
+    # measure fitting rather than the first build of a program.
+    for fp64, method in sorted({(dict(BASE, **c)["fp64"], dict(BASE, **c)["method"]) for _, c in SETTINGS}):
+        fit(str(ROOT / "corpus/disk.adsl"), str(ROOT / "targets/disk.png"), None, size="32x32", iters=1,
+            method=method, fp64=fp64, init=POOR, backend=args.backend, quiet=True, jobs=1, seed=0)
     rows = []
     for label, change in SETTINGS:
         opts = dict(BASE, **change)
