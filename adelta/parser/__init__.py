@@ -1,21 +1,37 @@
 """The .adsl front end: source text to ``ast.TranslationUnit``.
 
 ``parse`` runs the preprocessor (``preprocess.py``), feeds its tokens to an
-LALR parser built once from ``grammar/adsl.lark`` with a custom lexer
-(``lexer.py``) and builds the AST while parsing (``builder.py``).  Every
-problem is an ``AdeltaError`` located in the user's file; syntax errors are
-worded by ``syntax_errors.py``.  ``parse_file`` adds the checks on the file
-itself (``FileError``).
+LALR parser made once per process from ``grammar/adsl.lark`` with a custom
+lexer (``lexer.py``) and builds the AST while parsing (``builder.py``).
+Every problem is an ``AdeltaError`` located in the user's file; syntax
+errors are worded by ``syntax_errors.py``.  ``parse_file`` adds the checks on
+the file itself (``FileError``).
+
+Analysing the grammar into LALR tables takes about a second, so the tables
+are kept in the user cache (``adelta.cache``: ``~/.cache/adelta/parser/``)
+through Lark's own grammar cache and loaded from there in a few tens of
+milliseconds.  The file's name carries a hash of the grammar text, the
+parser options and the Lark and Python versions, so a changed grammar or
+upgraded Lark never meets stale tables.  Lark checks the hash stored in the
+file and rebuilds (and rewrites) a file that does not match or does not
+unpickle, so one cut short by a crash or read while another process writes
+it costs a rebuild, never a wrong parser.  An unwritable cache only costs
+the build.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
+import os
+import sys
 from pathlib import Path
 
+import lark
 from lark import Lark
 from lark.exceptions import LarkError, UnexpectedToken
 
+from adelta.cache import writable_cache_dir
 from adelta.diagnostics import AdeltaError, FileError, SourceFile, Span
 from adelta.parser import ast
 from adelta.parser.builder import AstBuilder
@@ -28,12 +44,52 @@ __all__ = ["parse", "parse_file", "GRAMMAR_PATH"]
 GRAMMAR_PATH = Path(__file__).resolve().parents[2] / "grammar" / "adsl.lark"
 
 
+# everything but the transformer shapes the tables (it is passed on load)
+_OPTIONS = dict(parser="lalr", strict=True, lexer=AdslLexer, keep_all_tokens=True, maybe_placeholders=True)
+CACHE_PREFIX = "adsl-"
+
+
+def _lark(grammar: str, cache) -> Lark:
+    return Lark(grammar, transformer=AstBuilder(), cache=cache, **_OPTIONS)
+
+
+def tables_cache_file(grammar: str) -> Path | None:
+    """Where the LALR tables of ``grammar`` are cached (None: no usable
+    cache directory)."""
+    directory = writable_cache_dir("parser")
+    if directory is None:
+        return None
+    key = "\0".join([grammar, repr(sorted((k, str(v)) for k, v in _OPTIONS.items())), lark.__version__,
+                     "%d.%d" % sys.version_info[:2]])
+    return directory / f"{CACHE_PREFIX}{hashlib.sha256(key.encode('utf-8')).hexdigest()[:20]}.lark"
+
+
 @functools.cache
 def _parser() -> Lark:
-    """The LALR parser, built on first use (a fraction of a second) and reused."""
-    return Lark(GRAMMAR_PATH.read_text(encoding="utf-8"), parser="lalr", strict=True,
-                lexer=AdslLexer, transformer=AstBuilder(), keep_all_tokens=True,
-                maybe_placeholders=True)
+    """The LALR parser, made on first use and reused: tables from the user
+    cache when they are there, otherwise built (about a second) and saved."""
+    grammar = GRAMMAR_PATH.read_text(encoding="utf-8")
+    cached = tables_cache_file(grammar)
+    if cached is None:
+        return _lark(grammar, cache=False)
+    fresh = not cached.is_file()
+    # Lark loads the file if its stored hash matches, and otherwise (absent,
+    # damaged, cut short) builds the tables and writes them there; a failed
+    # write is skipped silently.  (The path is part of Lark's hash, so the
+    # file cannot be written under a temporary name and renamed.)
+    parser = _lark(grammar, cache=str(cached))
+    if fresh:
+        for old in cached.parent.glob(f"{CACHE_PREFIX}*.lark"):  # tables of earlier grammars
+            if old != cached:
+                _remove_quietly(old)
+    return parser
+
+
+def _remove_quietly(path: Path) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
 
 
 def parse(text: str, path: str = "<input>") -> ast.TranslationUnit:

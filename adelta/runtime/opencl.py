@@ -58,6 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
+from adelta.cache import cache_root
 from adelta.diagnostics import AdeltaError, Diagnostic
 from adelta.emit.numpy import EvalInputs
 from adelta.emit.opencl import CLASS_TAG, EDGE_TAGS, KernelSource, OpenCLEmitter
@@ -76,8 +77,7 @@ _BUILD_MESSAGE = re.compile(r"(?:error|warning)?:?\s*[^\s:]*:(\d+):(\d+):\s*(?:e
 # ---------------------------------------------------------------- environment
 
 def pocl_cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "adelta" / "pocl"
+    return cache_root() / "pocl"
 
 
 def configure_pocl_cache() -> str:
