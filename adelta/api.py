@@ -88,6 +88,32 @@ def default_backend() -> str:
     return os.environ.get("ADELTA_BACKEND", "opencl")
 
 
+class Frames:
+    """``Shader.frames`` of the numpy and OpenCL backends."""
+
+    def __init__(self, program: Program, size, inputs: EvalInputs, backend, fp64: bool = False):
+        self.program, self.inputs, self.backend = program, inputs, backend
+        self.width, self.height = size
+        self.dtype = np.float64 if fp64 else np.float32
+        self._view = not fp64 and hasattr(backend, "image")
+
+    def __enter__(self) -> "Frames":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+    def render(self) -> np.ndarray:
+        w, h = self.width, self.height
+        if self._view:
+            return self.backend.image(self.program, w, h, self.inputs, dtype=self.dtype)  # the kernel's planes
+        out = self.backend.evaluate(self.program, w, h, self.inputs, dtype=self.dtype)
+        img = np.empty((h, w, 3), dtype=np.float32)  # one allocation: the flip and interleave in one copy
+        for k, c in enumerate("rgb"):
+            img[:, :, k] = out[c][::-1]
+        return img
+
+
 @dataclass
 class GradResult:
     grad: np.ndarray  # HxW float32, top row first
@@ -187,19 +213,23 @@ class Shader:
     def render(self, size, params=None, backend: str = "numpy", time: float = 0.0,
                fp64: bool = False) -> np.ndarray:
         """The image, HxWx3 float32, top row first.  From the OpenCL backend
-        it is a strided view of the planes the kernel wrote (no copy);
-        ``np.ascontiguousarray`` makes an interleaved copy."""
-        w, h = size
-        dtype = np.float64 if fp64 else np.float32
-        be = get_backend(backend)
-        inputs = self._inputs(size, params, time)
-        if not fp64 and hasattr(be, "image"):
-            return be.image(self.program, w, h, inputs, dtype=dtype)  # a view of the kernel's planes
-        out = be.evaluate(self.program, w, h, inputs, dtype=dtype)
-        img = np.empty((h, w, 3), dtype=np.float32)  # one allocation: the flip and interleave in one copy
-        for k, c in enumerate("rgb"):
-            img[:, :, k] = out[c][::-1]
-        return img
+        it is a strided view of the planes the kernel wrote (no copy), from
+        ``gl`` (the GLSL export on OpenGL, ``adelta.runtime.gl``) a view of
+        the rows read back; ``np.ascontiguousarray`` makes an interleaved
+        copy."""
+        return self.frames(size, params, backend, time, fp64).render()
+
+    def frames(self, size, params=None, backend: str = "numpy", time: float = 0.0,
+               fp64: bool = False):
+        """Repeated renders of one setting: ``frames.render()`` is
+        ``render(...)``'s image, the set-up (parameter vector, uniforms; for
+        ``gl`` the export, compile and framebuffer) done once here.  What
+        ``render --repeat --timings`` and the benchmarks time; a context
+        manager (``gl`` keeps its context current in the block)."""
+        if backend == "gl":
+            from adelta.runtime.gl import gl_frames
+            return gl_frames(self, size, params, time)
+        return Frames(self.program, size, self._inputs(size, params, time), get_backend(backend), fp64)
 
     def gradient_program(self, wrt: list[Wrt], method: str = "adelta", random_vars: bool = False) -> Program:
         key = (tuple(wrt), method, random_vars)

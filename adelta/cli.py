@@ -298,11 +298,9 @@ def cmd_render(args):
     check_output_path(args.output, [args.file] + ([args.params] if args.params else []))
     vec = _values(shader, args.params, [args.file])
     backend = args.backend or default_backend()
-    if backend == "gl":
-        from adelta.runtime.gl import render_gl
-        img = _timings(lambda: render_gl(shader, size, vec, time=args.time), args)
-    else:
-        img = _timings(lambda: shader.render(size, vec, backend=backend, time=args.time, fp64=args.fp64), args)
+    # set up once, then the frames alone are timed (what the benchmarks time)
+    with shader.frames(size, vec, backend=backend, time=args.time, fp64=args.fp64) as frames:
+        img = _timings(frames.render, args)
     write_image(args.output, img)
     return 0
 

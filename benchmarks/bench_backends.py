@@ -1,18 +1,22 @@
 """OpenCL backend against llvmpipe, numpy and (with --peers) JAX and Dr.Jit.
 
-For every ``corpus/*.adsl`` at 512x512, in ONE run, interleaved: every
-round times each case of every shader once (round-robin, so that load from
-elsewhere on the shared machine hits all cases alike; in a fresh seeded
-random order each round, with ``--gap-ms`` idle before each case, so that
-no case always follows the same one), and a case's figure
-is the median and the minimum over ``--frames`` rounds, after one warm-up
-call each (kernel builds, GL compile, jit).  Cases, all with readback into
-numpy:
+For every ``corpus/*.adsl`` and the held-out ``benchmarks/heldout/flower.adsl``
+at 512x512, in ONE run, interleaved: every round times each case of every
+shader once (round-robin, so that load from elsewhere on the shared machine
+hits all cases alike; in a fresh seeded random order each round, with
+``--gap-ms`` idle before each case, so that no case always follows the same
+one), and a case's figure is the median and the minimum over ``--frames``
+rounds, after one warm-up call each (kernel builds, GL compile, jit).  The
+GL context is held current through the rounds, as a GL application holds
+it.  Cases, all with readback into numpy:
 
-* ``cl``      ``shader.render(size, backend="opencl")`` (HxWx3, top row first)
-* ``np``      ``shader.render(size, backend="numpy")``
-* ``gl``      ``render_gl(shader, size, uniforms=True)``: Mesa llvmpipe
-              rendering the Shadertoy GLSL export, float readback
+* ``cl`` / ``np`` / ``gl``  ``shader.frames(size, backend=B).render`` for
+              opencl, numpy and gl (Mesa llvmpipe rendering the pasteable
+              Shadertoy GLSL export, float RGB readback): HxWx3, top row
+              first; the call ``adelta render --repeat --timings`` times
+              (``render_cases``)
+* ``gl_min``  an independent minimal moderngl loop of the same export
+              (``minimal_gl_loop``): the GL figure must not exceed it
 * ``grad``    the Aδ gradient of all parameter components on OpenCL in the
               fitting form: one program with every ``Wrt(Op.PARAM, i)``,
               seeds of ones, ``evaluate(..., reduce=True)`` (sums only)
@@ -29,11 +33,16 @@ numpy:
   driven in the same round-robin (times measured in the worker around the
   call alone).
 
+Then the command's own path: ``adelta render FILE --backend B --repeat
+--command-frames --timings T`` in a process per shader and backend
+(``--command-rounds`` rounds), so that the report gives each ratio both ways,
+from the rounds and from the command.
+
 Then the kernel build time, cold (a subprocess with ``POCL_CACHE_DIR`` in a
 fresh temporary directory) and cached (a second subprocess on that
 directory): first render and first gradient call per shader.
 
-    .venv/bin/python benchmarks/bench_backends.py [--frames 30] [--peers] [--json OUT]
+    .venv/bin/python benchmarks/bench_backends.py [--frames 30] [--peers] [--json OUT] [--only star flower]
 
 Prints markdown tables: per-frame times, the issue's ratios (OpenCL vs
 llvmpipe >= 2x, vs numpy >= 5x, gradient <= 3x render), megapixels per
@@ -43,6 +52,7 @@ second, the peers and the build times, with the date and the CPU model.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import functools
 import json
@@ -70,7 +80,9 @@ PEERS = ("jax", "drjit")
 LLVM19_CANDIDATES = ("/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1", "/usr/lib/x86_64-linux-gnu/libLLVM-19.so",
                      "/usr/lib/llvm-19/lib/libLLVM.so.19.1", "/usr/lib/llvm-19/lib/libLLVM-19.so")
 PROBE_MARK = "BUILD_PROBE_JSON "
-OURS = ("cl", "np", "gl", "grad", "gmap", "cl_eval", "cl_sums")
+# written for the speed check, not tuned on: star.adsl's kind of work, none of its code
+HELD_OUT = ("benchmarks/heldout/flower.adsl",)
+OURS = ("cl", "np", "gl", "gl_min", "grad", "gmap", "cl_eval", "cl_sums")
 
 
 # ---------------------------------------------------------------- machine
@@ -143,10 +155,41 @@ def block_runtime():
     return OpenCLRuntime(lazy="block")
 
 
+def render_cases(shader: Shader, size) -> dict:
+    """The render cases, each ``Shader.frames(...).render``: the very call
+    ``adelta render --repeat --timings`` times (tests/test_render_frames.py
+    checks that they agree)."""
+    return {key: shader.frames(size, backend=backend).render
+            for key, backend in (("cl", "opencl"), ("np", "numpy"), ("gl", "gl"))}
+
+
+def minimal_gl_loop(shader: Shader, size):
+    """An independent lean loop on the same context, written against
+    moderngl directly as a GL user would: the exported GLSL compiled once,
+    a full-screen triangle drawn, float RGB read back into numpy."""
+    import moderngl  # noqa: F401
+    from adelta.emit.glsl import export_glsl
+    from adelta.runtime.gl import VERTEX_DESKTOP, gl_context, shadertoy_uniforms, wrap_desktop
+
+    ctx, (w, h) = gl_context(), size
+    with ctx:
+        prog = ctx.program(vertex_shader=VERTEX_DESKTOP, fragment_shader=wrap_desktop(export_glsl(shader)))
+        vbo = ctx.buffer(np.array([-1.0, -1.0, 3.0, -1.0, -1.0, 3.0], dtype="f4").tobytes())
+        vao = ctx.vertex_array(prog, [(vbo, "2f", "in_pos")])
+        fbo = ctx.framebuffer(color_attachments=[ctx.texture((w, h), 3, dtype="f4")])
+        for name, value in shadertoy_uniforms(w, h).items():   # once: a program keeps its uniforms
+            if name in prog:
+                prog[name].value = value
+
+    def frame():
+        fbo.use()
+        vao.render(vertices=3)
+        return np.frombuffer(fbo.read(components=3, dtype="f4"), dtype=np.float32).reshape(h, w, 3)
+    return frame
+
+
 class ShaderCases:
     def __init__(self, path: Path, size):
-        from adelta.runtime.gl import render_gl
-
         self.path, self.name = path, path.stem
         self.shader = s = Shader.load(str(path))
         self.size = size
@@ -165,10 +208,12 @@ class ShaderCases:
         grad_in = EvalInputs(self.theta, s.uniforms(w, h), seeds=seeds)
         fwd_in = EvalInputs(self.theta, s.uniforms(w, h))
         self.grad_inputs = grad_in
+        renders = render_cases(s, size)
         self.cases = {
-            "cl": _timed(lambda: s.render(size, backend="opencl")),
-            "np": _timed(lambda: s.render(size, backend="numpy")),
-            "gl": _timed(lambda: render_gl(s, size, uniforms=True)),
+            "cl": _timed(renders["cl"]),
+            "np": _timed(renders["np"]),
+            "gl": _timed(renders["gl"]),
+            "gl_min": _timed(minimal_gl_loop(s, size)),
             "grad": _timed(lambda: be.evaluate(self.grad_program, w, h, grad_in, reduce=True)),
             # the same gradient with one kernel and lazy 16-pixel blocks (the previous design)
             "grad_block": _timed(lambda: block_runtime().evaluate(self.grad_program, w, h, grad_in,
@@ -352,6 +397,41 @@ def run_build_probes(size, files: list[str]) -> dict:
     return result
 
 
+# ---------------------------------------------------------------- the command's own path
+
+COMMAND_BACKENDS = (("cl", "opencl"), ("gl", "gl"), ("np", "numpy"))
+
+
+def command_path(size, files: list[str], rounds: int, frames: int, tmp: str) -> dict:
+    """``adelta render FILE --backend B --repeat FRAMES --timings T``, one
+    process per shader and backend, the backends of a shader one after the
+    other (``rounds`` times): {shader: {key: (median ms, min ms)}}, the
+    median and minimum over the rounds' own figures."""
+    out: dict = {}
+    if rounds <= 0:
+        return out
+    runs: dict = {}
+    for _ in range(rounds):
+        for f in files:
+            for key, backend in COMMAND_BACKENDS:
+                timings = os.path.join(tmp, "timings.json")
+                cmd = [sys.executable, "-m", "adelta.cli", "render", f, "--size", f"{size[0]}x{size[1]}",
+                       "--backend", backend, "--repeat", str(frames), "--timings", timings,
+                       "-o", os.path.join(tmp, "render.png"), "--quiet"]
+                proc = subprocess.run(cmd, capture_output=True, text=True, cwd=str(ROOT))
+                slot = runs.setdefault(Path(f).stem, {}).setdefault(key, [])
+                if proc.returncode != 0:
+                    print(f"# command path {Path(f).stem} {backend}: {proc.stderr.strip()[-300:]}",
+                          file=sys.stderr, flush=True)
+                    continue
+                t = json.loads(Path(timings).read_text())
+                slot.append((1e3 * t["median_s"], 1e3 * t["min_s"]))
+    for name, by_key in runs.items():
+        out[name] = {key: (statistics.median(m for m, _ in v), min(n for _, n in v)) if v else None
+                     for key, v in by_key.items()}
+    return out
+
+
 # ---------------------------------------------------------------- report
 
 def fmt_ms(st) -> str:
@@ -401,7 +481,8 @@ def mps(st, pixels) -> str:
     return f"{pixels / (st[0] * 1e3):.0f} ({pixels / (st[1] * 1e3):.0f})"
 
 
-def report(meta: dict, stats: dict, extra: dict, builds: dict, peers: dict, pixels: int) -> str:
+def report(meta: dict, stats: dict, extra: dict, builds: dict, peers: dict, pixels: int,
+           commands: dict | None = None) -> str:
     L = []
     frames = meta["frames"]
     L.append(f"# bench_backends: {meta['size']}, {frames} interleaved rounds, {meta['date']}")
@@ -446,6 +527,24 @@ def report(meta: dict, stats: dict, extra: dict, builds: dict, peers: dict, pixe
         L.append(f"| {name} | {fmt_ratio(r_gl)} | {verdict(r_gl, 2)} | {fmt_ratio(r_np)} | {verdict(r_np, 5)} | "
                  f"{fmt_ratio(r_g)} | {verdict(r_g, 3, at_least=False)} | {fmt_paired['grad']} | "
                  f"{fmt_ratio(r_m)} | {fmt_paired['gmap']} |")
+    L.append("")
+    L.append("## The ratios both ways: benchmark path and command path")
+    L.append("")
+    L.append("`bench`: the rounds above (`Shader.frames(...).render`, the GL context held current); `gl_min`: an "
+             "independent minimal moderngl loop on the same context (exported GLSL compiled once, one triangle "
+             "drawn, float RGB read back); `command`: `adelta render FILE --backend B --repeat N --timings T`, "
+             "one process per shader and backend, its own median / min (the same call, timed by the command).")
+    L.append("")
+    L.append("| shader | OpenCL bench | OpenCL command | llvmpipe bench | gl_min | llvmpipe command | numpy bench | "
+             "numpy command | llvmpipe / OpenCL, bench | same, command | numpy / OpenCL, bench | same, command |")
+    L.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    commands = commands or {}
+    for name, st in stats.items():
+        c = commands.get(name, {})
+        L.append(f"| {name} | {fmt_ms(st['cl'])} | {fmt_ms(c.get('cl'))} | {fmt_ms(st['gl'])} | "
+                 f"{fmt_ms(st.get('gl_min'))} | {fmt_ms(c.get('gl'))} | {fmt_ms(st['np'])} | {fmt_ms(c.get('np'))} | "
+                 f"{fmt_ratio(ratio(st['gl'], st['cl']))} | {fmt_ratio(ratio(c.get('gl'), c.get('cl')))} | "
+                 f"{fmt_ratio(ratio(st['np'], st['cl']))} | {fmt_ratio(ratio(c.get('np'), c.get('cl')))} |")
     L.append("")
     L.append("## Throughput (megapixels per second, from the median; from the minimum in parentheses)")
     L.append("")
@@ -559,6 +658,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-build", action="store_true", help="skip the cold/cached build probes")
     ap.add_argument("--gap-ms", type=float, default=2.0, help="idle time before each case (lets thread pools go idle)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the per-round case order")
+    ap.add_argument("--command-rounds", type=int, default=1,
+                    help="rounds of `adelta render --repeat --timings` processes per shader and backend (0: skip)")
+    ap.add_argument("--command-frames", type=int, default=20, help="--repeat of those processes")
     ap.add_argument("--build-probe", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--files", nargs="*", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -569,10 +671,10 @@ def main(argv=None) -> int:
         print(PROBE_MARK + json.dumps(build_probe(size, args.files)), flush=True)
         return 0
 
-    files = sorted((ROOT / "corpus").glob("*.adsl"))
+    files = sorted((ROOT / "corpus").glob("*.adsl")) + [ROOT / path for path in HELD_OUT]
     if args.only:
         files = [f for f in files if f.stem in args.only]
-    from adelta.runtime.gl import gl_context
+    from adelta.runtime.gl import gl_context, renderer
 
     be = get_backend("opencl")
     ctx = gl_context()
@@ -602,6 +704,10 @@ def main(argv=None) -> int:
             peer_info[kind] = {}
             print(f"# peer {kind}: {meta['peers'][kind]}", file=sys.stderr, flush=True)
 
+    # The GL context stays current through the warm-up and the rounds, as in
+    # a GL application and in `adelta render --backend gl --repeat`.
+    gl_hold = contextlib.ExitStack()
+    gl_hold.enter_context(renderer().current())
     # warm-up: every case once (kernel builds, GL compile); checks
     for case in cases:
         try:
@@ -656,8 +762,10 @@ def main(argv=None) -> int:
                   f"load {loadavg()}", file=sys.stderr, flush=True)
     meta["measure_s"] = time.perf_counter() - t_start
     meta["load_end"] = loadavg()
+    gl_hold.close()
     for wk in workers.values():
         wk.close()
+    commands = command_path(size, [str(f) for f in files], args.command_rounds, args.command_frames, tmp)
 
     builds = {} if args.no_build else run_build_probes(size, [str(f) for f in files])
 
@@ -669,13 +777,13 @@ def main(argv=None) -> int:
     for sc in shaders:
         extra[sc.name]["paired"] = {key: paired_ratio(by_key.get((sc.name, key)), by_key.get((sc.name, "cl")))
                                     for key in ("grad", "gmap")}
-    text = report(meta, stats, extra, builds, peer_info if args.peers else {}, w * h)
+    text = report(meta, stats, extra, builds, peer_info if args.peers else {}, w * h, commands)
     print(text)
     errors = [f"{c.shader} {c.key}: {c.error}" for c in cases if c.error]
     if errors:
         print("\nErrors:\n" + "\n".join(f"- {e}" for e in errors))
     if args.json:
-        data = {"meta": meta, "extra": extra, "builds": builds, "peers": peer_info,
+        data = {"meta": meta, "extra": extra, "builds": builds, "peers": peer_info, "commands": commands,
                 "cases": [{"shader": c.shader, "case": c.key, "first_ms": c.first_ms, "times_ms": c.times,
                            "median_ms": c.stats()[0] if c.times else None,
                            "min_ms": c.stats()[1] if c.times else None, "error": c.error} for c in cases]}

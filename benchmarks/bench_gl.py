@@ -4,8 +4,10 @@
 
 For every corpus shader: the first call (export + GL compile, desktop and
 GLSL ES strictness check), then the median and minimum of ``--repeat``
-renders with readback into numpy (HxWx3 float32, top row first) for the
-same parameter values (the compiled program is cached), and the median when
+frames of ``gl_frames(...).render`` with the context held current (the lean
+per-frame path ``render --repeat --timings`` times: draw, float RGB readback
+into numpy, HxWx3 float32, top row first), and the median of one-shot
+``render_gl`` calls when
 the parameter values change every frame: ``uniforms`` (one program, values
 set as uniforms) and ``const`` (a new export and compile per frame, as the
 pasteable form needs).  ``--numpy`` adds the numpy backend for comparison.
@@ -26,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from adelta.api import Shader, parse_size  # noqa: E402
-from adelta.runtime.gl import gl_context, render_gl  # noqa: E402
+from adelta.runtime.gl import gl_context, gl_frames, render_gl  # noqa: E402
 
 
 def _times(fn, n):
@@ -63,7 +65,8 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         render_gl(shader, size)
         first = time.perf_counter() - t0
-        med = _times(lambda: render_gl(shader, size), args.repeat)
+        with gl_frames(shader, size) as frames:
+            med = _times(frames.render, args.repeat)
         row = (f"{path.stem:<18} {1e3 * first:9.2f} {1e3 * statistics.median(med):9.2f} "
                f"{1e3 * min(med):9.2f}")
         if args.changing:

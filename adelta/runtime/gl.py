@@ -11,10 +11,11 @@ Shadertoy GLSL string) wrapped for desktop OpenGL:
     out vec4 adelta_FragColor;
     void main() { mainImage(adelta_FragColor, gl_FragCoord.xy); }
 
-drawn as one full-screen triangle into a float32 RGBA framebuffer on a
-headless moderngl context (EGL: Mesa llvmpipe on a machine without a GPU,
-created once per process and reused), read back, flipped to top row first,
-alpha dropped: an HxWx3 float32 array like ``Shader.render``.
+drawn as one full-screen triangle into a float32 framebuffer on a headless
+moderngl context (EGL: Mesa llvmpipe on a machine without a GPU, created
+once per process and reused) and read back as float RGB: an HxWx3 float32
+array, top row first, like ``Shader.render`` (a view of the rows in reverse
+order: no flip copy).
 
 Strictness.  Desktop GLSL 3.30 accepts implicit int-to-float conversions that
 GLSL ES 3.00 (Shadertoy, WebGL2) rejects.  Mesa's desktop GL 4.5 context
@@ -33,12 +34,18 @@ line the failing GLSL line came from (through the export's line map), with
 the GL info log in its notes.  A machine without EGL/libGL gets a plain
 ``AdeltaError`` naming the packages to install.
 
-Compiled programs are cached by GLSL text and framebuffers by size, so a
-repeated render (``--repeat``, benchmarks) costs one draw and one readback.
+Compiled programs are cached by GLSL text and framebuffers by size.
+``gl_frames`` does the export, compile and set-up once and returns a
+``GLFrames`` whose ``render()`` is one frame of a minimal GL loop (draw,
+read back float RGB into a new array); ``render --repeat --timings`` and
+``benchmarks/bench_backends.py`` time exactly that, with the context kept
+current across the frames (making it current and releasing it again costs
+0.1-0.2 ms a frame on llvmpipe).
 """
 
 from __future__ import annotations
 
+import contextlib
 import re
 from collections import OrderedDict
 
@@ -46,8 +53,8 @@ import numpy as np
 
 from adelta.diagnostics import AdeltaError, Diagnostic, SourceFile, Span
 
-__all__ = ["render_gl", "check_strict", "gl_context", "wrap_desktop", "wrap_es", "GLRenderer",
-           "INSTALL_HINT"]
+__all__ = ["render_gl", "gl_frames", "GLFrames", "check_strict", "gl_context", "wrap_desktop", "wrap_es",
+           "GLRenderer", "INSTALL_HINT"]
 
 INSTALL_HINT = "apt-get install libegl1 libgl1"
 
@@ -168,24 +175,47 @@ def _compile_error(exc: Exception, glsl: str, prologue: str, export, what: str) 
 # ------------------------------------------------------------------ renderer
 
 class GLRenderer:
-    """Programs and framebuffers on the shared context."""
+    """Programs, framebuffers and the one vertex buffer on the shared
+    context, each made once and reused (``builds`` counts what was made)."""
 
     def __init__(self):
         self.ctx = gl_context()
         self.programs: OrderedDict[str, tuple] = OrderedDict()
         self.fbos: dict[tuple[int, int], object] = {}
         self.strict_ok: set[str] = set()
-        self.vbo = self.ctx.buffer(np.array([-1.0, -1.0, 3.0, -1.0, -1.0, 3.0], dtype="f4").tobytes())
+        self.held = 0            # > 0 while ``current()`` has our context current
+        self.bound: dict = {}    # program -> the GLFrames whose uniforms it holds
+        self.builds = {"program": 0, "framebuffer": 0}
+        with self.current():
+            self.vbo = self.ctx.buffer(np.array([-1.0, -1.0, 3.0, -1.0, -1.0, 3.0], dtype="f4").tobytes())
+
+    @contextlib.contextmanager
+    def current(self):
+        """Our context current for the block: another GL context in the
+        process (a test's, a user's) may be current and is restored after.
+        Nested uses do not switch again (a held context costs nothing a
+        frame: ``GLFrames`` as a context manager)."""
+        if self.held:
+            yield
+            return
+        with self.ctx:
+            self.held += 1
+            try:
+                yield
+            finally:
+                self.held -= 1
 
     def check_strict(self, glsl: str, export=None):
         if glsl in self.strict_ok:
             return
-        try:
-            prog = self.ctx.program(vertex_shader=VERTEX_ES, fragment_shader=wrap_es(glsl))
-        except Exception as e:
-            raise _compile_error(e, glsl, ES_PROLOGUE, export,
-                                 "not strict GLSL ES 3.00 (Shadertoy would reject it)") from None
-        prog.release()
+        with self.current():
+            try:
+                prog = self.ctx.program(vertex_shader=VERTEX_ES, fragment_shader=wrap_es(glsl))
+            except Exception as e:
+                raise _compile_error(e, glsl, ES_PROLOGUE, export,
+                                     "not strict GLSL ES 3.00 (Shadertoy would reject it)") from None
+            self.builds["program"] += 1
+            prog.release()
         self.strict_ok.add(glsl)
 
     def program(self, glsl: str, export=None, strict: bool = True):
@@ -193,54 +223,102 @@ class GLRenderer:
         if hit is not None:
             self.programs.move_to_end(glsl)
             return hit
-        try:
-            prog = self.ctx.program(vertex_shader=VERTEX_DESKTOP, fragment_shader=wrap_desktop(glsl))
-        except Exception as e:
-            raise _compile_error(e, glsl, DESKTOP_PROLOGUE, export, "GLSL compile error") from None
-        if strict:
-            self.check_strict(glsl, export)
-        vao = self.ctx.vertex_array(prog, [(self.vbo, "2f", "in_pos")])
-        self.programs[glsl] = (prog, vao)
-        while len(self.programs) > 32:
-            _, (old_prog, old_vao) = self.programs.popitem(last=False)
-            old_vao.release()
-            old_prog.release()
+        with self.current():
+            try:
+                prog = self.ctx.program(vertex_shader=VERTEX_DESKTOP, fragment_shader=wrap_desktop(glsl))
+            except Exception as e:
+                raise _compile_error(e, glsl, DESKTOP_PROLOGUE, export, "GLSL compile error") from None
+            self.builds["program"] += 1
+            if strict:
+                self.check_strict(glsl, export)
+            vao = self.ctx.vertex_array(prog, [(self.vbo, "2f", "in_pos")])
+            self.programs[glsl] = (prog, vao)
+            while len(self.programs) > 32:
+                _, (old_prog, old_vao) = self.programs.popitem(last=False)
+                self.bound.pop(old_prog, None)
+                old_vao.release()
+                old_prog.release()
         return prog, vao
 
     def fbo(self, w: int, h: int):
+        """A float32 framebuffer of ``w`` x ``h``: RGB where the driver
+        renders to RGB32F (Mesa does; GL 3.3 does not require it), RGBA
+        otherwise; read back as RGB either way."""
         fbo = self.fbos.get((w, h))
         if fbo is None:
-            tex = self.ctx.texture((w, h), 4, dtype="f4")
-            fbo = self.ctx.framebuffer(color_attachments=[tex])
-            self.fbos[(w, h)] = fbo
-            if len(self.fbos) > 8:
-                k = next(iter(self.fbos))
-                old = self.fbos.pop(k)
-                for att in old.color_attachments:
-                    att.release()
-                old.release()
+            with self.current():
+                fbo = None
+                for components in (3, 4):
+                    tex = self.ctx.texture((w, h), components, dtype="f4")
+                    try:
+                        fbo = self.ctx.framebuffer(color_attachments=[tex])
+                        break
+                    except Exception:  # moderngl: "the framebuffer is not complete"
+                        tex.release()
+                        if components == 4:
+                            raise
+                self.builds["framebuffer"] += 1
+                self.fbos[(w, h)] = fbo
+                if len(self.fbos) > 8:
+                    old = self.fbos.pop(next(iter(self.fbos)))
+                    for att in old.color_attachments:
+                        att.release()
+                    old.release()
         return fbo
 
-    def render(self, prog, vao, size, uniforms: dict, params: dict | None = None) -> np.ndarray:
-        w, h = size
-        for name, value in uniforms.items():
+
+class GLFrames:
+    """Frames of one compiled program at one size and one set of uniform
+    values: the lean per-frame path of ``render_gl``, ``render --backend gl
+    --repeat`` and ``benchmarks/bench_backends.py``.  A frame is what a
+    minimal GL loop does: bind the framebuffer, draw one triangle, read the
+    float RGB back into a new array; it is returned top row first as a view
+    (no flip copy).  Uniforms are set again only when another ``GLFrames``
+    used the same program since.  Used as a context manager, it keeps the
+    context current across the frames in the block."""
+
+    def __init__(self, r: GLRenderer, prog, vao, size, uniforms: dict, params: dict | None = None):
+        self.r, self.prog, self.vao = r, prog, vao
+        self.w, self.h = size
+        self.fbo = r.fbo(self.w, self.h)
+        self._values = [(prog[name], value) for name, value in uniforms.items() if name in prog]
+        for name, flat in (params or {}).items():
             if name in prog:
-                prog[name].value = value
-        if params:
-            for name, flat in params.items():
-                if name not in prog:
-                    continue
                 u = prog[name]
-                data = np.asarray(flat, dtype="f4")
-                n = u.array_length * u.dimension
-                u.write(data[:n].tobytes())
-        fbo = self.fbo(w, h)
-        fbo.use()
-        self.ctx.viewport = (0, 0, w, h)
-        vao.render(vertices=3)
-        raw = fbo.read(components=4, dtype="f4")
-        img = np.frombuffer(raw, dtype=np.float32).reshape(h, w, 4)
-        return np.ascontiguousarray(img[::-1, :, :3])
+                data = np.asarray(flat, dtype="f4")[:u.array_length * u.dimension].tobytes()
+                self._values.append((u, data))
+        self._stack: list = []
+
+    def __enter__(self) -> "GLFrames":
+        stack = contextlib.ExitStack()
+        stack.enter_context(self.r.current())
+        self._stack.append(stack)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stack.pop().close()
+
+    def render(self) -> np.ndarray:
+        """One frame: HxWx3 float32, top row first."""
+        if self.r.held:
+            return self._frame()
+        with self.r.current():
+            return self._frame()
+
+    def _frame(self) -> np.ndarray:
+        if self.r.bound.get(self.prog) is not self:
+            for u, value in self._values:
+                if isinstance(value, bytes):
+                    u.write(value)
+                else:
+                    u.value = value
+            self.r.bound[self.prog] = self
+        self.fbo.use()
+        self.r.ctx.viewport = (0, 0, self.w, self.h)
+        self.vao.render(vertices=3)
+        img = np.empty((self.h, self.w, 3), dtype=np.float32)
+        self.fbo.read_into(img, components=3, dtype="f4")
+        return img[::-1]
 
 
 _RENDERER: GLRenderer | None = None
@@ -268,15 +346,22 @@ def _export_for(shader, vec, uniforms: bool, pruned):
     return export, values
 
 
-def render_gl(shader_or_glsl, size, vec=None, time: float = 0.0, *, uniforms: bool = False,
-              strict: bool = True, pruned=()) -> np.ndarray:
-    """Render a Shader's GLSL export (or a Shadertoy GLSL string) at
-    ``size = (width, height)``: HxWx3 float32, top row first.
+def shadertoy_uniforms(w: int, h: int, time: float = 0.0) -> dict:
+    """The Shadertoy uniforms' values (those ``Shader.uniforms`` gives the
+    other backends; the mouse, date and sample rate zero)."""
+    from adelta.api import Shader
+    base = Shader.uniforms(w, h, time)
+    return {"iResolution": (base["iResolution.x"], base["iResolution.y"], base["iResolution.z"]),
+            "iTime": base["iTime"], "iTimeDelta": base["iTimeDelta"], "iFrameRate": base["iFrameRate"],
+            "iFrame": int(base["iFrame"]), "iMouse": (0.0, 0.0, 0.0, 0.0), "iDate": (0.0, 0.0, 0.0, 0.0),
+            "iSampleRate": 0.0}
 
-    ``vec``: parameter values (flat vector, dict or None) for a Shader.
-    ``uniforms=True`` exports the parameters as uniforms and sets them (one
-    program for all values).  ``strict``: also compile as GLSL ES 3.00.
-    ``pruned``: @prunable labels to drop from the export."""
+
+def gl_frames(shader_or_glsl, size, vec=None, time: float = 0.0, *, uniforms: bool = False,
+              strict: bool = True, pruned=()) -> GLFrames:
+    """The ``GLFrames`` of a Shader's GLSL export (or a Shadertoy GLSL
+    string) at ``size = (width, height)``; arguments as ``render_gl``.  The
+    export, the compile and the framebuffer happen here, once."""
     w, h = int(size[0]), int(size[1])
     if w <= 0 or h <= 0:
         raise AdeltaError(f"bad size {w}x{h}")
@@ -292,21 +377,24 @@ def render_gl(shader_or_glsl, size, vec=None, time: float = 0.0, *, uniforms: bo
         if uniforms:
             params = {p.name: values[shader.layout.offsets[p.name]:shader.layout.offsets[p.name] + p.size]
                       for p in shader.params}
-    from adelta.api import Shader
-    base = Shader.uniforms(w, h, time)
-    unif = {"iResolution": (base["iResolution.x"], base["iResolution.y"], base["iResolution.z"]),
-            "iTime": base["iTime"], "iTimeDelta": base["iTimeDelta"], "iFrameRate": base["iFrameRate"],
-            "iFrame": int(base["iFrame"]), "iMouse": (0.0, 0.0, 0.0, 0.0), "iDate": (0.0, 0.0, 0.0, 0.0),
-            "iSampleRate": 0.0}
-    # Another GL context in the process (a test's, a user's) may be current:
-    # ours is made current for the compile and the draw.
-    with r.ctx:
-        prog, vao = r.program(glsl, export, strict)
-        return r.render(prog, vao, (w, h), unif, params)
+    prog, vao = r.program(glsl, export, strict)
+    return GLFrames(r, prog, vao, (w, h), shadertoy_uniforms(w, h, time), params)
+
+
+def render_gl(shader_or_glsl, size, vec=None, time: float = 0.0, *, uniforms: bool = False,
+              strict: bool = True, pruned=()) -> np.ndarray:
+    """Render a Shader's GLSL export (or a Shadertoy GLSL string) at
+    ``size = (width, height)``: HxWx3 float32, top row first (a view).
+
+    ``vec``: parameter values (flat vector, dict or None) for a Shader.
+    ``uniforms=True`` exports the parameters as uniforms and sets them (one
+    program for all values).  ``strict``: also compile as GLSL ES 3.00.
+    ``pruned``: @prunable labels to drop from the export.  Repeated frames
+    of one setting: ``gl_frames(...).render()``."""
+    return gl_frames(shader_or_glsl, size, vec, time, uniforms=uniforms, strict=strict,
+                     pruned=pruned).render()
 
 
 def check_strict(glsl: str, export=None) -> None:
     """Raise AdeltaError unless ``glsl`` (Shadertoy GLSL) compiles as GLSL ES 3.00."""
-    r = renderer()
-    with r.ctx:
-        r.check_strict(glsl, export)
+    renderer().check_strict(glsl, export)
