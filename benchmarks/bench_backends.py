@@ -429,6 +429,10 @@ def command_path(size, files: list[str], rounds: int, frames: int, tmp: str) -> 
     for name, by_key in runs.items():
         out[name] = {key: (statistics.median(m for m, _ in v), min(n for _, n in v)) if v else None
                      for key, v in by_key.items()}
+        for key in ("gl", "np"):   # the median over the rounds of the round's ratio of medians
+            a, b = by_key.get(key, []), by_key.get("cl", [])
+            out[name][f"{key}_paired"] = statistics.median(x[0] / y[0] for x, y in zip(a, b)) \
+                if a and len(a) == len(b) else None
     return out
 
 
@@ -482,7 +486,7 @@ def mps(st, pixels) -> str:
 
 
 def report(meta: dict, stats: dict, extra: dict, builds: dict, peers: dict, pixels: int,
-           commands: dict | None = None) -> str:
+           commands: dict | None = None, by_key: dict | None = None) -> str:
     L = []
     frames = meta["frames"]
     L.append(f"# bench_backends: {meta['size']}, {frames} interleaved rounds, {meta['date']}")
@@ -535,16 +539,27 @@ def report(meta: dict, stats: dict, extra: dict, builds: dict, peers: dict, pixe
              "drawn, float RGB read back); `command`: `adelta render FILE --backend B --repeat N --timings T`, "
              "one process per shader and backend, its own median / min (the same call, timed by the command).")
     L.append("")
+    L.append("`paired`: the median over the rounds of the round's ratio (bench: of the two cases' times in one "
+             "round; command: of the two processes' medians in one round).")
+    L.append("")
     L.append("| shader | OpenCL bench | OpenCL command | llvmpipe bench | gl_min | llvmpipe command | numpy bench | "
-             "numpy command | llvmpipe / OpenCL, bench | same, command | numpy / OpenCL, bench | same, command |")
-    L.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+             "numpy command | llvmpipe / OpenCL, bench | paired | command | paired | "
+             "numpy / OpenCL, bench | paired | command | paired |")
+    L.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     commands = commands or {}
+    by_key = by_key or {}
+
+    def fx(v):
+        return "n/a" if v is None else f"{v:.2f}x"
     for name, st in stats.items():
         c = commands.get(name, {})
+        pg = paired_ratio(by_key.get((name, "gl")), by_key.get((name, "cl")))
+        pn = paired_ratio(by_key.get((name, "np")), by_key.get((name, "cl")))
         L.append(f"| {name} | {fmt_ms(st['cl'])} | {fmt_ms(c.get('cl'))} | {fmt_ms(st['gl'])} | "
                  f"{fmt_ms(st.get('gl_min'))} | {fmt_ms(c.get('gl'))} | {fmt_ms(st['np'])} | {fmt_ms(c.get('np'))} | "
-                 f"{fmt_ratio(ratio(st['gl'], st['cl']))} | {fmt_ratio(ratio(c.get('gl'), c.get('cl')))} | "
-                 f"{fmt_ratio(ratio(st['np'], st['cl']))} | {fmt_ratio(ratio(c.get('np'), c.get('cl')))} |")
+                 f"{fmt_ratio(ratio(st['gl'], st['cl']))} | {fx(pg)} | {fmt_ratio(ratio(c.get('gl'), c.get('cl')))} | "
+                 f"{fx(c.get('gl_paired'))} | {fmt_ratio(ratio(st['np'], st['cl']))} | {fx(pn)} | "
+                 f"{fmt_ratio(ratio(c.get('np'), c.get('cl')))} | {fx(c.get('np_paired'))} |")
     L.append("")
     L.append("## Throughput (megapixels per second, from the median; from the minimum in parentheses)")
     L.append("")
@@ -658,7 +673,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-build", action="store_true", help="skip the cold/cached build probes")
     ap.add_argument("--gap-ms", type=float, default=2.0, help="idle time before each case (lets thread pools go idle)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the per-round case order")
-    ap.add_argument("--command-rounds", type=int, default=1,
+    ap.add_argument("--command-rounds", type=int, default=3,
                     help="rounds of `adelta render --repeat --timings` processes per shader and backend (0: skip)")
     ap.add_argument("--command-frames", type=int, default=20, help="--repeat of those processes")
     ap.add_argument("--build-probe", action="store_true", help=argparse.SUPPRESS)
@@ -777,7 +792,7 @@ def main(argv=None) -> int:
     for sc in shaders:
         extra[sc.name]["paired"] = {key: paired_ratio(by_key.get((sc.name, key)), by_key.get((sc.name, "cl")))
                                     for key in ("grad", "gmap")}
-    text = report(meta, stats, extra, builds, peer_info if args.peers else {}, w * h, commands)
+    text = report(meta, stats, extra, builds, peer_info if args.peers else {}, w * h, commands, by_key)
     print(text)
     errors = [f"{c.shader} {c.key}: {c.error}" for c in cases if c.error]
     if errors:

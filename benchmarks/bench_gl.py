@@ -50,7 +50,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     size = parse_size(args.size)
     ctx = gl_context()
-    print(f"# render_gl at {size[0]}x{size[1]}, {args.repeat} frames, with readback; "
+    print(f"# gl_frames(...).render at {size[0]}x{size[1]}, {args.repeat} frames, with readback; "
           f"{ctx.info['GL_RENDERER']}, {ctx.info['GL_VERSION']}")
     files = sorted((ROOT / "corpus").glob("*.adsl")) + sorted((ROOT / "corpus").glob("*.glsl"))
     head = f"{'shader':<18} {'first':>9} {'median':>9} {'min':>9}"
