@@ -265,7 +265,8 @@ def native_vector_width(device) -> int:
     vector width (one SIMD register: 16 with AVX-512, 8 with AVX2), at
     least 4.  Measured on an AVX2 CPU (2026-12-17): float8 kernels ran
     1.5-1.9x faster than float16 ones, render and gradient alike; on an
-    AVX-512 CPU float16 was the fastest (BENCHMARKS.md)."""
+    AVX-512 CPU float16 was the fastest
+    (benchmarks/results/backends-history-2026-12-14-to-17.md)."""
     native = int(getattr(device, "native_vector_width_float", 0) or 0)
     return 16 if native >= 16 else 8 if native >= 8 else 4
 
