@@ -67,7 +67,9 @@ def test_second_process_loads_parser_tables_from_cache_without_rebuilding(tmp_pa
     (("render", "corpus/disk.adsl", "--size", "16x16", "--backend", "numpy", "-o", "{out}/a.png"),
      ("OpenImageIO",)),
     (("render", "corpus/disk.adsl", "--size", "16x16", "-o", "{out}/b.png"), ("OpenImageIO", "pyopencl")),
-], ids=["info", "compile", "render-numpy", "render-opencl"])
+    (("grad", "corpus/disk.adsl", "--size", "16x16", "--param", "radius", "--backend", "numpy",
+      "-o", "{out}/g.npy"), ()),
+], ids=["info", "compile", "render-numpy", "render-opencl", "grad-npy"])
 def test_commands_import_no_plotting_colour_or_unused_device_modules(tmp_path, args, allowed):
     result = probe(tmp_path, *[a.format(out=tmp_path) for a in args])
     assert result["status"] == 0
