@@ -135,3 +135,17 @@ def test_gl_frame_is_the_readback_itself_not_a_flipped_copy():
     assert img.strides[0] < 0                          # top row first by a view
     np.testing.assert_allclose(img[0, :, 1], (h - 0.5) / h)  # the top row is gl_FragCoord.y = h - 0.5
     np.testing.assert_allclose(img[:, 0, 0], 0.5 / w)
+
+
+def test_gl_frames_survive_eviction_of_their_program_and_framebuffer(monkeypatch):
+    r = glmod.renderer()
+    monkeypatch.setattr(r, "MAX_PROGRAMS", 1)
+    monkeypatch.setattr(r, "MAX_FRAMEBUFFERS", 1)
+    src = "void mainImage(out vec4 c, in vec2 p) { c = vec4(p / iResolution.xy, %s, 1.0); }"
+    frames = glmod.gl_frames(src % "0.25", SIZE)
+    first = frames.render()
+    glmod.render_gl(src % "0.75", (5, 7))              # evicts (and releases) both of frames' objects
+    builds = dict(r.builds)
+    again = frames.render()                            # rebuilt, not drawn with released ones
+    assert r.builds["program"] > builds["program"] and r.builds["framebuffer"] == builds["framebuffer"] + 1
+    np.testing.assert_array_equal(again, first)

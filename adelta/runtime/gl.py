@@ -176,7 +176,11 @@ def _compile_error(exc: Exception, glsl: str, prologue: str, export, what: str) 
 
 class GLRenderer:
     """Programs, framebuffers and the one vertex buffer on the shared
-    context, each made once and reused (``builds`` counts what was made)."""
+    context, each made once and reused (``builds`` counts what was made);
+    the least recently used are released beyond these counts."""
+
+    MAX_PROGRAMS = 32
+    MAX_FRAMEBUFFERS = 8
 
     def __init__(self):
         self.ctx = gl_context()
@@ -233,7 +237,7 @@ class GLRenderer:
                 self.check_strict(glsl, export)
             vao = self.ctx.vertex_array(prog, [(self.vbo, "2f", "in_pos")])
             self.programs[glsl] = (prog, vao)
-            while len(self.programs) > 32:
+            while len(self.programs) > self.MAX_PROGRAMS:
                 _, (old_prog, old_vao) = self.programs.popitem(last=False)
                 self.bound.pop(old_prog, None)
                 old_vao.release()
@@ -259,7 +263,7 @@ class GLRenderer:
                             raise
                 self.builds["framebuffer"] += 1
                 self.fbos[(w, h)] = fbo
-                if len(self.fbos) > 8:
+                while len(self.fbos) > self.MAX_FRAMEBUFFERS:
                     old = self.fbos.pop(next(iter(self.fbos)))
                     for att in old.color_attachments:
                         att.release()
@@ -274,20 +278,30 @@ class GLFrames:
     minimal GL loop does: bind the framebuffer, draw one triangle, read the
     float RGB back into a new array; it is returned top row first as a view
     (no flip copy).  Uniforms are set again only when another ``GLFrames``
-    used the same program since.  Used as a context manager, it keeps the
-    context current across the frames in the block."""
+    used the same program since.  The program and framebuffer are looked up
+    in the renderer's caches each frame (a dictionary hit), so a frame after
+    either was evicted rebuilds it instead of drawing with a released one.
+    Used as a context manager, it keeps the context current across the
+    frames in the block."""
 
-    def __init__(self, r: GLRenderer, prog, vao, size, uniforms: dict, params: dict | None = None):
-        self.r, self.prog, self.vao = r, prog, vao
+    def __init__(self, r: GLRenderer, glsl: str, export, strict: bool, size, uniforms: dict,
+                 params: dict | None = None):
+        self.r, self.glsl, self.export, self.strict = r, glsl, export, strict
         self.w, self.h = size
-        self.fbo = r.fbo(self.w, self.h)
-        self._values = [(prog[name], value) for name, value in uniforms.items() if name in prog]
-        for name, flat in (params or {}).items():
+        self.uniforms, self.params = uniforms, params or {}
+        self.prog, self.vao = r.program(glsl, export, strict)
+        self._values = self._uniform_values()
+        r.fbo(self.w, self.h)
+        self._stack: list = []
+
+    def _uniform_values(self) -> list:
+        prog = self.prog
+        values = [(prog[name], value) for name, value in self.uniforms.items() if name in prog]
+        for name, flat in self.params.items():
             if name in prog:
                 u = prog[name]
-                data = np.asarray(flat, dtype="f4")[:u.array_length * u.dimension].tobytes()
-                self._values.append((u, data))
-        self._stack: list = []
+                values.append((u, np.asarray(flat, dtype="f4")[:u.array_length * u.dimension].tobytes()))
+        return values
 
     def __enter__(self) -> "GLFrames":
         stack = contextlib.ExitStack()
@@ -306,18 +320,24 @@ class GLFrames:
             return self._frame()
 
     def _frame(self) -> np.ndarray:
-        if self.r.bound.get(self.prog) is not self:
+        r = self.r
+        prog, vao = r.program(self.glsl, self.export, self.strict)
+        if prog is not self.prog:   # evicted and rebuilt since
+            self.prog, self.vao = prog, vao
+            self._values = self._uniform_values()
+        if r.bound.get(prog) is not self:
             for u, value in self._values:
                 if isinstance(value, bytes):
                     u.write(value)
                 else:
                     u.value = value
-            self.r.bound[self.prog] = self
-        self.fbo.use()
-        self.r.ctx.viewport = (0, 0, self.w, self.h)
-        self.vao.render(vertices=3)
+            r.bound[prog] = self
+        fbo = r.fbo(self.w, self.h)
+        fbo.use()
+        r.ctx.viewport = (0, 0, self.w, self.h)
+        vao.render(vertices=3)
         img = np.empty((self.h, self.w, 3), dtype=np.float32)
-        self.fbo.read_into(img, components=3, dtype="f4")
+        fbo.read_into(img, components=3, dtype="f4")
         return img[::-1]
 
 
@@ -377,8 +397,7 @@ def gl_frames(shader_or_glsl, size, vec=None, time: float = 0.0, *, uniforms: bo
         if uniforms:
             params = {p.name: values[shader.layout.offsets[p.name]:shader.layout.offsets[p.name] + p.size]
                       for p in shader.params}
-    prog, vao = r.program(glsl, export, strict)
-    return GLFrames(r, prog, vao, (w, h), shadertoy_uniforms(w, h, time), params)
+    return GLFrames(r, glsl, export, strict, (w, h), shadertoy_uniforms(w, h, time), params)
 
 
 def render_gl(shader_or_glsl, size, vec=None, time: float = 0.0, *, uniforms: bool = False,
