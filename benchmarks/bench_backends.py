@@ -573,7 +573,7 @@ def report(meta: dict, stats: dict, extra: dict, builds: dict, peers: dict, pixe
     L.append("")
     L.append("`evaluate` = `get_backend('opencl').evaluate(program, ...)`: kernel + three planes (bottom row first) "
              "handed back; `sums` = the same with `reduce=True` (kernel with no image writes or readback); "
-             "`render` adds `Shader.render`'s `np.stack` + flip + `astype` copy.")
+             "`render` (`Shader.frames(...).render`) asks for the r, g, b planes and hands them back as one HxWx3 view (no copy).")
     L.append("")
     L.append("| shader | render | evaluate (3 planes) | sums only | render - evaluate | llvmpipe | llvmpipe / evaluate |")
     L.append("|---|---:|---:|---:|---:|---:|---:|")
