@@ -92,3 +92,22 @@ def test_damaged_parser_cache_is_rebuilt(tmp_path):
     assert damaged["status"] == 0 and damaged["stderr"] == ""
     assert damaged["analyses"] >= 1
     assert probe(tmp_path, "info", "corpus/disk.adsl")["analyses"] == 0   # and rewritten whole
+
+
+def test_render_works_when_the_cache_cannot_be_written(tmp_path):
+    blocker = tmp_path / "not-a-dir"
+    blocker.write_text("a file where the cache directory would go\n")
+    result = probe(blocker, "render", "corpus/disk.adsl", "--size", "8x8", "--backend", "numpy",
+                   "-o", tmp_path / "x.png")
+    assert result["status"] == 0 and result["stderr"] == ""
+    assert (tmp_path / "x.png").is_file()
+
+
+def test_pocl_cache_falls_back_to_a_temporary_directory_when_unwritable(monkeypatch, tmp_path):
+    from adelta.runtime.opencl import configure_pocl_cache
+    blocker = tmp_path / "not-a-dir"
+    blocker.write_text("a file where the cache directory would go\n")
+    monkeypatch.delenv("POCL_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker))
+    path = Path(configure_pocl_cache())
+    assert path.is_dir() and os.access(path, os.W_OK) and blocker not in path.parents

@@ -14,7 +14,8 @@ Facts about PoCL this module is built around (``notes/stack.md``):
 * the platform is chosen by name ('Portable Computing Language'), since two
   installs (pip's and Debian's) may both be present;
 * PoCL's on-disk kernel cache is pointed at ``~/.cache/adelta/pocl`` (unless
-  ``POCL_CACHE_DIR`` is already set) before the platform is first touched;
+  ``POCL_CACHE_DIR`` is already set; a temporary directory where the user
+  cache cannot be written) before the platform is first touched;
 * programs are built once per (source, options) per runtime and kernels are
   created once with ``cl.Kernel``; a fit evaluates the same program
   thousands of times, so each launch re-sets only the arguments that
@@ -48,17 +49,19 @@ and at the ``.adsl`` line behind it.
 
 from __future__ import annotations
 
+import atexit
 import functools
 import os
 import re
 import shutil
+import tempfile
 import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from adelta.cache import cache_root
+from adelta.cache import writable_cache_dir
 from adelta.diagnostics import AdeltaError, Diagnostic
 from adelta.emit.numpy import EvalInputs
 from adelta.emit.opencl import CLASS_TAG, EDGE_TAGS, KernelSource, OpenCLEmitter
@@ -76,16 +79,16 @@ _BUILD_MESSAGE = re.compile(r"(?:error|warning)?:?\s*[^\s:]*:(\d+):(\d+):\s*(?:e
 
 # ---------------------------------------------------------------- environment
 
-def pocl_cache_dir() -> Path:
-    return cache_root() / "pocl"
-
-
 def configure_pocl_cache() -> str:
     """Point PoCL's kernel cache at adelta's cache dir unless the user chose
-    one; must run before the platform is first queried."""
+    one; must run before the platform is first queried.  Where the user
+    cache cannot be written, a temporary directory removed at exit (every
+    kernel is then built again in each process)."""
     if "POCL_CACHE_DIR" not in os.environ:
-        path = pocl_cache_dir()
-        path.mkdir(parents=True, exist_ok=True)
+        path = writable_cache_dir("pocl")
+        if path is None:
+            path = Path(tempfile.mkdtemp(prefix="adelta-pocl-"))
+            atexit.register(shutil.rmtree, path, True)
         os.environ["POCL_CACHE_DIR"] = str(path)
     return os.environ["POCL_CACHE_DIR"]
 
