@@ -14,7 +14,8 @@ Facts about PoCL this module is built around (``docs/platform.md``):
 * the platform is chosen by name ('Portable Computing Language'), since two
   installs (pip's and Debian's) may both be present;
 * PoCL's on-disk kernel cache is pointed at ``~/.cache/adelta/pocl`` (unless
-  ``POCL_CACHE_DIR`` is already set) before the platform is first touched;
+  ``POCL_CACHE_DIR`` is already set; a temporary directory where the user
+  cache cannot be written) before the platform is first touched;
 * programs are built once per (source, options) per runtime and kernels are
   created once with ``cl.Kernel``; a fit evaluates the same program
   thousands of times, so each launch re-sets only the arguments that
@@ -48,16 +49,19 @@ and at the ``.adsl`` line behind it.
 
 from __future__ import annotations
 
+import atexit
 import functools
 import os
 import re
 import shutil
+import tempfile
 import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from adelta.cache import writable_cache_dir
 from adelta.diagnostics import AdeltaError, Diagnostic
 from adelta.emit.numpy import EvalInputs
 from adelta.emit.opencl import CLASS_TAG, EDGE_TAGS, KernelSource, OpenCLEmitter
@@ -75,17 +79,16 @@ _BUILD_MESSAGE = re.compile(r"(?:error|warning)?:?\s*[^\s:]*:(\d+):(\d+):\s*(?:e
 
 # ---------------------------------------------------------------- environment
 
-def pocl_cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "adelta" / "pocl"
-
-
 def configure_pocl_cache() -> str:
     """Point PoCL's kernel cache at adelta's cache dir unless the user chose
-    one; must run before the platform is first queried."""
+    one; must run before the platform is first queried.  Where the user
+    cache cannot be written, a temporary directory removed at exit (every
+    kernel is then built again in each process)."""
     if "POCL_CACHE_DIR" not in os.environ:
-        path = pocl_cache_dir()
-        path.mkdir(parents=True, exist_ok=True)
+        path = writable_cache_dir("pocl")
+        if path is None:
+            path = Path(tempfile.mkdtemp(prefix="adelta-pocl-"))
+            atexit.register(shutil.rmtree, path, True)
         os.environ["POCL_CACHE_DIR"] = str(path)
     return os.environ["POCL_CACHE_DIR"]
 
@@ -265,7 +268,8 @@ def native_vector_width(device) -> int:
     vector width (one SIMD register: 16 with AVX-512, 8 with AVX2), at
     least 4.  Measured on an AVX2 CPU (2026-12-17): float8 kernels ran
     1.5-1.9x faster than float16 ones, render and gradient alike; on an
-    AVX-512 CPU float16 was the fastest (BENCHMARKS.md)."""
+    AVX-512 CPU float16 was the fastest
+    (benchmarks/results/backends-history-2026-12-14-to-17.md)."""
     native = int(getattr(device, "native_vector_width_float", 0) or 0)
     return 16 if native >= 16 else 8 if native >= 8 else 4
 
