@@ -27,7 +27,19 @@ from adelta.params import (count, finite_number, integer, parse_rv_scale, positi
 
 
 class UsageError(AdeltaError):
-    pass
+    """A bad command line, said as argparse says it: ``PROG: error: MESSAGE``
+    (``adelta render: error: the following arguments are required:
+    --size``), with a pointer to ``PROG -h``."""
+
+    def __init__(self, prog: str, message: str):
+        self.prog = prog
+        super().__init__(message)
+
+    def format(self) -> str:
+        return f"{self.prog}: error: {self.message}\n  note: see '{self.prog} -h'"
+
+    def __reduce__(self):
+        return (UsageError, (self.prog, self.message))
 
 
 # A value that starts with '-' and a digit, '.digit', 'inf' or 'nan' is a
@@ -97,7 +109,7 @@ class _Parser(argparse.ArgumentParser):
         m = re.match(r"argument (\S+): (.*)", message, re.DOTALL)
         if m and any(m.group(2).startswith(opt + " ") for opt in m.group(1).split("/")):
             message = m.group(2)
-        raise UsageError(f"{self.prog}: {message}")
+        raise UsageError(self.prog, message)
 
 
 _RESAMPLE_HELP = ("let --size change the target's aspect ratio (stretch it); without it that "

@@ -278,7 +278,7 @@ def _command_line(command, option, value, tmp_path):
 def test_meaningless_option_value_is_an_error_naming_the_option(tmp_path, capsys, command, option, value):
     code, err = run_cli(capsys, *_command_line(command, option, value, tmp_path))
     assert code == 2, err
-    assert f"argument {option}: " in err or err.startswith(f"adelta: error: adelta {command}: {option}"), err
+    assert f"argument {option}: " in err or err.startswith(f"adelta {command}: error: {option}"), err
     assert not (tmp_path / "out").exists()
 
 
@@ -586,3 +586,11 @@ def test_box_march_adelta_gradient_has_no_spikes(comp, fp64):
     # a silhouette pixel's Aδ gradient is a colour jump (<= 3 for R+G+B)
     # over the parameter change that moves the edge by a pixel: far below 1e4
     assert np.abs(g).max() < 1e4, float(np.abs(g).max())
+
+
+def test_usage_error_names_the_command_once_as_argparse_does(capsys):
+    code, err = run_cli(capsys, "render", DISK, "-o", "x.png")
+    assert code == 2
+    assert err.splitlines()[0] == "adelta render: error: the following arguments are required: --size", err
+    assert "note: see 'adelta render -h'" in err
+    assert "adelta: error: adelta" not in err
