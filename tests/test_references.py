@@ -24,7 +24,7 @@ OUTSIDE = ("notes", "spec", "shared", "paper")
 TEXT_SUFFIXES = {".py", ".md", ".cfg", ".toml", ".adsl", ".glsl", ".lark", ".sh", ".txt", ".ini", ".yml",
                  ".yaml", ".json", ""}
 # a run of path characters with at least one slash, not inside a longer word or URL
-PLACEHOLDER = re.compile(r"[A-Z][A-Z0-9_]+")  # OUTDIR/..., targets/NAME.png
+PLACEHOLDER = re.compile(r"[A-Z][A-Z0-9_]+")  # OUTDIR/..., targets/NAME.png, results/backends-DATE.md
 PATH_WORD = re.compile(r"(?<![\w./:~$-])((?:\.\./)+[\w.-][\w./-]*|[A-Za-z_][\w.-]*/[\w./-]*[\w-])")
 
 
@@ -52,7 +52,7 @@ def dangling_references(path: Path, text: str, tops: set[str]) -> list[str]:
                 found.append(f"{line}: {ref}")
             continue
         parts = ref.split("/")
-        if any(PLACEHOLDER.fullmatch(p.split(".")[0]) for p in parts):
+        if any(PLACEHOLDER.fullmatch(piece) for p in parts for piece in re.split(r"[-.]", p)):
             continue
         first = parts[0]
         if first in OUTSIDE or first in tops:
