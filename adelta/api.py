@@ -26,14 +26,12 @@ from functools import cached_property
 import numpy as np
 
 from adelta.diagnostics import AdeltaError, FileError, SourceFile
-from adelta.emit.numpy import EvalInputs, evaluate as numpy_evaluate
 from adelta.ir.ops import Op
 from adelta.ir.program import Program
 from adelta.params import (ParamInfo, ParamLayout, count, finite_number, parse_rv_scale, positive_number,
                            seed_value)
 from adelta.sema.continuity import Continuity, analyse
 from adelta.ir.passes import rebuild
-from adelta.transform.gradient import Wrt, add_random_variables, gradient_program
 
 GRAD_METHODS = ("adelta", "ad", "fd", "spsa")
 DEFAULT_FD_STEP = 1e-3
@@ -78,7 +76,8 @@ class NumpyBackend:
     name = "numpy"
 
     def evaluate(self, program, width, height, inputs, dtype=np.float32, outputs=None, reduce=False):
-        out = numpy_evaluate(program, width, height, inputs, dtype=dtype, outputs=outputs)
+        from adelta.emit.numpy import evaluate
+        out = evaluate(program, width, height, inputs, dtype=dtype, outputs=outputs)
         if reduce:
             return {k: float(np.sum(v, dtype=np.float64)) for k, v in out.items()}
         return out
@@ -231,6 +230,7 @@ class Shader:
                 "iTime": float(time), "iFrame": 0, "iTimeDelta": 1.0 / 60.0, "iFrameRate": 60.0}
 
     def _inputs(self, size, params, time, **kw) -> EvalInputs:
+        from adelta.emit.numpy import EvalInputs
         return EvalInputs(params=self.values(params), uniforms=self.uniforms(size[0], size[1], time), **kw)
 
     def render(self, size, params=None, backend: str = "numpy", time: float = 0.0,
@@ -260,6 +260,7 @@ class Shader:
         key = (tuple(wrt), method, random_vars)
         prog = self._grad_cache.get(key)
         if prog is None:
+            from adelta.transform.gradient import gradient_program
             forward = self.forward_program(random_vars)
             prog = gradient_program(forward, wrt, method)
             self._grad_cache[key] = prog
@@ -284,6 +285,7 @@ class Shader:
         key = ("forward", True)
         prog = self._grad_cache.get(key)
         if prog is None:
+            from adelta.transform.gradient import add_random_variables
             # never on parameters a ray-marching primitive depends on (paper D.4)
             marched = set(self.program.meta.get("raymarch_params", ()))
             prog = add_random_variables(self.program, [i for i in self.dirac_components if i not in marched])
@@ -379,6 +381,8 @@ class Shader:
         units; the map is the derivative in parameter units either way.
         ``rv_scale`` is a fraction of each Dirac parameter's range, or
         per parameter as ``fit`` takes it (``"0.05,ring_tilt=2"``, a dict)."""
+        from adelta.emit.numpy import EvalInputs
+        from adelta.transform.gradient import Wrt
         if method not in GRAD_METHODS:
             raise AdeltaError(f"unknown method '{method}' (choose {', '.join(GRAD_METHODS)})")
         try:

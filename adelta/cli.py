@@ -17,7 +17,6 @@ import argparse
 import json
 import os
 import re
-import statistics
 import sys
 import traceback
 
@@ -388,8 +387,9 @@ def _timings(fn, args):
     if args.repeat > 1 or args.timings:
         result, times = timed(fn, max(1, args.repeat))
     if args.timings:
+        from statistics import median
         from adelta.io.atomic import atomic_write_text
-        payload = {"median_s": statistics.median(times), "min_s": min(times), "frames": len(times)}
+        payload = {"median_s": median(times), "min_s": min(times), "frames": len(times)}
         atomic_write_text(args.timings, json.dumps(payload) + "\n")
     return result
 

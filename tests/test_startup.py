@@ -1,9 +1,10 @@
 """What every command pays before it does its work (issue 20, item 14).
 
 No timings: the tests count work.  ``info`` must not import the plotting,
-colour-science, image or device modules, and a second process must load the
-parser's LALR tables from the user cache instead of analysing the grammar
-again (Lark's ``LALR_Analyzer.compute_lalr`` calls are counted in a
+colour-science, image or device modules, nor the parts of adelta and the
+standard library only evaluation, gradients or errors use, and a second
+process must load the parser's LALR tables from the user cache instead of
+analysing the grammar again (Lark's ``LALR_Analyzer.compute_lalr`` calls are counted in a
 subprocess).
 """
 
@@ -34,7 +35,8 @@ analysis.LALR_Analyzer.compute_lalr = counted
 from adelta.cli import main
 status = main(sys.argv[1:])
 heavy = sorted({m.split(".")[0] for m in sys.modules} & set(%r))
-print("PROBE " + json.dumps({"status": status, "analyses": len(calls), "heavy": heavy}))
+print("PROBE " + json.dumps({"status": status, "analyses": len(calls), "heavy": heavy,
+                             "modules": sorted(sys.modules)}))
 """ % (HEAVY,)
 
 
@@ -74,6 +76,18 @@ def test_commands_import_no_plotting_colour_or_unused_device_modules(tmp_path, a
     result = probe(tmp_path, *[a.format(out=tmp_path) for a in args])
     assert result["status"] == 0
     assert sorted(set(result["heavy"]) - set(allowed)) == []
+
+
+# Imported by ``info`` before, used only to evaluate, differentiate, time or
+# suggest a name in an error: each is imported where it is used.
+NOT_FOR_INFO = ("adelta.emit.numpy", "adelta.transform.gradient", "adelta.transform.jump_classes",
+                "adelta.transform.sparsity", "statistics", "difflib")
+
+
+def test_info_imports_neither_the_evaluator_nor_the_gradient_transform(tmp_path):
+    result = probe(tmp_path, "info", "corpus/disk.adsl")
+    assert result["status"] == 0
+    assert sorted(set(result["modules"]) & set(NOT_FOR_INFO)) == []
 
 
 def test_parser_works_when_the_cache_cannot_be_written(tmp_path):

@@ -28,7 +28,6 @@ The result is a ``Program`` whose outputs ``r``, ``g``, ``b`` are
 
 from __future__ import annotations
 
-import difflib
 from dataclasses import dataclass, field
 
 from adelta.diagnostics import AdeltaError, Diagnostic, Span, NO_SPAN
@@ -113,6 +112,13 @@ class _Stop(Exception):
 
 def err(span, message) -> AdeltaError:
     return AdeltaError(message, span if span is not None else NO_SPAN)
+
+
+def _did_you_mean(name: str, known) -> str:
+    """`` (did you mean 'x'?)`` for the closest known name, or ''."""
+    import difflib  # only an error pays for it
+    close = difflib.get_close_matches(name, known, n=1)
+    return f" (did you mean '{close[0]}'?)" if close else ""
 
 
 class Elaborator:
@@ -475,9 +481,7 @@ class Elaborator:
             raise err(span, f"{name} is not supported: {UNSUPPORTED_NAMES[name]} are outside "
                       f"adelta's GLSL subset (no texture sampling)")
         known = [n for sc in self.frame.scopes for n in sc] + list(self.globals) + list(UNIFORMS)
-        close = difflib.get_close_matches(name, known, n=1)
-        hint = f" (did you mean '{close[0]}'?)" if close else ""
-        raise err(span, f"unknown name '{name}'{hint}")
+        raise err(span, f"unknown name '{name}'{_did_you_mean(name, known)}")
 
     def find_var(self, name: str) -> Var | None:
         for scope in reversed(self.frame.scopes):
@@ -1181,9 +1185,7 @@ class Elaborator:
         if name in B.UNSUPPORTED_FUNCTIONS:
             raise err(e.span, f"{name}() is not supported: {B.UNSUPPORTED_FUNCTIONS[name]}")
         known = list(self.functions) + list(self.builtins)
-        close = difflib.get_close_matches(name, known, n=1)
-        hint = f" (did you mean '{close[0]}'?)" if close else ""
-        raise err(e.span, f"unknown function '{name}'{hint}")
+        raise err(e.span, f"unknown function '{name}'{_did_you_mean(name, known)}")
 
     def array_ctor(self, e: A.Call) -> Val:
         ts = e.callee
