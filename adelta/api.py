@@ -22,6 +22,7 @@ import os
 import time as _time
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -32,6 +33,10 @@ from adelta.params import (ParamInfo, ParamLayout, count, finite_number, parse_r
                            seed_value)
 from adelta.sema.continuity import Continuity, analyse
 from adelta.ir.passes import rebuild
+
+if TYPE_CHECKING:  # imported where used: loading a shader needs neither
+    from adelta.emit.numpy import EvalInputs
+    from adelta.transform.gradient import Wrt
 
 GRAD_METHODS = ("adelta", "ad", "fd", "spsa")
 DEFAULT_FD_STEP = 1e-3
