@@ -37,7 +37,6 @@ from adelta.parser import ast
 from adelta.parser.builder import AstBuilder
 from adelta.parser.lexer import AdslLexer
 from adelta.parser.preprocess import has_code, preprocess
-from adelta.parser.syntax_errors import syntax_error
 
 __all__ = ["parse", "parse_file", "GRAMMAR_PATH"]
 
@@ -100,6 +99,7 @@ def parse(text: str, path: str = "<input>") -> ast.TranslationUnit:
     try:
         unit = parser.parse(tokens)
     except UnexpectedToken as err:
+        from adelta.parser.syntax_errors import syntax_error  # only a syntax error pays for it
         raise syntax_error(err, tokens, source, parser) from None
     except LarkError as err:  # not expected from an LALR parse over a token list
         where = tokens[-1].span if tokens else Span(source, 1, 1)
