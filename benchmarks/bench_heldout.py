@@ -11,7 +11,7 @@ default options apart from ``restarts``, ``size``, ``time_budget`` (and
 ``method``, to record FD and SPSA beside Aδ).  Per restart: its final L2,
 success (L2 within 2x of the true parameters'), the depth orders /
 crossings its final parameters render right (``count_orders`` on a render
-at the target's full size), and the seconds at which its logged L2 first
+at the truth JSON's ``check_size``), and the seconds at which its logged L2 first
 came within 2x (from its kernel build; the restarts run in parallel).  A
 scene succeeds when one restart both reaches the L2 and gets every order
 right.
@@ -56,7 +56,7 @@ def true_loss(shader_path, target_path, truth, size):
 def orders_of(shader_path, vector, truth, mt):
     from adelta import api
     shader = api.load(str(shader_path))
-    n = truth["size"][0]
+    n = truth["check_size"]
     return mt.count_orders(shader.render((n, n), vector), truth)
 
 

@@ -123,7 +123,12 @@ def draw_rings(rings, crossings, w, stroke, stroke_rgb=(0, 0, 0), spread=0.5):
 
 # ---------------------------------------------------------------- scenes
 
-def celtic6():
+def _drawn(crossings, flip):
+    """The crossings as drawn: flip swaps over and under at every one."""
+    return [dict(x, over=x["under"], under=x["over"]) for x in crossings] if flip else crossings
+
+
+def celtic6(flip=False):
     """Six rings of radius 0.165 on a hexagon of circumradius 0.27 around
     the centre; ring i over ring i+1 at their outer crossing, under it at
     the inner one, which alternates over and under along every ring."""
@@ -137,7 +142,7 @@ def celtic6():
         outer, inner = (p, q) if np.linalg.norm(p - 0.5) > np.linalg.norm(q - 0.5) else (q, p)
         crossings.append({"point": outer, "over": i, "under": j})
         crossings.append({"point": inner, "over": j, "under": i})
-    img = draw_rings([(c, r, (255, 255, 255)) for c in centres], crossings, w, stroke)
+    img = draw_rings([(c, r, (255, 255, 255)) for c in centres], _drawn(crossings, flip), w, stroke)
     waves = _weave_waves(centres, crossings, r, w)
     params = {"ring_center": [list(c) for c in centres], "ring_radius": [r] * n,
               "ring_wave": waves, "band_half_width": w, "stroke_width": stroke}
@@ -191,14 +196,15 @@ SQ_A = (240, 140, 30)
 SQ_B = (30, 150, 150)
 
 
-def squares():
+def squares(flip=False):
     """Square A (orange, centre (0.42, 0.45), half-size 0.2) in front of
     square B (teal, centre (0.6, 0.6), half-size 0.18), on light grey."""
     back = (235, 235, 225)
     img, draw = _canvas()
     draw.rectangle([0, 0, SIZE * SS, SIZE * SS], fill=back)
     a, ha, b, hb = (0.42, 0.45), 0.2, (0.6, 0.6), 0.18
-    for (c, h, rgb) in ((b, hb, SQ_B), (a, ha, SQ_A)):   # B first: A in front
+    order = ((a, ha, SQ_A), (b, hb, SQ_B)) if flip else ((b, hb, SQ_B), (a, ha, SQ_A))
+    for (c, h, rgb) in order:   # the last one drawn is in front: A (B with flip)
         draw.rectangle([_px(c[0] - h), _px(1 - c[1] - h), _px(c[0] + h) - 1, _px(1 - c[1] + h) - 1],
                        fill=rgb)
     img = img.reduce(SS)
@@ -216,7 +222,7 @@ def squares():
 OLY = [(0, 129, 200), (250, 180, 40), (20, 20, 20)]
 
 
-def olympic3():
+def olympic3(flip=False):
     """Blue, yellow and black rings of radius 0.185 (half-width 0.02),
     centres 0.28 apart in x, the middle one 0.18 lower; at each pair's
     right-hand crossing the upper ring (blue, black) is over, at the
@@ -230,7 +236,8 @@ def olympic3():
         up, low = (i, i + 1) if i == 0 else (i + 1, i)
         crossings.append({"point": right, "over": up, "under": low})
         crossings.append({"point": left, "over": low, "under": up})
-    img = draw_rings([(c, r, rgb) for c, rgb in zip(centres, OLY)], crossings, w, 0.0, spread=0.45)
+    img = draw_rings([(c, r, rgb) for c, rgb in zip(centres, OLY)], _drawn(crossings, flip), w, 0.0,
+                     spread=0.45)
     params = {"ring_center": [list(c) for c in centres], "ring_radius": [r] * 3,
               "ring_half_width": [w] * 3, "ring_color": [[v / 255 for v in c] for c in OLY],
               "ring_tilt": [0.6, -0.6, 0.6]}
@@ -303,6 +310,9 @@ def occlusion():
     orders = [{"kind": "occlusion", "front": "sphere"}]
     return img, params, orders, {}
 
+
+# the size at which the benchmark renders a fitted shader to count its orders
+CHECK_SIZE = {"occlusion": 128}
 
 SCENES = {
     "celtic6": (celtic6, "celtic6.adsl"),
@@ -389,11 +399,14 @@ def _both_hit(uv):
 
 # ---------------------------------------------------------------- writing
 
-def make(name):
-    """(PIL image, truth dict) of one scene."""
+def make(name, flip=False):
+    """(PIL image, truth dict) of one scene.  ``flip`` (the 2D scenes)
+    draws every depth order the other way round, the truth unchanged: a
+    picture whose orders are all wrong, for checking ``count_orders``."""
     fn, shader = SCENES[name]
-    img, params, orders, geometry = fn()
-    truth = {"scene": name, "shader": shader, "size": [SIZE, SIZE], "params": _plain(params),
+    img, params, orders, geometry = fn(flip=True) if flip else fn()
+    truth = {"scene": name, "shader": shader, "size": [SIZE, SIZE],
+             "check_size": CHECK_SIZE.get(name, SIZE // 2), "params": _plain(params),
              "orders": _plain(orders), "geometry": _plain(geometry)}
     return img, truth
 

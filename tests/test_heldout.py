@@ -1,0 +1,121 @@
+"""The held-out protocol's fast part (benchmarks/heldout/make_targets.py).
+
+The targets are drawn outside adelta (Pillow, and a numpy ray caster); these
+tests check that the generator is deterministic and matches the committed
+files, that each scene's shader at the true parameters draws its target,
+and that the depth-order counters tell a right picture from a flipped one.
+The fits themselves are benchmarks/bench_heldout.py's (minutes, not CI).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from adelta import api
+from adelta.fit.loss import l2
+from adelta.io.images import read_image
+
+ROOT = Path(__file__).resolve().parent.parent
+HELDOUT = ROOT / "benchmarks" / "heldout"
+
+
+@pytest.fixture(scope="module")
+def mt():
+    spec = importlib.util.spec_from_file_location("adelta_heldout_targets_test",
+                                                  HELDOUT / "make_targets.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def made(mt):
+    """name -> (pixels in [0, 1], truth) for the 2D scenes, drawn afresh."""
+    out = {}
+    for name in ("celtic6", "squares", "olympic3"):
+        img, truth = mt.make(name)
+        out[name] = (np.asarray(img, np.float64) / 255.0, truth)
+    return out
+
+
+def _shader(truth):
+    return api.load(str(HELDOUT / truth["shader"]))
+
+
+def test_heldout_targets_are_deterministic_and_committed(mt, made):
+    for name, (pixels, truth) in made.items():
+        committed = read_image(str(HELDOUT / "targets" / f"{name}.png"))
+        assert np.array_equal(np.round(committed * 255), np.round(pixels * 255)), name
+        on_disk = json.loads((HELDOUT / "targets" / f"{name}.json").read_text())
+        assert on_disk == json.loads(json.dumps(truth)), name
+    again, truth = mt.make("celtic6")
+    assert np.array_equal(np.asarray(again, np.float64) / 255.0, made["celtic6"][0])
+    assert truth == made["celtic6"][1]
+    # the ray-cast target (7 s to draw: its pixels are checked by the last test)
+    occ = json.loads((HELDOUT / "targets" / "occlusion.json").read_text())["params"]
+    assert occ["sphere_center"] == list(mt.SPHERE["center"])
+    assert occ["box_center"] == list(mt.BOX["center"]) and occ["box_half"] == list(mt.BOX["half"])
+
+
+@pytest.mark.parametrize("name,size,true_max,file_min", [
+    ("celtic6", 320, 0.01, 0.1),      # thin strokes: the hard render's edges cost most
+    ("squares", 160, 5e-4, 0.02),
+    ("olympic3", 160, 4e-3, 0.05),
+])
+def test_heldout_true_parameters_draw_the_target(made, name, size, true_max, file_min):
+    _, truth = made[name]
+    target = read_image(str(HELDOUT / "targets" / f"{name}.png"), size=(size, size))
+    shader = _shader(truth)
+    assert l2(shader.render((size, size), truth["params"]), target) < true_max
+    # the file's values are a guess, far from the target
+    assert l2(shader.render((size, size)), target) > file_min
+
+
+def test_celtic6_crossing_counter_right_and_flipped(mt, made):
+    pixels, truth = made["celtic6"]
+    assert len(truth["orders"]) == 12
+    assert mt.count_orders(pixels, truth) == (12, 12)
+    flipped, _ = mt.make("celtic6", flip=True)
+    assert mt.count_orders(np.asarray(flipped, np.float64) / 255.0, truth) == (0, 12)
+    shader = _shader(truth)
+    n = truth["check_size"]
+    assert mt.count_orders(shader.render((n, n), truth["params"]), truth) == (12, 12)
+
+
+def test_olympic3_crossing_counter_right_and_flipped(mt, made):
+    pixels, truth = made["olympic3"]
+    assert mt.count_orders(pixels, truth) == (4, 4)
+    flipped, _ = mt.make("olympic3", flip=True)
+    assert mt.count_orders(np.asarray(flipped, np.float64) / 255.0, truth) == (0, 4)
+    n = truth["check_size"]
+    assert mt.count_orders(_shader(truth).render((n, n), truth["params"]), truth) == (4, 4)
+
+
+def test_squares_depth_order_counter(mt, made):
+    pixels, truth = made["squares"]
+    assert mt.count_orders(pixels, truth) == (1, 1)
+    flipped, _ = mt.make("squares", flip=True)
+    assert mt.count_orders(np.asarray(flipped, np.float64) / 255.0, truth) == (0, 1)
+    shader = _shader(truth)
+    n = truth["check_size"]
+    assert mt.count_orders(shader.render((n, n), truth["params"]), truth) == (1, 1)
+    # the shader's file values have B in front: the wrong order
+    assert mt.count_orders(shader.render((n, n)), truth) == (0, 1)
+
+
+def test_occlusion_ray_caster_matches_shader_and_order_counter(mt):
+    n, ss = 64, mt.RAY_SS
+    rgb, which = mt.cast(mt._pixel_uv(n, ss))
+    cast = rgb.reshape(n, ss, n, ss, 3).mean(axis=(1, 3))
+    assert {0, 1, 2} <= set(np.unique(which))
+    truth = json.loads((HELDOUT / "targets" / "occlusion.json").read_text())
+    shader = _shader(truth)
+    assert l2(shader.render((n, n), truth["params"]), cast) < 2e-3
+    assert mt.count_orders(cast, truth) == (1, 1)
+    behind = dict(truth["params"], sphere_center=[-0.25, -0.1, 5.0])   # the box now in front
+    assert mt.count_orders(shader.render((n, n), behind), truth) == (0, 1)
