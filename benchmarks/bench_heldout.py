@@ -1,14 +1,15 @@
 """The held-out protocol: fit targets that adelta did not draw.
 
     python benchmarks/bench_heldout.py -o OUTDIR [--restarts 4] [--size 128]
-        [--time-budget 120] [--method adelta] [--scenes celtic6,squares,...]
+        [--time-budget 120] [--scenes celtic6,squares,...] [--compare celtic6]
 
 For every scene of ``benchmarks/heldout/make_targets.py`` (targets written
 afresh into OUTDIR/targets, deterministically): the true parameters'
 L2 (our shader rendered at them, at the fitting size, against the target
 read at that size the way ``fit`` reads it), then ``adelta.fit.fit`` with
 default options apart from ``restarts``, ``size``, ``time_budget`` (and
-``method``, to record FD and SPSA beside Aδ).  Per restart: its final L2,
+``method``: the ``--compare`` scenes are fitted with FD and SPSA too, at
+the same budget, to record them beside Aδ).  Per restart: its final L2,
 success (L2 within 2x of the true parameters'), the depth orders /
 crossings its final parameters render right (``count_orders`` on a render
 at the truth JSON's ``check_size``), and the seconds at which its logged L2 first
@@ -110,17 +111,23 @@ def main(argv=None):
     ap.add_argument("--restarts", type=int, default=4)
     ap.add_argument("--size", type=int, default=128, help="fitting size N (NxN)")
     ap.add_argument("--time-budget", type=float, default=120.0, help="seconds per scene and method")
-    ap.add_argument("--methods", default="adelta", help="comma-separated: adelta,fd,spsa")
+    ap.add_argument("--compare", default="celtic6",
+                    help="scenes also fitted with fd and spsa at the same budget (comma-separated, "
+                         "default celtic6; '' for none)")
     mt_names = ",".join(load_make_targets().SCENES)
     ap.add_argument("--scenes", default=mt_names, help=f"comma-separated (default {mt_names})")
     args = ap.parse_args(argv)
     mt = load_make_targets()
+    for name in args.scenes.split(",") + [c for c in args.compare.split(",") if c]:
+        if name not in mt.SCENES:
+            ap.error(f"unknown scene {name!r} (known: {mt_names})")
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     mt.main([str(out / "targets")])
     results = []
     for name in args.scenes.split(","):
-        for method in args.methods.split(","):
+        methods = ["adelta"] + (["fd", "spsa"] if name in args.compare.split(",") else [])
+        for method in methods:
             r = run_scene(name, mt, out, args.restarts, args.size, args.time_budget, method)
             results.append(r)
             print(table([r]).splitlines()[-1], flush=True)
