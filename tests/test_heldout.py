@@ -119,3 +119,11 @@ def test_occlusion_ray_caster_matches_shader_and_order_counter(mt):
     assert mt.count_orders(cast, truth) == (1, 1)
     behind = dict(truth["params"], sphere_center=[-0.25, -0.1, 5.0])   # the box now in front
     assert mt.count_orders(shader.render((n, n), behind), truth) == (0, 1)
+
+
+def test_celtic6_plane_depths_cannot_weave_it(mt):
+    # why celtic6.adsl exists beside corpus/celtic_knot.adsl: weights y > 0
+    # on the crossings' inequalities for plane depths that sum to zero
+    y, residual = mt.plane_weave_certificate()
+    assert y.shape == (12,) and y.min() > 0.1 and abs(y.sum() - 6.0) < 1e-9
+    assert residual < 1e-12

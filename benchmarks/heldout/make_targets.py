@@ -25,8 +25,12 @@ render against them (``benchmarks/bench_heldout.py`` on fitted renders,
 
 ``celtic6``   six equal rings on a hexagon, each a white band outlined by
               black strokes 10 px wide, 12 crossings, over and under
-              alternating along every ring (no plane depth per ring can
-              weave that: the shader's depth varies as cos 2(angle)).
+              alternating along every ring.  No plane depth per ring
+              (``corpus/celtic_knot.adsl``'s model, whose ten rings could
+              not leave the canvas either) can weave that: the 12
+              crossing-point inequalities have a Farkas certificate
+              (``plane_weave_certificate``), so ``celtic6.adsl``'s depth
+              adds a second harmonic of the angle about the ring.
 ``squares``   two overlapping squares, A (orange) in front of B (teal);
               the shader's file values have B in front.
 ``olympic3``  three interlocking coloured rings, smaller and closer than
@@ -128,10 +132,11 @@ def _drawn(crossings, flip):
     return [dict(x, over=x["under"], under=x["over"]) for x in crossings] if flip else crossings
 
 
-def celtic6(flip=False):
+def celtic6_geometry():
     """Six rings of radius 0.165 on a hexagon of circumradius 0.27 around
     the centre; ring i over ring i+1 at their outer crossing, under it at
-    the inner one, which alternates over and under along every ring."""
+    the inner one, which alternates over and under along every ring.
+    Returns (centres, crossings, (radius, half-width, stroke))."""
     n, big_r, r, w, stroke = 6, 0.27, 0.165, 0.035, 10.0 / SIZE
     centres = [(0.5 + big_r * math.cos(math.pi / 2 + 2 * math.pi * i / n),
                 0.5 + big_r * math.sin(math.pi / 2 + 2 * math.pi * i / n)) for i in range(n)]
@@ -142,6 +147,12 @@ def celtic6(flip=False):
         outer, inner = (p, q) if np.linalg.norm(p - 0.5) > np.linalg.norm(q - 0.5) else (q, p)
         crossings.append({"point": outer, "over": i, "under": j})
         crossings.append({"point": inner, "over": j, "under": i})
+    return centres, crossings, (r, w, stroke)
+
+
+def celtic6(flip=False):
+    centres, crossings, (r, w, stroke) = celtic6_geometry()
+    n = len(centres)
     img = draw_rings([(c, r, (255, 255, 255)) for c in centres], _drawn(crossings, flip), w, stroke)
     waves = _weave_waves(centres, crossings, r, w)
     params = {"ring_center": [list(c) for c in centres], "ring_radius": [r] * n,
@@ -190,6 +201,31 @@ def _weave_waves(centres, crossings, radius, half_width, margin=0.1):
     if (a @ v).min() < margin:
         raise RuntimeError("no wave vectors weave these crossings")
     return [[round(float(c), 4) for c in v[4 * i:4 * i + 4]] for i in range(n)]
+
+
+def plane_weave_certificate():
+    """Why a plane per ring cannot weave celtic6: with z_i = t_i . (uv -
+    c_i), "over beats under at crossing k" is row_k . t > 0 (t the six
+    tilts stacked).  Returns (y, residual): weights y >= 0 (one for every
+    outer crossing, another for every inner one, by symmetry) with y . rows
+    = 0 up to ``residual``; such y means no t satisfies every row
+    (Farkas' lemma)."""
+    centres, crossings, _ = celtic6_geometry()
+    cs = np.asarray(centres, float)
+    rows = []
+    for o in crossings:
+        row = np.zeros(2 * len(cs))
+        p = np.asarray(o["point"], float)
+        row[2 * o["over"]:2 * o["over"] + 2] += p - cs[o["over"]]
+        row[2 * o["under"]:2 * o["under"] + 2] -= p - cs[o["under"]]
+        rows.append(row)
+    rows = np.array(rows)
+    outer, inner = rows[0::2].sum(axis=0), rows[1::2].sum(axis=0)
+    # a * outer + b * inner = 0 with a + b = 1
+    m = np.stack([outer, inner], axis=1)
+    ab, *_ = np.linalg.lstsq(np.vstack([m, [1.0, 1.0]]), np.r_[np.zeros(len(outer)), 1.0], rcond=None)
+    y = np.tile(ab, len(cs))
+    return y, float(np.abs(y @ rows).max())
 
 
 SQ_A = (240, 140, 30)
