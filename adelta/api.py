@@ -224,7 +224,9 @@ class Shader:
         out = []
         for p in self.params:
             out.append({"name": p.name, "type": p.type_name, "init": p.nested(p.init),
-                        "range": [p.lo, p.hi] if p.bounded else None, "dirac": bool(p.dirac)})
+                        "range": [p.lo, p.hi] if p.bounded else None,
+                        "init_range": list(p.init_range) if p.init_range is not None else None,
+                        "dirac": bool(p.dirac)})
         return out
 
     # ------------------------------------------------------------ evaluation

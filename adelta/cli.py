@@ -184,7 +184,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "max(50, 20%% of --iters) iterations")
     p.add_argument("--no-early-stop", action="store_true",
                    help="run exactly --iters gradient steps per restart (no convergence stop)")
-    p.add_argument("--restarts", type=int, default=1, help="restarts, run in parallel (default 1)")
+    p.add_argument("--restarts", type=int, default=1,
+                   help="restarts, run in parallel (default 1): restart 0 starts from the file's values "
+                        "(or --init), the others near them (within 15%% of each range), or from a "
+                        "parameter's 'init in [LO, HI]' interval")
     p.add_argument("--seed", type=int, default=0, help="seed of restarts, noise and spsa (default 0)")
     p.add_argument("--method", choices=("adelta", "ad", "fd", "spsa"), default="adelta",
                    help="gradient method (default adelta)")
@@ -193,7 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
                    help="stop after this many seconds of wall time, counted once the kernels are "
                         "built; a fit that ran no iteration is an error")
-    p.add_argument("--init", default=None, metavar="P.json", help="starting parameters of restart 0")
+    p.add_argument("--init", default=None, metavar="P.json", help="starting parameters of restart 0 (later restarts draw around them)")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted fit: start from OUTDIR/params.json with the "
                         "iterations it had left (OUTDIR/summary.json), appending to its loss.csv "
@@ -249,7 +252,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR")
     p.add_argument("--size", default=None, help="fitting size WIDTHxHEIGHT (default: the target's)")
     p.add_argument("--resample", action="store_true", help=_RESAMPLE_HELP)
-    p.add_argument("--restarts", type=int, default=4, help="restarts per variant (default 4; paper 100)")
+    p.add_argument("--restarts", type=int, default=4, help="restarts per variant (default 4; paper 100), drawn from the ranges "
+                        "(or a parameter's 'init in [LO, HI]')")
     p.add_argument("--iters", type=int, default=300, help="iterations per restart (default 300; paper 2000)")
     p.add_argument("--spsa-iters", type=int, default=None, help="SPSA iterations per restart (default --iters)")
     p.add_argument("--variants", default="ours,ours_norv,fd,fd_norv,spsa,spsa_norv",
@@ -370,13 +374,14 @@ def cmd_info(args):
     if not rows:
         print(f"{args.file}: no parameters")
         return 0
-    print(f"{'name':<16} {'type':<10} {'dirac':<6} {'range':<18} init")
+    print(f"{'name':<16} {'type':<10} {'dirac':<6} {'range':<18} {'init in':<18} init")
     for r in rows:
         rng = f"[{r['range'][0]:g}, {r['range'][1]:g}]" if r["range"] else "unbounded"
+        restart = f"[{r['init_range'][0]:g}, {r['init_range'][1]:g}]" if r["init_range"] else "-"
         init = json.dumps(r["init"])
         if len(init) > 40:
             init = init[:37] + "..."
-        print(f"{r['name']:<16} {r['type']:<10} {'yes' if r['dirac'] else 'no':<6} {rng:<18} {init}")
+        print(f"{r['name']:<16} {r['type']:<10} {'yes' if r['dirac'] else 'no':<6} {rng:<18} {restart:<18} {init}")
     return 0
 
 

@@ -2,8 +2,10 @@
 
 A ``param`` declaration becomes a ``ParamInfo``: a name, a GLSL type
 (``float``, ``vec2``, ``vec3``, ``vec4``, or a fixed-size array of these),
-its initial value flattened to floats, an optional per-component range and,
-after continuity analysis, whether it is a Dirac parameter.  Parameter
+its initial value flattened to floats, an optional per-component range, an
+optional restart interval (``init in [LO, HI]``: where restarts draw the
+parameter's components from, inside the range) and, after continuity
+analysis, whether it is a Dirac parameter.  Parameter
 values travel through adelta as flat float64 vectors in declaration order;
 ``ParamLayout`` maps names and components (``center.y``, ``r[3]``,
 ``col[2].z``) to offsets in that vector.
@@ -40,6 +42,8 @@ class ParamInfo:
     span: Span = field(default=NO_SPAN, repr=False)
     init_span: Span = field(default=NO_SPAN, repr=False)
     annotations: tuple[str, ...] = ()
+    init_lo: float | None = None  # the restart interval, ``init in [init_lo, init_hi]``
+    init_hi: float | None = None
 
     @property
     def ncomp(self) -> int:
@@ -56,6 +60,11 @@ class ParamInfo:
     @property
     def bounded(self) -> bool:
         return self.lo is not None and self.hi is not None
+
+    @property
+    def init_range(self) -> tuple[float, float] | None:
+        """``(LO, HI)`` of the ``init in [LO, HI]`` clause, None without one."""
+        return (self.init_lo, self.init_hi) if self.init_lo is not None and self.init_hi is not None else None
 
     def component_names(self) -> list[str]:
         names = []
@@ -121,6 +130,17 @@ class ParamLayout:
                 o = self.offsets[p.name]
                 lo[o:o + p.size] = p.lo
                 hi[o:o + p.size] = p.hi
+        return lo, hi
+
+    def init_lo_hi(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-component restart intervals (``init in``); NaN where the
+        declaration has none."""
+        lo = np.full(self.size, np.nan)
+        hi = np.full(self.size, np.nan)
+        for p in self.params:
+            if p.init_range is not None:
+                o = self.offsets[p.name]
+                lo[o:o + p.size], hi[o:o + p.size] = p.init_range
         return lo, hi
 
     def component(self, spec: str) -> int:

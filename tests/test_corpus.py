@@ -47,7 +47,8 @@ def test_info_json_reports_dirac_parameters(capsys):
     assert main(["info", "corpus/disk.adsl", "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     rows = {p["name"]: p for p in info["params"]}
-    assert rows["radius"] == {"name": "radius", "type": "float", "init": 0.25, "range": [0.02, 0.6], "dirac": True}
+    assert rows["radius"] == {"name": "radius", "type": "float", "init": 0.25, "range": [0.02, 0.6],
+                              "init_range": None, "dirac": True}
     assert rows["center"]["dirac"] and not rows["fill"]["dirac"]
     assert rows["back"]["range"] is None and rows["back"]["init"] == [1.0, 1.0, 1.0]
 

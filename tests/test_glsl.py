@@ -652,3 +652,24 @@ def test_shadertoy_idioms_export_strictly(tmp_path):
     assert "#if HW_PERFORMANCE == 0" in code
     for size in SIZES:
         assert mismatch_fraction(shader.render(size), render_gl(shader, size)) <= MAX_EDGE_FRACTION
+
+
+def test_export_drops_the_init_in_clause():
+    """``init in [LO, HI]`` (where restarts start) is not GLSL: the export
+    drops it with the range, and the result compiles as GLSL ES 3.00."""
+    src = ("param vec2  center = vec2(0.5, 0.5) in [0.0, 1.0] init in [0.3, 0.7];\n"
+           "param float radius = 0.25 in [0.02, 0.6]  init in [0.2, 0.3] ;  // kept comment\n"
+           "param vec3  fill   = vec3(0.9, 0.2, 0.1) init in [0.0, 1.0];\n"
+           "void mainImage(out vec4 fragColor, in vec2 fragCoord) {\n"
+           "    vec2 uv = fragCoord / iResolution.y;\n"
+           "    float init = 1.0;\n"
+           "    fragColor = vec4(length(uv - center) < radius ? fill : vec3(init), 1.0);\n"
+           "}\n")
+    shader = Shader.from_source(src, "steered.adsl")
+    for vec in (None, perturbed(shader, 1)):
+        code = body(export_glsl(shader, vec))
+        assert " in [" not in code and "init in" not in code
+        assert re.search(r"^const float radius = [0-9.]+ ;  // kept comment$", code, re.M)
+        assert re.search(r"^const vec3  fill   = vec3\([^;]*\);$", code, re.M)
+        check_strict(export_glsl(shader, vec))
+    assert "init in" not in export_glsl(shader, uniforms=True)

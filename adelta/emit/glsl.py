@@ -622,8 +622,9 @@ class _Exporter:
         else:
             for es, ee, t in edits:
                 self.add(es, ee, t)
-        if d.lo is not None and d.hi is not None:
-            _, he = self.tx.span(d.hi.span)
+        last = d.init_hi if d.init_hi is not None else d.hi  # `in [..]`, `init in [..]`: dropped
+        if last is not None:
+            _, he = self.tx.span(last.span)
             close = text.find("]", he, e)
             self.add(ie, close + 1 if close >= 0 else he, "")
 

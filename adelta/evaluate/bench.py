@@ -5,8 +5,10 @@
 
 Every variant runs the same restarts (the same starting points).  By
 default every restart starts from a point drawn uniformly from the
-parameters' ranges (``adelta.fit.restarts.initial_vectors`` restarts
-1..N; unbounded components keep the file's values); ``--include-init``
+parameters' ranges, the paper's protocol (``adelta.fit.restarts.initial_vectors``
+restarts 1..N with ``spread=None``, not ``adelta fit``'s draws near the
+file's values; a parameter declared with ``init in [LO, HI]`` draws from
+that interval instead; unbounded components keep the file's values); ``--include-init``
 makes the first restart start from the file's values (``adelta fit``'s
 restart 0), which for a corpus file tuned to its target is no test at all.
 
@@ -399,7 +401,8 @@ def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4
                         report=lambda note: stream.write(note + "\n"))
     size = (target.shape[1], target.shape[0])
     base = shader.layout.init_vector()
-    inits = initial_vectors(shader.layout, base, restarts + (0 if include_init else 1), seed)
+    # the paper's protocol: restarts drawn from the whole ranges (or the `init in` intervals)
+    inits = initial_vectors(shader.layout, base, restarts + (0 if include_init else 1), seed, spread=None)
     if not include_init:
         inits = inits[1:]
     tasks, task_iters = [], []

@@ -54,20 +54,37 @@ class Progress:
     done: bool = False
 
 
-def initial_vectors(layout, base: np.ndarray, restarts: int, seed: int,
-                    frozen=()) -> list[np.ndarray]:
-    """The starting vector of each restart (see the module docstring)."""
+RESTART_SPREAD = 0.15  # default: restarts draw within 15% of each range around the start
+
+
+def initial_vectors(layout, base: np.ndarray, restarts: int, seed: int, frozen=(),
+                    spread: float | None = RESTART_SPREAD) -> list[np.ndarray]:
+    """The starting vector of each restart (see the module docstring):
+    restart 0 is ``base``; later ones draw each free component from its
+    ``init in`` interval when the file gives one, else (bounded
+    components) uniformly within ``spread`` x its range width of ``base``,
+    inside the range, or from the whole range when ``spread`` is None."""
     base = np.asarray(base, dtype=np.float64)
     lo, hi = layout.lo_hi()
-    bounded = np.isfinite(lo) & np.isfinite(hi)
+    ilo, ihi = layout.init_lo_hi()
     free = np.ones(layout.size, dtype=bool)
     free[list(frozen)] = False
-    mask = bounded & free
+    steered = free & np.isfinite(ilo) & np.isfinite(ihi)
+    bounded = free & ~steered & np.isfinite(lo) & np.isfinite(hi)
+    dlo, dhi = ilo.copy(), ihi.copy()  # the interval each component is drawn from
+    if spread is None:
+        dlo[bounded], dhi[bounded] = lo[bounded], hi[bounded]
+    else:
+        half = float(spread) * (hi[bounded] - lo[bounded])
+        centre = np.clip(base[bounded], lo[bounded], hi[bounded])
+        dlo[bounded] = np.maximum(lo[bounded], centre - half)
+        dhi[bounded] = np.minimum(hi[bounded], centre + half)
+    mask = steered | bounded
     out = [base.copy()]
     for k in range(1, restarts):
         u = np.random.default_rng([int(seed), k, 0x494E4954]).random(layout.size)
         v = base.copy()
-        v[mask] = lo[mask] + u[mask] * (hi[mask] - lo[mask])
+        v[mask] = dlo[mask] + u[mask] * (dhi[mask] - dlo[mask])
         out.append(v)
     return out
 

@@ -279,7 +279,9 @@ class Annotated(Stmt):
 
 @dataclass(eq=False)
 class ParamDecl(Node):
-    """``param TYPE NAME = INIT [in [LO, HI]];`` (``TYPE NAME[N]`` for arrays)."""
+    """``param TYPE NAME = INIT [in [LO, HI]] [init in [ILO, IHI]];``
+    (``TYPE NAME[N]`` for arrays); ``init_lo``/``init_hi`` bound the
+    values restarts start from."""
 
     type: TypeSpec
     name: str
@@ -287,6 +289,8 @@ class ParamDecl(Node):
     lo: Optional[Expr] = None
     hi: Optional[Expr] = None
     annotations: list[Annotation] = field(default_factory=list)
+    init_lo: Optional[Expr] = None
+    init_hi: Optional[Expr] = None
 
 
 @dataclass(eq=False)
@@ -373,7 +377,7 @@ NODE_CHILDREN: dict[str, tuple[str, ...]] = {
     "Discard": (),
     "Switch": ("subject", "body"),
     "Annotated": ("annotations", "stmt"),
-    "ParamDecl": ("annotations", "type", "init", "lo", "hi"),
+    "ParamDecl": ("annotations", "type", "init", "lo", "hi", "init_lo", "init_hi"),
     "StructField": ("type",),
     "StructDecl": ("fields",),
     "FuncParam": ("type",),

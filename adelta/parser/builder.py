@@ -119,6 +119,17 @@ def _join(first: Span, last: Span) -> Span:
     return Span(first.source, first.line, first.col, last.end_line, last.end_col)
 
 
+def _bounds(children, what: str) -> _Range:
+    """The two bounds of ``in [LO, HI]`` / ``init in [LO, HI]``; any other
+    count is an error located at the brackets."""
+    bounds = _nodes(children, ast.Expr)
+    if len(bounds) != 2:
+        opening = next(c for c in children if isinstance(c, Token) and c.value == "[")
+        closing = [c for c in children if isinstance(c, Token) and c.value == "]"][-1]
+        raise AdeltaError(f"{what} takes two bounds, got {len(bounds)}", _join(opening.span, closing.span))
+    return _Range(bounds[0], bounds[1], span_of(children))
+
+
 def _nodes(children, cls=ast.Node) -> list:
     return [c for c in children if isinstance(c, cls)]
 
@@ -295,16 +306,19 @@ class AstBuilder:
                              qualifier, const, span=span_of(children))
 
     def param_decl(self, children):
-        _, precision, type_spec, name, suffix, _, init, range_, _ = children
+        _, precision, type_spec, name, suffix, _, init, range_, init_range, _ = children
         if precision is not None:
             type_spec.precision = precision.value
         lo, hi = (range_.lo, range_.hi) if range_ is not None else (None, None)
+        ilo, ihi = (init_range.lo, init_range.hi) if init_range is not None else (None, None)
         return ast.ParamDecl(_with_array(type_spec, suffix), name.value, init, lo, hi,
-                             span=span_of(children))
+                             init_lo=ilo, init_hi=ihi, span=span_of(children))
 
     def param_range(self, children):
-        lo, hi = _nodes(children, ast.Expr)
-        return _Range(lo, hi, span_of(children))
+        return _bounds(children, "a parameter's range 'in [LO, HI]'")
+
+    def param_init_range(self, children):
+        return _bounds(children, "a parameter's restart interval 'init in [LO, HI]'")
 
     def struct_decl(self, children):
         name = children[1]

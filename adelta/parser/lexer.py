@@ -10,7 +10,9 @@ rest is classified here, with the little context GLSL needs:
   ``S s;`` is a declaration and ``S(1.0)`` a constructor (C's typedef
   problem, solved in the lexer so the grammar stays LALR(1));
 * ``param`` is the ``PARAM`` keyword only at top level before a type, so old
-  shaders may keep a variable called ``param``;
+  shaders may keep a variable called ``param``; likewise ``init`` is the
+  ``INIT`` keyword only at top level before ``in`` (a parameter's
+  ``init in [LO, HI]`` clause), an identifier everywhere else;
 * ``@name`` is one ``ANNOT`` token, and a ``(`` written right after it is
   ``ANNOT_LPAR``, which keeps ``@name (x);`` apart from ``@name(x)``;
 * an identifier after ``.`` is always a field name.
@@ -46,7 +48,7 @@ _FLOAT_LITERAL = re.compile(r"(?:(?:\d+\.\d*|\.\d+)(?:[eE][+-]?\d+)?|\d+[eE][+-]
 READABLE_TERMINALS = {
     "IDENT": "identifier", "TYPE_NAME": "type", "BASIC_TYPE": "type",
     "PRECISION_QUALIFIER": "precision qualifier", "FLOATCONST": "number",
-    "INTCONST": "number", "BOOLCONST": "'true' or 'false'", "PARAM": "'param'",
+    "INTCONST": "number", "BOOLCONST": "'true' or 'false'", "PARAM": "'param'", "INIT": "'init in'",
     "ANNOT": "annotation", "ANNOT_LPAR": "'('", "COMPOUND_ASSIGN": "assignment operator", "STRINGCONST": "string",
     "$END": "end of input",
 }
@@ -153,6 +155,9 @@ class AdslLexer(Lexer):
                 and (following.text in BASIC_TYPES or following.text in PRECISION_QUALIFIERS
                      or following.text in struct_names):
             return "PARAM"
+        if text == "init" and depth == 0 and following is not None and following.kind == IDENT \
+                and following.text == "in":
+            return "INIT"
         return "IDENT"
 
     def _other_type(self, tok: PPToken) -> str:

@@ -181,6 +181,8 @@ class SourcePrinter(ast.Visitor):
         text = f"param {self.typed_name(node.type, node.name)} = {self.expr(node.init, ASSIGN)}"
         if node.lo is not None:
             text += f" in [{self.expr(node.lo, ASSIGN)}, {self.expr(node.hi, ASSIGN)}]"
+        if node.init_lo is not None:
+            text += f" init in [{self.expr(node.init_lo, ASSIGN)}, {self.expr(node.init_hi, ASSIGN)}]"
         return self.annotations_before(node.annotations) + text + ";"
 
     def visit_StructField(self, node):

@@ -306,9 +306,20 @@ class Elaborator:
             if lo > hi:
                 raise err(d.lo.span, f"inverted range [{lo:g}, {hi:g}] for parameter '{name}': "
                           f"the lower bound must come first")
+        init_lo = init_hi = None
+        if d.init_lo is not None:
+            init_lo = self.const_scalar(d.init_lo, f"lower bound of the restart interval of '{name}'")
+            init_hi = self.const_scalar(d.init_hi, f"upper bound of the restart interval of '{name}'")
+            where = f"restart interval 'init in [{init_lo:g}, {init_hi:g}]' of parameter '{name}'"
+            bounds = Span(d.init_lo.span.source, d.init_lo.span.line, d.init_lo.span.col,
+                          d.init_hi.span.end_line, d.init_hi.span.end_col)
+            if init_lo > init_hi:
+                raise err(bounds, f"inverted {where}: the lower bound must come first")
+            if lo is not None and not lo <= init_lo <= init_hi <= hi:
+                raise err(bounds, f"{where} is not inside its range [{lo:g}, {hi:g}]")
         info = ParamInfo(name, base.glsl(), t.n if isinstance(t, ArrayType) else None,
                          tuple(values), lo, hi, span=d.span, init_span=d.init.span,
-                         annotations=tuple(annotations))
+                         annotations=tuple(annotations), init_lo=init_lo, init_hi=init_hi)
         comps = []
         for j in range(info.size):
             self.b.span = d.span
