@@ -1,9 +1,33 @@
 """Restarts: where each starts, and running them on the machine's cores.
 
 Restart 0 starts from the given vector (the file's initial values or
-``--init``).  Restart k >= 1 draws every bounded, free component uniformly
-in its range from ``numpy.random.default_rng([seed, k, ...])``; unbounded
-and frozen components keep the given value.  Each restart also has its own
+``--init``).  Restart k >= 1 draws, from ``numpy.random.default_rng([seed,
+k, ...])``, each free component of a parameter declared with ``init in
+[LO, HI]`` uniformly from that interval, and each other bounded, free
+component uniformly within ``spread`` x its range width of the given value,
+inside the range (``RESTART_SPREAD`` = 0.15 for ``adelta fit``), or from
+the whole range with ``spread=None`` (``adelta bench``: the paper's
+protocol).  Unbounded and frozen components keep the given value.
+
+Why draw near the start by default: a range says what a value may be, not
+where a good image is, and most points of a wide box are images with
+nothing in common with the target (a ring's centre anywhere on the canvas,
+its radius anywhere from 0.03 to 0.4); the file's values (or ``--init``)
+are the author's layout.  Draws within 15% of each range keep a restart's
+picture recognisably that layout while moving every edge by many pixels
+(0.15 of a [0, 1] centre range is 15% of the image), so restarts explore
+near it instead of far from it.  Measured on ``corpus/ring.adsl`` and
+``corpus/ellipse_ring.adsl`` against their generated targets (the
+constant was chosen before either run; 96x96, 200 iterations, 15
+restarts k >= 1 over seeds 0-4), median final L2 drawn from the ranges
+-> near the start: ring 0.0718 -> 0.0019 (restarts below 0.006: 3 -> 13
+of 15; best 0.0015 -> 0.0014), ellipse_ring 0.0221 -> 0.0104 (at the
+best, about 0.0103: 3 -> 10 of 15).  Both files' values are close to
+their targets (restart 0 alone ends at 0.0015 and 0.0103), so this shows
+that restarts near a good layout keep its advantage; where the layout is
+far off, draws near it explore less than draws from the ranges: say where
+to look with ``init in`` per parameter, or start elsewhere with
+``--init``.  Each restart also has its own
 noise seed and SPSA generator (``optimize.restart_seeds``), so a restart's
 path depends only on (seed, k, inputs), never on which process ran it or
 when: the same seed and inputs give the same results, collected and sorted
