@@ -78,7 +78,8 @@ def test_init_in_clause_parses_prints_and_reaches_the_layout(steered):
     (" init in [0.2]", "1:50", "restart interval 'init in [LO, HI]' takes two bounds, got 1"),
     (" init in [0.2, 0.3, 0.4]", "1:50", "takes two bounds, got 3"),
     (" init in [vec2(0.2), 0.3]", "1:51", "lower bound of the restart interval of 'radius' must be a number"),
-    (" init [0.2, 0.3]", "1:42", "expected ';' or 'init in'"),
+    (" init [0.2, 0.3]", "1:42", "expected 'in' after 'init' (a restart interval reads 'init in [LO, HI]')"),
+    (" foo", "1:42", "expected ';' before identifier 'foo'"),
 ])
 def test_init_in_errors_are_located(tmp_path, capsys, clause, where, message):
     path = _decl(tmp_path, clause)

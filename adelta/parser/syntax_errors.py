@@ -5,8 +5,8 @@ what was expected, in the grammar's own spelling (``';'``, ``identifier``)
 and never in Lark's terminal names.  A few common mistakes get their own
 wording: a missing ``;`` (located just after the token it should follow,
 when the next token is on a later line) or ``)``, an undeclared struct used
-as a type, end of input inside a block (with a note pointing at the unclosed
-``{``).
+as a type, ``init`` without ``in`` after a parameter, end of input inside
+a block (with a note pointing at the unclosed ``{``).
 """
 
 from __future__ import annotations
@@ -23,6 +23,10 @@ from adelta.parser.preprocess import IDENT, PPToken
 # Order in which expected tokens are listed.
 _LISTING_ORDER = ["';'", "')'", "']'", "'}'", "','", "'='", "'('", "'{'", "identifier", "type"]
 _MAX_LISTED = 4
+# Clauses that may come before a ';' but are rarely what is missing: a
+# parameter's range already given, ``param float r = 0.5 in [0, 1]`` then a
+# new line still reads "expected ';'" (the ``init in`` clause is optional).
+_OPTIONAL_CLAUSES = frozenset({"'init in'"})
 
 
 def syntax_error(err: UnexpectedToken, tokens: list[PPToken], source: SourceFile,
@@ -46,7 +50,9 @@ def syntax_error(err: UnexpectedToken, tokens: list[PPToken], source: SourceFile
         message = "expected ';' after declaration"
     elif after_expression and (closer := next((c for c in ("')'", "']'", "':'") if c in expected), None)):
         message = f"expected {closer}"
-    elif expected == {"';'"}:
+    elif "'init in'" in expected and err.token.type == "IDENT" and err.token.value == "init":
+        message = "expected 'in' after 'init' (a restart interval reads 'init in [LO, HI]')"
+    elif expected - _OPTIONAL_CLAUSES == {"';'"}:
         message = f"expected ';' before {_describe(err.token)}"
     else:
         message = f"unexpected {_describe(err.token)}"
