@@ -196,7 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
                    help="stop after this many seconds of wall time, counted once the kernels are "
                         "built; a fit that ran no iteration is an error")
-    p.add_argument("--init", default=None, metavar="P.json", help="starting parameters of restart 0 (later restarts draw around them)")
+    p.add_argument("--init", default=None, metavar="P.json",
+                   help="starting parameters of restart 0 (later restarts draw around them)")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted fit: start from OUTDIR/params.json with the "
                         "iterations it had left (OUTDIR/summary.json), appending to its loss.csv "
@@ -252,7 +253,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR")
     p.add_argument("--size", default=None, help="fitting size WIDTHxHEIGHT (default: the target's)")
     p.add_argument("--resample", action="store_true", help=_RESAMPLE_HELP)
-    p.add_argument("--restarts", type=int, default=4, help="restarts per variant (default 4; paper 100), drawn from the ranges "
+    p.add_argument("--restarts", type=int, default=4,
+                   help="restarts per variant (default 4; paper 100), drawn from the ranges "
                         "(or a parameter's 'init in [LO, HI]')")
     p.add_argument("--iters", type=int, default=300, help="iterations per restart (default 300; paper 2000)")
     p.add_argument("--spsa-iters", type=int, default=None, help="SPSA iterations per restart (default --iters)")
