@@ -375,7 +375,7 @@ class Shader:
 
     def grad(self, size, param: str, params=None, method: str = "adelta", step: float | None = None,
              backend: str = "numpy", random_vars: bool = False, seed: int = 0, samples: int = 1,
-             time: float = 0.0, fp64: bool = False, rv_scale=DEFAULT_RV_SCALE,
+             time: float = 0.0, fp64: bool = False, rv_scale=None,
              seeds: dict[str, np.ndarray] | None = None) -> np.ndarray:
         """Per-pixel d(R+G+B)/d(param component), HxW float32, top row first
         (or d(sum of seed*colour) when ``seeds`` (top row first) is given).
@@ -385,7 +385,9 @@ class Shader:
         times its range's width, of an unbounded one ``step`` in parameter
         units; the map is the derivative in parameter units either way.
         ``rv_scale`` is a fraction of each Dirac parameter's range, or
-        per parameter as ``fit`` takes it (``"0.05,ring_tilt=2"``, a dict)."""
+        per parameter as ``fit`` takes it (``"0.05,ring_tilt=2"``, a dict);
+        None (the default) chooses each scale from the program at these
+        values and this size (``adelta.fit.rvscale``), as ``fit`` does."""
         from adelta.emit.numpy import EvalInputs
         from adelta.transform.gradient import Wrt
         if method not in GRAD_METHODS:
@@ -404,8 +406,10 @@ class Shader:
         vec = self.values(params)
         dtype = np.float64 if fp64 else np.float32
         be = get_backend(backend)
-        scales = self.default_scales(DEFAULT_RV_SCALE if rv_default is None else rv_default,
-                                     rv_overrides) if random_vars else None
+        scales = None
+        if random_vars:
+            from adelta.fit.rvscale import initial_scales
+            scales = initial_scales(self, size, vec, rv_default, rv_overrides, backend=backend, time=time)
         if method in ("adelta", "ad"):
             if seeds is None:  # d(R+G+B): seeds of one folded into the program, nothing to upload
                 prog = self._unit_seed_program(Wrt(Op.PARAM, comp), method, random_vars)

@@ -143,6 +143,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="list the parameters and whether each is a Dirac parameter")
     p.add_argument("file")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--size", default=None, metavar="WxH",
+                   help="also say, per Dirac parameter, whether the image grid of this size samples "
+                        "its discontinuities at the file's values (a 'sampled' column; an unsampled "
+                        "one, such as a depth order, gets large random variables in fit); "
+                        "evaluated on the numpy backend")
 
     p = sub.add_parser("render", help="render an image")
     p.add_argument("file")
@@ -161,7 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--random-vars", action="store_true", help="perturb Dirac parameters per pixel")
     p.add_argument("--rv-scale", default=None, metavar="S[,NAME=S...]",
                    help="random-variable scale as a fraction of each Dirac parameter's range "
-                        "(default 0.05); NAME=S sets it for one parameter or component, as in fit")
+                        "(default: chosen per parameter, as in fit); NAME=S sets it for one "
+                        "parameter or component, as in fit")
     p.add_argument("--seed", type=int, default=0)
 
     p = sub.add_parser("import", help="turn a Shadertoy shader's constants into parameters")
@@ -208,8 +214,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, default=0.01, help="Adam learning rate (default 0.01)")
     p.add_argument("--rv-scale", default=None, metavar="S[,NAME=S...]",
                    help="initial random-variable scale as a fraction of each Dirac parameter's "
-                        "range (default 0.05); NAME=S sets it for one parameter or component "
-                        "(0.05,ring_tilt=2)")
+                        "range (default: chosen per parameter at each restart's start: 0.05 where "
+                        "the image grid samples its edges, enough to reach a flip where it does "
+                        "not, e.g. a depth order); S replaces that for all, NAME=S for one "
+                        "parameter or component (0.05,ring_tilt=2)")
     p.add_argument("--loss", choices=("multiscale", "l2"), default="multiscale",
                    help="optimised loss (default multiscale); the reported loss is always L2")
     p.add_argument("--fp64", action="store_true", help="evaluate in double precision")
@@ -267,7 +275,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resamples", type=int, default=10000, help="expected-time resampling trials")
     p.add_argument("--loss", choices=("multiscale", "l2"), default="multiscale")
     p.add_argument("--rv-scale", default=None, metavar="S[,NAME=S...]",
-                   help="initial random-variable scale, as `adelta fit` takes it (default 0.05)")
+                   help="initial random-variable scale, as `adelta fit` takes it (default: chosen "
+                        "per parameter, as in fit)")
     p.add_argument("--quiet", action="store_true")
     return top
 
@@ -364,20 +373,41 @@ def cmd_info(args):
     shader = _load(args.file)
     rows = shader.info()
     _warn_initial_values_outside_ranges(shader)
+    if args.size is not None:
+        from adelta.api import parse_size
+        _add_sampled(shader, rows, parse_size(args.size))
     if args.json:
         print(json.dumps({"params": rows}, indent=2))
         return 0
     if not rows:
         print(f"{args.file}: no parameters")
         return 0
-    print(f"{'name':<16} {'type':<10} {'dirac':<6} {'range':<18} init")
+    sampled = args.size is not None
+    print(f"{'name':<16} {'type':<10} {'dirac':<6} " + (f"{'sampled':<8} " if sampled else "")
+          + f"{'range':<18} init")
     for r in rows:
         rng = f"[{r['range'][0]:g}, {r['range'][1]:g}]" if r["range"] else "unbounded"
         init = json.dumps(r["init"])
         if len(init) > 40:
             init = init[:37] + "..."
-        print(f"{r['name']:<16} {r['type']:<10} {'yes' if r['dirac'] else 'no':<6} {rng:<18} {init}")
+        column = ""
+        if sampled:
+            column = f"{ {True: 'yes', False: 'no', None: '-'}[r['sampled']]:<8} "
+        print(f"{r['name']:<16} {r['type']:<10} {'yes' if r['dirac'] else 'no':<6} {column}{rng:<18} {init}")
     return 0
+
+
+def _add_sampled(shader, rows, size):
+    """``rows`` (``Shader.info()``) gain "sampled": true when the image grid
+    samples the discontinuities of every random-variable component of the
+    parameter at the file's values, false when not, null for a parameter
+    with none (not Dirac, or ray-marched); ``adelta.fit.rvscale``."""
+    from adelta.fit.rvscale import sampled_components
+    found = sampled_components(shader, size, shader.values(None))
+    for r in rows:
+        off = shader.layout.offsets[r["name"]]
+        mine = [found[i] for i in range(off, off + shader.layout.by_name[r["name"]].size) if i in found]
+        r["sampled"] = all(mine) if mine else None
 
 
 def _warn_initial_values_outside_ranges(shader):

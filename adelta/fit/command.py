@@ -415,6 +415,20 @@ def ciede2000(render, target) -> dict:
     return {"mean": float(np.mean(de)), "p95": float(np.percentile(de, 95))}
 
 
+def _warn_no_gradient(results: list[RestartResult], stream) -> None:
+    """One warning per Dirac component whose gradient was exactly 0 at
+    every iteration of some restart's first stage (``no_gradient``)."""
+    silent: dict[str, list[int]] = {}
+    for r in results:
+        for name in r.no_gradient:
+            silent.setdefault(name, []).append(r.restart)
+    for name, which in silent.items():
+        shown = ", ".join(str(k) for k in which[:8]) + (", ..." if len(which) > 8 else "")
+        stream.write(f"adelta fit: warning: {name} got no gradient in the first stage of restart "
+                     f"{shown}: no pixel's branch changed when it moved (its discontinuities are "
+                     f"not sampled there); try a larger --rv-scale {name}=S, or freeze it\n")
+
+
 def _loss_csv(results: list[RestartResult]) -> str:
     lines = ["restart,iteration,seconds,loss"]
     for r in results:
@@ -706,6 +720,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
                                             shader=shader)
     finally:
         printer.close()
+    _warn_no_gradient(results, stream)
     best = best_result(results)
     errors = [r.error for r in results if r.error]
     if best is None:

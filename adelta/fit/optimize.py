@@ -17,8 +17,14 @@ Random variables (paper section 7.2)
     ``theta_i + scale_i * u_i(pixel)``, u uniform in [-0.5, 0.5), a fresh
     draw per iteration (``EvalInputs.iteration``) from the restart's noise
     seed.  The scales are extra Adam variables, normalised the same way
-    (``scale_i / w_i``), start at ``shader.default_scales()`` (5% of the
-    range) and are kept >= 0 after each step.  Frozen Dirac components get
+    (``scale_i / w_i``), start at ``Problem.initial_scales(theta0)``
+    (``adelta.fit.rvscale``, at each restart's starting values: 5% of the
+    range where the image grid samples the component's edges, enough to
+    reach a flip where it does not, such as a depth order; ``rv_scale`` /
+    ``rv_overrides`` replace that) and are kept >= 0 after each step.  A
+    free Dirac component whose gradient was exactly 0 at every iteration of
+    the first stage is named in ``RestartResult.no_gradient`` (``fit``
+    warns).  Frozen Dirac components get
     scale 0 (no noise).  The logged loss never has noise.  The draws are
     the same on the numpy and OpenCL backends.
 
@@ -221,7 +227,7 @@ class FitConfig:
     deadline: float | None = None  # time.monotonic() value; None: no time budget
     time_budget: float | None = None  # seconds, counted from the end of this process's kernel builds
     early_stop: bool = True         # stage patience and the "converged" rule
-    rv_scale: float | None = None   # None: adelta.api.DEFAULT_RV_SCALE
+    rv_scale: float | None = None   # None: chosen per component (adelta.fit.rvscale)
     rv_overrides: tuple = ()        # ((parameter or component name, fraction), ...)
 
     @property
@@ -255,6 +261,7 @@ class RestartResult:
     stages: int = 0
     error: str | None = None     # the NonFiniteError message, when stopped == "non-finite"
     stop_rule: str = ""          # the rule that stopped it, in words
+    no_gradient: tuple = ()      # free Dirac components with a gradient of 0 all through stage 1
 
 
 # ------------------------------------------------------------------ the problem
@@ -304,7 +311,8 @@ class Problem:
         self.random_vars = self.rv.size > 0
         rv_scale = DEFAULT_RV_SCALE if config.rv_scale is None else config.rv_scale
         defaults = self.shader.default_scales(rv_scale, config.rv_overrides)
-        self.scales0 = np.zeros(n)
+        self.scales0 = np.zeros(n)   # for building the kernels; a restart starts at initial_scales
+        self.plateau = np.zeros(0, dtype=int)   # set by initial_scales
         self.scales0[self.rv] = defaults[self.rv]
         self.n_vars = self.free.size + self.rv.size
         nf = self.free.size
@@ -325,6 +333,25 @@ class Problem:
             wrt = [Wrt(Op.PARAM, int(i)) for i in self.free] + [Wrt(Op.SCALE, int(i)) for i in self.rv]
             self.grad_names = [w.name for w in wrt]
             self.grad_program = self.shader.gradient_program(wrt, config.method, self.random_vars)
+
+    def initial_scales(self, theta) -> np.ndarray:
+        """The random-variable scales a restart from ``theta`` starts with
+        (``adelta.fit.rvscale.initial_scales`` on the free Dirac components,
+        evaluated on this problem's backend)."""
+        self.plateau = np.zeros(0, dtype=int)
+        if not self.random_vars:
+            return self.scales0.copy()
+        from adelta.fit.rvscale import initial_scales, sampled_components
+        size = (self.width, self.height)
+        sampled = sampled_components(self.shader, size, theta, self.rv, self.config.backend, self.config.time)
+        # components the grid does not sample: the noiseless loss is flat along them until a flip
+        self.plateau = np.array([i for i, s in sampled.items() if not s], dtype=int)
+        scales = initial_scales(self.shader, size, theta, self.config.rv_scale,
+                                self.config.rv_overrides, components=self.rv,
+                                backend=self.config.backend, time=self.config.time, sampled=sampled)
+        out = np.zeros(self.layout.size)
+        out[self.rv] = scales[self.rv]
+        return out
 
     # -------------------------------------------------------------- variables
 
@@ -549,6 +576,8 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
     log_s: list[float] = []
     log_l: list[float] = []
     state = {"theta": theta0, "scales": problem.scales0.copy(), "loss": math.inf, "image": None}
+    silent = np.ones(problem.dirac_free.size, dtype=bool)   # no gradient yet, in the first stage
+    no_gradient: tuple = ()
     steps = 0
     stages_run = 0
     stopped, rule = "iterations", f"iterations: all {cfg.iters} done"
@@ -570,6 +599,7 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
 
     try:
         problem.warm_up(theta0)  # kernels built before the clock (and the time budget) starts
+        state["scales"] = problem.initial_scales(theta0)
         t0 = _time.perf_counter()
         img = problem.render(theta0, ctx=(restart, 0))
         init_loss = problem.l2.value(img)
@@ -602,12 +632,16 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
             z = z_base
             stage_best = current = problem.loss.value(state["image"], stage)
             current_loss = state["loss"]
-            wait = patience(budget)
+            # a stage along a plateau (unsampled components) does not improve its objective until
+            # a flip: it runs its whole budget
+            wait = budget if problem.plateau.size else patience(budget)
             since = 0
             adam.reset()
             for _ in range(budget):
                 theta, scales = problem.from_vars(z, theta_base, scales_base, z_base)
                 g = problem.gradient(theta, scales, stage, noise_seed, steps, rng, (restart, steps))
+                if k == 1:
+                    silent &= g[problem.dirac_free] == 0
                 z_new = problem.clamp_vars(z + trust * np.clip(adam.step(z, g) - z, -caps, caps))
                 steps += 1
                 theta, scales = problem.from_vars(z_new, theta_base, scales_base, z_base)
@@ -634,6 +668,22 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                     break
                 if cfg.early_stop and (since >= wait or steps - progress_step >= window):
                     break
+            if problem.plateau.size:   # keep the moves along unsampled components that cost nothing
+                theta_end, scales_end = problem.from_vars(z, theta_base, scales_base, z_base)
+                carried, carried_scales = state["theta"].copy(), state["scales"].copy()
+                carried[problem.plateau] = theta_end[problem.plateau]
+                carried_scales[problem.plateau] = scales_end[problem.plateau]
+                if not np.array_equal(carried, state["theta"]):
+                    img = problem.render(carried, ctx=(restart, steps))
+                    loss = problem.l2.value(img)
+                    if loss <= state["loss"]:
+                        moved = np.abs(carried - state["theta"])[problem.plateau] / problem.width_norm[problem.plateau]
+                        if moved.max() >= cfg.lr:   # a move towards a flip is progress ("converged" waits)
+                            progress_step = steps
+                        state = {"theta": carried, "scales": carried_scales, "loss": loss, "image": img}
+            if k == 1:
+                names = problem.layout.component_names
+                no_gradient = tuple(names[problem.free[j]] for j in problem.dirac_free[silent])
             if cfg.early_stop and steps - progress_step >= window and steps < cfg.iters:
                 stopped = "converged"
                 rule = (f"converged: the best L2 fell by less than {IMPROVE_TOL:.1%} in the last "
@@ -662,7 +712,7 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                          init_loss=init_loss, iterations=steps, seconds=seconds,
                          log_iteration=np.array(log_it, dtype=np.int64), log_seconds=np.array(log_s),
                          log_loss=np.array(log_l), stopped=stopped, stages=stages_run, error=error,
-                         stop_rule=rule)
+                         stop_rule=rule, no_gradient=no_gradient)
 
 
 def full_l2(problem: Problem, theta) -> float:

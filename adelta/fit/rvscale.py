@@ -1,0 +1,172 @@
+"""Per-parameter default random-variable scales (paper section 7.2).
+
+Aδ finds a discontinuity only where two neighbouring pixels branch
+differently.  A parameter whose edges lie in the image (a centre, a
+radius) is sampled by the image grid; a depth order (``z1 > z2`` with the
+same margin at every pixel), a visibility choice or a discrete selection
+is not: no pixel's branch changes when it moves a little, its gradient is
+exactly 0, and random variables of 5% of the range do not help when the
+comparison is 30% of the range away from flipping.
+
+The rule, for each free Dirac component i (not one a ray march depends on,
+paper D.4), at the current parameters and the image size:
+
+Sampled?
+    One noiseless Aδ gradient pass and one AD pass over all those
+    components (seeds of one: d(R+G+B)/d theta_i per pixel).  Their
+    difference is the discontinuity part of the gradient; the component
+    is *sampled* when it is non-zero at some pixel (above ``SAMPLED_TOL``
+    times the largest per-pixel magnitude of any component's part, so that
+    round-off is not a sample).  A sampled component keeps the small
+    default, ``DEFAULT_RV_SCALE`` of its range.
+
+How far to a flip?
+    For an unsampled component, forward renders with theta_i moved by each
+    fraction of ``LADDER`` of its range, both ways (clipped into the range):
+    a pixel's needed move is the smallest move that changed its colour (by
+    more than ``CHANGE_TOL``), over the pixels some move changed (where the
+    parameter matters).  The move is the ``QUANTILE`` of those needed moves,
+    and the scale is ``SAFETY`` times it (noise u * scale, u in [-0.5, 0.5),
+    then reaches past the move at about half the pixels of that quantile),
+    at least the small default and at most ``MAX_FRACTION`` of the range.
+    A component no move in reach changes keeps the small default.
+
+Cost: two gradient passes plus ``2 * len(LADDER)`` renders per unsampled
+component.  The numpy backend is the reference evaluator; ``fit`` passes
+its own backend.  ``--rv-scale S`` (a global fraction) replaces the whole
+rule; ``NAME=S`` replaces it for one parameter or component.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+SAMPLED_TOL = 1e-6
+LADDER = (0.02, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0)
+CHANGE_TOL = 1e-3
+QUANTILE = 0.25
+SAFETY = 4.0
+MAX_FRACTION = 2.0
+
+
+def candidates(shader, components=None) -> list[int]:
+    """The components that get random variables: Dirac, not ray-marched
+    (and among ``components`` when given)."""
+    marched = set(shader.program.meta.get("raymarch_params", ()))
+    comps = [i for i in shader.dirac_components if i not in marched]
+    if components is not None:
+        keep = set(int(c) for c in components)
+        comps = [i for i in comps if i in keep]
+    return comps
+
+
+def _uniform_inputs(shader, size, theta, time, **kw):
+    from adelta.emit.numpy import EvalInputs
+    w, h = size
+    return EvalInputs(params=np.asarray(theta, dtype=np.float64), uniforms=shader.uniforms(w, h, time), **kw)
+
+
+def sampled_components(shader, size, theta, components=None, backend: str = "numpy",
+                       time: float = 0.0) -> dict[int, bool]:
+    """For each candidate component: does the image grid sample its
+    discontinuities at ``theta`` (see the module docstring)?"""
+    from adelta.api import get_backend
+    from adelta.ir.ops import Op
+    from adelta.transform.gradient import Wrt
+    comps = candidates(shader, components)
+    if not comps:
+        return {}
+    w, h = size
+    be = get_backend(backend)
+    wrt = [Wrt(Op.PARAM, int(i)) for i in comps]
+    ones = {c: np.ones((h, w), dtype=np.float32) for c in "rgb"}
+    parts = []
+    for method in ("adelta", "ad"):
+        prog = shader.gradient_program(wrt, method, False)
+        out = be.evaluate(prog, w, h, _uniform_inputs(shader, size, theta, time, seeds=ones))
+        parts.append(np.stack([np.asarray(out[x.name], dtype=np.float64) for x in wrt]))
+    jump = np.abs(np.nan_to_num(parts[0] - parts[1], nan=0.0, posinf=0.0, neginf=0.0))
+    tol = SAMPLED_TOL * max(float(jump.max()), 1e-30)
+    return {i: bool((jump[k] > tol).any()) for k, i in enumerate(comps)}
+
+
+def needed_move(shader, size, theta, component: int, backend: str = "numpy", time: float = 0.0,
+                base=None) -> float | None:
+    """The ``QUANTILE`` of the moves (parameter units) of ``component``
+    that first change each pixel's colour, from renders along ``LADDER``;
+    None when no move in reach changes any pixel."""
+    from adelta.api import get_backend
+    w, h = size
+    be = get_backend(backend)
+    theta = np.asarray(theta, dtype=np.float64)
+    lo, hi = shader.layout.lo_hi()
+    width = float(shader.range_widths()[component])
+
+    def render(vec):
+        out = be.evaluate(shader.program, w, h, _uniform_inputs(shader, size, vec, time))
+        return np.stack([np.asarray(out[c], dtype=np.float64) for c in "rgb"], axis=-1)
+
+    if base is None:
+        base = render(theta)
+    first = np.full((h, w), np.inf)
+    for f in LADDER:
+        for sign in (1.0, -1.0):
+            v = theta[component] + sign * f * width
+            if np.isfinite(lo[component]):
+                v = min(max(v, lo[component]), hi[component])
+            if v == theta[component]:
+                continue
+            moved = theta.copy()
+            moved[component] = v
+            change = np.abs(render(moved) - base).max(axis=-1)
+            hit = np.nan_to_num(change, nan=0.0) > CHANGE_TOL
+            first[hit & (first > abs(v - theta[component]))] = abs(v - theta[component])
+    reached = first[np.isfinite(first)]
+    if reached.size == 0:
+        return None
+    return float(np.quantile(reached, QUANTILE))
+
+
+def automatic_scales(shader, size, theta, components=None, backend: str = "numpy", time: float = 0.0,
+                     sampled: dict[int, bool] | None = None) -> np.ndarray:
+    """Initial random-variable scale of every component (parameter units):
+    the module docstring's rule on the candidate components, 0 elsewhere."""
+    from adelta.api import DEFAULT_RV_SCALE
+    theta = np.asarray(theta, dtype=np.float64)
+    width = shader.range_widths()
+    scales = np.zeros(shader.layout.size)
+    if sampled is None:
+        sampled = sampled_components(shader, size, theta, components, backend, time)
+    for i, is_sampled in sampled.items():
+        small = DEFAULT_RV_SCALE * width[i]
+        scales[i] = small
+        if is_sampled:
+            continue
+        move = needed_move(shader, size, theta, i, backend, time)
+        if move is not None:
+            scales[i] = min(MAX_FRACTION * width[i], max(small, SAFETY * move))
+    return scales
+
+
+def initial_scales(shader, size, theta, rv_scale=None, overrides=(), components=None,
+                   backend: str = "numpy", time: float = 0.0, sampled=None) -> np.ndarray:
+    """What ``fit``, ``grad --random-vars`` and ``bench`` start from: a
+    global ``rv_scale`` (fraction of each range) replaces the automatic
+    rule for all; ``overrides`` (name, fraction) pairs replace it for those
+    components."""
+    if rv_scale is not None:
+        scales = shader.default_scales(rv_scale, overrides)
+    else:
+        scales = automatic_scales(shader, size, theta, components, backend, time, sampled)
+        if overrides:
+            fixed = shader.default_scales(1.0, overrides)
+            named = set()
+            for name, _ in overrides:
+                named.update(shader.components_of(name, "--rv-scale"))
+            for i in named:
+                scales[i] = fixed[i]
+    if components is not None:
+        keep = np.zeros(shader.layout.size, dtype=bool)
+        keep[list(components)] = True
+        scales = np.where(keep, scales, 0.0)
+    return scales
