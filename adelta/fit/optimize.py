@@ -24,7 +24,12 @@ Random variables (paper section 7.2)
     ``rv_overrides`` replace that) and are kept >= 0 after each step.  A
     free Dirac component whose gradient was exactly 0 at every iteration of
     the first stage is named in ``RestartResult.no_gradient`` (``fit``
-    warns).  Frozen Dirac components get
+    warns).  Along a component the grid does not sample (``plateau``) the
+    noiseless loss is flat until a flip: while a restart has one, a stage
+    runs its whole budget (no stage patience), and at a stage's end the
+    plateau components' moves are carried into the best point when they
+    do not raise its L2 (a move of at least ``lr`` counts as progress for
+    "converged").  Frozen Dirac components get
     scale 0 (no noise).  The logged loss never has noise.  The draws are
     the same on the numpy and OpenCL backends.
 

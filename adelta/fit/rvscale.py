@@ -15,9 +15,12 @@ Sampled?
     One noiseless Aδ gradient pass and one AD pass over all those
     components (seeds of one: d(R+G+B)/d theta_i per pixel).  Their
     difference is the discontinuity part of the gradient; the component
-    is *sampled* when it is non-zero at some pixel (above ``SAMPLED_TOL``
-    times the largest per-pixel magnitude of any component's part, so that
-    round-off is not a sample).  A sampled component keeps the small
+    is *sampled* when its total magnitude over the image, times the
+    component's range width (the image change of a range-wide move), is at
+    least ``SAMPLED_FRACTION`` of the largest component's.  Not merely
+    non-zero: a depth test ``za > best`` whose ``best`` jumps at another
+    shape's edge picks up a small spurious term there (0.6 against 1300
+    for a centre on three 40x40 discs) while its own flip is never seen.  A sampled component keeps the small
     default, ``DEFAULT_RV_SCALE`` of its range.
 
 How far to a flip?
@@ -41,7 +44,7 @@ from __future__ import annotations
 
 import numpy as np
 
-SAMPLED_TOL = 1e-6
+SAMPLED_FRACTION = 1e-2
 LADDER = (0.02, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0)
 CHANGE_TOL = 1e-3
 QUANTILE = 0.25
@@ -86,8 +89,10 @@ def sampled_components(shader, size, theta, components=None, backend: str = "num
         out = be.evaluate(prog, w, h, _uniform_inputs(shader, size, theta, time, seeds=ones))
         parts.append(np.stack([np.asarray(out[x.name], dtype=np.float64) for x in wrt]))
     jump = np.abs(np.nan_to_num(parts[0] - parts[1], nan=0.0, posinf=0.0, neginf=0.0))
-    tol = SAMPLED_TOL * max(float(jump.max()), 1e-30)
-    return {i: bool((jump[k] > tol).any()) for k, i in enumerate(comps)}
+    width = shader.range_widths()[comps]
+    total = jump.reshape(len(comps), -1).sum(axis=1) * width   # image change per range-wide move
+    tol = SAMPLED_FRACTION * max(float(total.max()), 1e-30)
+    return {i: bool(total[k] > tol) for k, i in enumerate(comps)}
 
 
 def needed_move(shader, size, theta, component: int, backend: str = "numpy", time: float = 0.0,
