@@ -34,8 +34,8 @@ How far to a flip?
     at least the small default and at most ``MAX_FRACTION`` of the range.
     A component no move in reach changes keeps the small default.
 
-Cost: two gradient passes plus ``2 * len(LADDER)`` renders per unsampled
-component.  The numpy backend is the reference evaluator; ``fit`` passes
+Cost: two gradient passes at the image size plus ``2 * len(LADDER)``
+renders per unsampled component at most ``LADDER_MAX_PX`` pixels wide.  The numpy backend is the reference evaluator; ``fit`` passes
 its own backend.  ``--rv-scale S`` (a global fraction) replaces the whole
 rule; ``NAME=S`` replaces it for one parameter or component.
 """
@@ -50,6 +50,7 @@ CHANGE_TOL = 1e-3
 QUANTILE = 0.25
 SAFETY = 4.0
 MAX_FRACTION = 2.0
+LADDER_MAX_PX = 96
 
 
 def candidates(shader, components=None) -> list[int]:
@@ -95,12 +96,22 @@ def sampled_components(shader, size, theta, components=None, backend: str = "num
     return {i: bool(total[k] > tol) for k, i in enumerate(comps)}
 
 
-def needed_move(shader, size, theta, component: int, backend: str = "numpy", time: float = 0.0,
-                base=None) -> float | None:
+def ladder_size(size) -> tuple[int, int]:
+    """The size the ladder renders at: ``size`` scaled down (aspect kept)
+    to at most ``LADDER_MAX_PX`` on its long side; a needed move is in
+    parameter units, so it hardly depends on the resolution."""
+    w, h = size
+    k = min(1.0, LADDER_MAX_PX / max(w, h))
+    return max(1, round(w * k)), max(1, round(h * k))
+
+
+def needed_move(shader, size, theta, component: int, backend: str = "numpy", time: float = 0.0) -> float | None:
     """The ``QUANTILE`` of the moves (parameter units) of ``component``
-    that first change each pixel's colour, from renders along ``LADDER``;
-    None when no move in reach changes any pixel."""
+    that first change each pixel's colour, from renders along ``LADDER``
+    (at ``ladder_size(size)``); None when no move in reach changes any
+    pixel."""
     from adelta.api import get_backend
+    size = ladder_size(size)
     w, h = size
     be = get_backend(backend)
     theta = np.asarray(theta, dtype=np.float64)
@@ -111,8 +122,7 @@ def needed_move(shader, size, theta, component: int, backend: str = "numpy", tim
         out = be.evaluate(shader.program, w, h, _uniform_inputs(shader, size, vec, time))
         return np.stack([np.asarray(out[c], dtype=np.float64) for c in "rgb"], axis=-1)
 
-    if base is None:
-        base = render(theta)
+    base = render(theta)
     first = np.full((h, w), np.inf)
     for f in LADDER:
         for sign in (1.0, -1.0):
