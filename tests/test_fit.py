@@ -637,6 +637,26 @@ def test_time_budget_excludes_kernel_builds(disk, monkeypatch):
     assert rr.stop_rule.startswith("time budget")
 
 
+def test_time_budget_excludes_the_random_variable_analysis_builds(disk, monkeypatch):
+    # adelta.fit.rvscale builds unit-seed gradient programs at a restart's start:
+    # on celtic-sized shaders that took longer than a whole --time-budget
+    import adelta.fit.optimize as optimize
+    clock = _FakeClock(tick=0.1, build=1000.0)
+    scales = optimize.Problem.initial_scales
+
+    def slow_initial_scales(self, theta):
+        clock.now += clock.build   # its programs' first build
+        return scales(self, theta)
+
+    monkeypatch.setattr(optimize, "_time", clock)
+    monkeypatch.setattr(optimize.Problem, "initial_scales", slow_initial_scales)
+    monkeypatch.setattr("adelta.fit.command._time", clock)
+    r = fit(DISK, disk_target(disk, (16, 16)), None, iters=10**6, loss="l2", time_budget=2.0,
+            backend="numpy", quiet=True)
+    rr = r.restarts[0]
+    assert rr.stopped == "time budget" and rr.iterations >= 5
+
+
 def test_a_fit_that_ran_no_iteration_fails_and_writes_nothing(disk, monkeypatch, tmp_path, capsys):
     import adelta.fit.optimize as optimize
     monkeypatch.setattr(optimize, "_time", _FakeClock(tick=1000.0, build=0.0))

@@ -72,7 +72,9 @@ Stopping
 Time budget
     ``FitConfig.time_budget`` seconds count from the end of this process's
     kernel builds (``Problem.warm_up``: the noiseless and noisy renders and
-    the gradient, built once), so compilation is never part of it;
+    the gradient, built once) and of the first restart's random-variable
+    analysis (``Problem.initial_scales``, which builds unit-seed gradient
+    programs of its own), so compilation is never part of it;
     ``FitConfig.deadline`` is an absolute ``time.monotonic()`` limit.
 
 Iterations
@@ -328,7 +330,7 @@ class Problem:
         zhi = (self.range_hi[self.free] - self.lo[self.free]) / self.width_norm[self.free]
         self.z_lo = np.concatenate([zlo, np.zeros(self.rv.size)])
         self.z_hi = np.concatenate([zhi, np.full(self.rv.size, np.inf)])
-        self._budget_end = None  # set when the kernels are built (``warm_up``)
+        self._budget_end = None  # set when the kernels are built (``start_budget``)
 
         self.forward = self.shader.program
         self._cached = None  # (theta bytes, image) of the last noiseless render
@@ -482,6 +484,12 @@ class Problem:
             pass  # the kernels are built; the restart reports the values itself
         finally:
             self._cached = None
+
+    def start_budget(self) -> None:
+        """Start this process's time budget (once): after ``warm_up`` and the
+        first restart's ``initial_scales``, whose analysis builds programs of
+        its own (the unit-seed gradients of ``adelta.fit.rvscale``)."""
+        if self._budget_end is None:
             self._budget_end = _time.monotonic()
 
     @property
@@ -605,6 +613,7 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
     try:
         problem.warm_up(theta0)  # kernels built before the clock (and the time budget) starts
         state["scales"] = problem.initial_scales(theta0)
+        problem.start_budget()
         t0 = _time.perf_counter()
         img = problem.render(theta0, ctx=(restart, 0))
         init_loss = problem.l2.value(img)
