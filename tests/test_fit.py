@@ -618,21 +618,27 @@ class _FakeClock:
         return time.perf_counter()
 
 
-def test_time_budget_excludes_kernel_builds(disk, monkeypatch):
+def _budgeted_fit_with_a_slow(disk, monkeypatch, method: str):
+    """A 2 s time budget (a fake clock counting calls) whose ``Problem.method``
+    first costs 1000 s: the restart it gives back."""
     import adelta.fit.optimize as optimize
     clock = _FakeClock(tick=0.1, build=1000.0)
-    warm = optimize.Problem.warm_up
+    original = getattr(optimize.Problem, method)
 
-    def slow_warm_up(self, theta):
-        clock.now += clock.build   # a long kernel build
-        warm(self, theta)
+    def slow(self, theta):
+        clock.now += clock.build   # a long build
+        return original(self, theta)
 
     monkeypatch.setattr(optimize, "_time", clock)
-    monkeypatch.setattr(optimize.Problem, "warm_up", slow_warm_up)
+    monkeypatch.setattr(optimize.Problem, method, slow)
     monkeypatch.setattr("adelta.fit.command._time", clock)
     r = fit(DISK, disk_target(disk, (16, 16)), None, iters=10**6, loss="l2", time_budget=2.0,
             backend="numpy", quiet=True)
-    rr = r.restarts[0]
+    return r.restarts[0]
+
+
+def test_time_budget_excludes_kernel_builds(disk, monkeypatch):
+    rr = _budgeted_fit_with_a_slow(disk, monkeypatch, "warm_up")
     assert rr.stopped == "time budget" and 5 <= rr.iterations <= 20
     assert rr.stop_rule.startswith("time budget")
 
@@ -640,20 +646,7 @@ def test_time_budget_excludes_kernel_builds(disk, monkeypatch):
 def test_time_budget_excludes_the_random_variable_analysis_builds(disk, monkeypatch):
     # adelta.fit.rvscale builds unit-seed gradient programs at a restart's start:
     # on celtic-sized shaders that took longer than a whole --time-budget
-    import adelta.fit.optimize as optimize
-    clock = _FakeClock(tick=0.1, build=1000.0)
-    scales = optimize.Problem.initial_scales
-
-    def slow_initial_scales(self, theta):
-        clock.now += clock.build   # its programs' first build
-        return scales(self, theta)
-
-    monkeypatch.setattr(optimize, "_time", clock)
-    monkeypatch.setattr(optimize.Problem, "initial_scales", slow_initial_scales)
-    monkeypatch.setattr("adelta.fit.command._time", clock)
-    r = fit(DISK, disk_target(disk, (16, 16)), None, iters=10**6, loss="l2", time_budget=2.0,
-            backend="numpy", quiet=True)
-    rr = r.restarts[0]
+    rr = _budgeted_fit_with_a_slow(disk, monkeypatch, "initial_scales")
     assert rr.stopped == "time budget" and rr.iterations >= 5
 
 
