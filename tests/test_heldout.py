@@ -76,34 +76,31 @@ def test_heldout_true_parameters_draw_the_target(made, name, size, true_max, fil
     assert l2(shader.render((size, size)), target) > file_min
 
 
-def test_celtic6_crossing_counter_right_and_flipped(mt, made):
-    pixels, truth = made["celtic6"]
-    assert len(truth["orders"]) == 12
-    assert mt.count_orders(pixels, truth) == (12, 12)
-    flipped, _ = mt.make("celtic6", flip=True)
-    assert mt.count_orders(np.asarray(flipped, np.float64) / 255.0, truth) == (0, 12)
+def _counter_right_flipped_and_true(mt, made, name, orders):
+    """The order counter gives every order on the target and on our shader
+    at the true parameters, none on the flipped drawing; the shader."""
+    pixels, truth = made[name]
+    assert len(truth["orders"]) == orders
+    assert mt.count_orders(pixels, truth) == (orders, orders)
+    flipped, _ = mt.make(name, flip=True)
+    assert mt.count_orders(np.asarray(flipped, np.float64) / 255.0, truth) == (0, orders)
     shader = _shader(truth)
     n = truth["check_size"]
-    assert mt.count_orders(shader.render((n, n), truth["params"]), truth) == (12, 12)
+    assert mt.count_orders(shader.render((n, n), truth["params"]), truth) == (orders, orders)
+    return shader, truth
+
+
+def test_celtic6_crossing_counter_right_and_flipped(mt, made):
+    _counter_right_flipped_and_true(mt, made, "celtic6", 12)
 
 
 def test_olympic3_crossing_counter_right_and_flipped(mt, made):
-    pixels, truth = made["olympic3"]
-    assert mt.count_orders(pixels, truth) == (4, 4)
-    flipped, _ = mt.make("olympic3", flip=True)
-    assert mt.count_orders(np.asarray(flipped, np.float64) / 255.0, truth) == (0, 4)
-    n = truth["check_size"]
-    assert mt.count_orders(_shader(truth).render((n, n), truth["params"]), truth) == (4, 4)
+    _counter_right_flipped_and_true(mt, made, "olympic3", 4)
 
 
 def test_squares_depth_order_counter(mt, made):
-    pixels, truth = made["squares"]
-    assert mt.count_orders(pixels, truth) == (1, 1)
-    flipped, _ = mt.make("squares", flip=True)
-    assert mt.count_orders(np.asarray(flipped, np.float64) / 255.0, truth) == (0, 1)
-    shader = _shader(truth)
+    shader, truth = _counter_right_flipped_and_true(mt, made, "squares", 1)
     n = truth["check_size"]
-    assert mt.count_orders(shader.render((n, n), truth["params"]), truth) == (1, 1)
     # the shader's file values have B in front: the wrong order
     assert mt.count_orders(shader.render((n, n)), truth) == (0, 1)
 
