@@ -1,7 +1,8 @@
 """The .adsl front end: source text to ``ast.TranslationUnit``.
 
 ``parse`` runs the preprocessor (``preprocess.py``), feeds its tokens to an
-LALR parser made once per process from ``grammar/adsl.lark`` with a custom
+LALR parser made once per process from ``adsl.lark`` (beside this module,
+shipped in the package as package data) with a custom
 lexer (``lexer.py``) and builds the AST while parsing (``builder.py``).
 Every problem is an ``AdeltaError`` located in the user's file; syntax
 errors are worded by ``syntax_errors.py``.  ``parse_file`` adds the checks on
@@ -40,7 +41,9 @@ from adelta.parser.preprocess import has_code, preprocess
 
 __all__ = ["parse", "parse_file", "GRAMMAR_PATH"]
 
-GRAMMAR_PATH = Path(__file__).resolve().parents[2] / "grammar" / "adsl.lark"
+# package data (setup.cfg [options.package_data]): found the same way in a
+# checkout, an editable install and a regular one
+GRAMMAR_PATH = Path(__file__).resolve().parent / "adsl.lark"
 
 
 # everything but the transformer shapes the tables (it is passed on load)

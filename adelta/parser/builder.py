@@ -3,7 +3,7 @@
 ``AstBuilder`` is given to Lark as its (inline) transformer, so the LALR
 parser builds ``adelta.parser.ast`` nodes directly, without a parse tree in
 between.  Each method is named after a rule or alias of
-``grammar/adsl.lark`` and receives all the rule's children, punctuation
+``adsl.lark`` and receives all the rule's children, punctuation
 included (the grammar is loaded with ``keep_all_tokens``), so that a node's
 span runs from its first token to its last.  A parenthesised expression's
 span includes its parentheses.
