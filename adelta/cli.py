@@ -138,6 +138,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", metavar="P.json")
     p.add_argument("--uniforms", action="store_true", help="GLSL: parameters as uniforms")
     p.add_argument("--fp64", action="store_true")
+    p.add_argument("--verify", action="store_true",
+                   help="run the IR verifier on every program the compile makes (after every pass)")
     p.add_argument("-o", "--output", metavar="OUT")
 
     p = sub.add_parser("info", help="list the parameters and whether each is a Dirac parameter")
@@ -353,6 +355,9 @@ def _write_stdout_or_file(text, out):
 
 
 def cmd_compile(args):
+    if args.verify:
+        from adelta.ir import verify
+        verify.set_checking(True)
     shader = _load(args.file)
     if args.output:
         from adelta.io.atomic import check_output_path
@@ -371,8 +376,25 @@ def cmd_compile(args):
     else:
         from adelta.emit.glsl import export_glsl
         text = export_glsl(shader, vec, uniforms=args.uniforms)
+    if args.verify:
+        _verify_report(shader, args)
     _write_stdout_or_file(text, args.output)
     return 0
+
+
+def _verify_report(shader, args):
+    """--verify: the forward program and (for the IR and OpenCL) the
+    gradient program verified too, directly, whatever passes made them; a
+    broken invariant is an internal error (exit 1, from main)."""
+    from adelta.ir import verify
+    verify.verify(shader.program, "forward")
+    if args.emit != "glsl" and shader.layout.size:
+        from adelta.ir.ops import Op
+        from adelta.transform.gradient import Wrt
+        wrt = [Wrt(Op.PARAM, i) for i in range(shader.layout.size)]
+        verify.verify(shader.gradient_program(wrt, "adelta"), "gradient")
+    print(f"{args.file}: IR verified ({verify.verified_count()} programs after passes, and the results)",
+          file=sys.stderr)
 
 
 def cmd_info(args):

@@ -4,18 +4,18 @@
 ``rebuild`` re-creates a program through a Builder, which re-applies
 hash-consing (common subexpression elimination) and constant folding after a
 transformation has substituted values.  Each pass returns a new Program and
-leaves its input untouched.  ``instantiate`` is the one in-place helper: it
+leaves its input untouched; every returned program goes through
+``adelta.ir.verify.checked`` (verified when checking is on).  ``instantiate`` is the one in-place helper: it
 adds to a Builder a copy of a sub-computation with other inputs (the
 gradient transform evaluates an SDF again for a neighbouring ray).
 """
 
 from __future__ import annotations
 
-from adelta.ir.program import Builder, Instr, Program
+from adelta.ir.program import FORWARD_VALUES, Builder, Instr, Program
+from adelta.ir.verify import checked
 
-# meta key of a gradient program: its values [0, n) are the forward
-# program's (the passes keep the count true as they renumber)
-FORWARD_VALUES = "forward_values"
+__all__ = ["FORWARD_VALUES", "live_values", "eliminate_dead_code", "rebuild", "specialise", "instantiate"]
 
 
 def live_values(program: Program, roots=None) -> list[bool]:
@@ -68,7 +68,7 @@ def eliminate_dead_code(program: Program, keep=()) -> Program:
     out.meta["remap"] = remap
     if FORWARD_VALUES in program.meta:
         out.meta[FORWARD_VALUES] = sum(1 for k in remap if k < program.meta[FORWARD_VALUES])
-    return out
+    return checked(out)
 
 
 def _reemit(program: Program, replace) -> Program:

@@ -38,6 +38,11 @@ class Instr:
         return (self.op, self.args, self.type, self.attr)
 
 
+# meta key of a gradient program: its values [0, n) are the forward
+# program's (the passes keep the count true as they renumber)
+FORWARD_VALUES = "forward_values"
+
+
 @dataclass
 class Program:
     instrs: list[Instr] = field(default_factory=list)

@@ -1,17 +1,61 @@
 """IR verifier: structural and type invariants of a Program.
 
-Run after every pass in the tests (and on request from the command line).
+``verify`` checks one program.  ``checked`` is what the passes call on each
+program they return (``adelta.ir.passes``: dead-code elimination, rebuild,
+specialisation, so also lowering, the gradient transform, random variables
+and the kernels' class and axis specialisations, which end in them): it
+verifies when checking is on, which the test suite turns on for every test
+(``tests/conftest.py``) and ``adelta compile --verify`` for one compile;
+``ADELTA_VERIFY=1`` in the environment turns it on for any run.  A program
+whose meta says ``stage: gradient`` is checked as a gradient program, any
+other as a forward one.
 Rules: every operand is defined before use (SSA order); arities match the
 op table; operand types are allowed for the op; the recorded result type is
 what the op's type rule gives; leaves carry the attribute they need;
 outputs refer to existing values; ``nb`` appears only where the stage
-allows it (gradient programs) and only on values of the forward part.
+allows it (gradient programs; of any value there: the jump-class word is
+computed after the forward part and read at the neighbours too).
 """
 
 from __future__ import annotations
 
+import os
+
 from adelta.ir.ops import Op, OPS
 from adelta.ir.program import Program
+
+_checking = [os.environ.get("ADELTA_VERIFY", "") not in ("", "0")]
+_count = [0]
+
+
+def set_checking(on: bool) -> None:
+    """Turn verification of every pass's result on or off (process-wide)."""
+    _checking[0] = bool(on)
+
+
+def checking() -> bool:
+    return _checking[0]
+
+
+def verified_count() -> int:
+    """How many programs ``checked`` has verified in this process."""
+    return _count[0]
+
+
+def stage_of(program: Program) -> str:
+    """The stage a program is checked as: its meta's ``stage`` (the
+    gradient transform records "gradient"; the passes and specialisations
+    copy the meta on)."""
+    return "gradient" if program.meta.get("stage") == "gradient" else "forward"
+
+
+def checked(program: Program) -> Program:
+    """``program``, verified first when checking is on (see the module
+    docstring); the passes return through it."""
+    if _checking[0]:
+        verify(program, stage_of(program))
+        _count[0] += 1
+    return program
 
 
 class VerifyError(AssertionError):

@@ -780,10 +780,11 @@ def gradient_program(forward: Program, wrt: list[Wrt], method: str = "adelta",
         b.output(w.name, grads[w])
     if chosen_axis is not None:
         b.output("axis", chosen_axis)
+    # recorded before DCE, which keeps the forward count true as it renumbers
+    # (and verifies the result as a gradient program)
+    b.program.meta.update({FORWARD_VALUES: n, "stage": "gradient", "method": method})
     program = eliminate_dead_code(b.program)
-    program.meta[FORWARD_VALUES] = sum(1 for k in program.meta.pop("remap") if k < n)
-    program.meta["stage"] = "gradient"
-    program.meta["method"] = method
+    program.meta.pop("remap")
     return program
 
 
