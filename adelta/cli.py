@@ -167,9 +167,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=1, help="spsa: perturbations averaged")
     p.add_argument("--random-vars", action="store_true", help="perturb Dirac parameters per pixel")
     p.add_argument("--rv-scale", default=None, metavar="S[,NAME=S...]",
-                   help="random-variable scale as a fraction of each Dirac parameter's range "
-                        "(default: chosen per parameter, as in fit); NAME=S sets it for one "
-                        "parameter or component, as in fit")
+                   help="with --random-vars: the random-variable scale as a fraction of each Dirac "
+                        "parameter's range (default: chosen per parameter, as in fit); NAME=S sets it "
+                        "for one parameter or component, as in fit")
     p.add_argument("--seed", type=int, default=0)
 
     p = sub.add_parser("import", help="turn a Shadertoy shader's constants into parameters")
@@ -248,6 +248,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="half length of the line, range-normalised (default 2e-3; paper: 3e-3 for olympic rings)")
     p.add_argument("--lhs-filter", choices=("axis", "box"), default="axis",
                    help="ours: jitter only the axis orthogonal to the gradient's own (axis, default) or both (box)")
+    p.add_argument("--random-vars", action="store_true",
+                   help="measure the gradient of the image with random variables (averaged over their "
+                        "noise: every sample draws it anew, the same at both ends of the line)")
+    p.add_argument("--rv-scale", default=None, metavar="S[,NAME=S...]",
+                   help="with --random-vars: their scale, as grad and fit take it (default: chosen per "
+                        "parameter, as in fit)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--backend", choices=("opencl", "numpy"), default=None,
                    help="evaluation backend (default: opencl, or $ADELTA_BACKEND)")
@@ -297,6 +303,10 @@ def main(argv=None) -> int:
         if args.command is None:
             parser.print_help(sys.stderr)
             return 2
+        if args.command in ("grad", "metric") and args.rv_scale is not None and not args.random_vars:
+            # an option that would change nothing is refused, not ignored
+            raise UsageError(f"adelta {args.command}", "--rv-scale sets the scale of the random variables: "
+                             "add --random-vars (without it the gradient has none)")
         return COMMANDS[args.command](args) or 0
     except SystemExit as e:  # -h / --help
         return int(e.code or 0) if isinstance(e.code, int) else 0

@@ -8,10 +8,13 @@ Numpy backend, tiny sizes and sample counts.
 from __future__ import annotations
 
 import io
+import subprocess
+import sys
 import json
 from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from adelta.cli import main
@@ -130,3 +133,27 @@ def test_metric_ranks_ours_below_fd_on_the_heldout_disk_beyond_the_standard_erro
     ours = gradient_error(HELDOUT_DISK, (24, 24), method="adelta", **kw)
     fd = gradient_error(HELDOUT_DISK, (24, 24), method="fd", **kw)
     assert ours.error + 2 * ours.standard_error < fd.error - 2 * fd.standard_error, (ours, fd)
+
+
+def test_metric_with_random_variables_measures_the_gradient_of_the_noise_averaged_image():
+    """--random-vars: both sides average over the random variables' noise,
+    so the rv gradient matches its own right-hand side far better than the
+    sharp image's, and the sharp gradient does not match the blurred RHS
+    (at a scale of 0.3 of each range the two images differ visibly).
+    The scales used are reported."""
+    kw = dict(samples_rhs=400, samples_lhs=80, backend="numpy", keep_maps=True)
+    sharp = gradient_error(DISK, (32, 32), **kw)
+    noisy = gradient_error(DISK, (32, 32), random_vars=True, rv_scale=0.3, **kw)
+    assert noisy.rv_scales and set(noisy.rv_scales) == {"center.x", "center.y", "radius"}
+    assert sharp.rv_scales is None and "rv_scales" not in sharp.to_json()
+    assert noisy.error < 0.75 * np.abs(noisy.lhs - sharp.rhs).mean()
+    assert noisy.error < 0.75 * np.abs(sharp.lhs - noisy.rhs).mean()
+
+
+@pytest.mark.parametrize("command", ["grad", "metric"])
+def test_rv_scale_without_random_vars_is_refused(command, tmp_path):
+    """An option that would change nothing is an error, not ignored."""
+    extra = ["--param", "radius", "-o", str(tmp_path / "g.npy")] if command == "grad" else []
+    r = subprocess.run([sys.executable, "-m", "adelta.cli", command, str(DISK), "--size", "8x8",
+                        "--rv-scale", "0.1", *extra], capture_output=True, text=True)
+    assert r.returncode == 2 and "add --random-vars" in r.stderr and "Traceback" not in r.stderr

@@ -41,9 +41,14 @@ LHS  the integral from a to b of grad(K f) . (b - a) by the midpoint rule
        methods (double-filtering along the axis).
 
 The image is the sum over channels R+G+B.  Error = pixel mean of
-|LHS - RHS|.  The metric is evaluated without random variables (so it has
-no ``--rv-scale``): it measures the gradient of the pre-filtered image
-itself.
+|LHS - RHS|.  By default the metric is evaluated without random variables:
+it measures the gradient of the pre-filtered image itself.  With
+``random_vars`` (``--random-vars``, scales as ``grad`` and ``fit`` take
+them: ``rv_scale``, default chosen per parameter by ``adelta.fit.rvscale``
+at the line's centre) it measures the gradient the fit follows, that of
+the image averaged over the random variables' noise as well: every RHS
+sample draws the noise anew (its own noise iteration), the same at both
+ends (common random numbers), and every LHS point draws its own.
 
 Standard error.  The samples of each side are summed in 20 interleaved
 batches (fewer with fewer samples); the standard error of the error is
@@ -95,6 +100,7 @@ from adelta.diagnostics import AdeltaError
 from adelta.emit.numpy import EvalInputs
 from adelta.ir.ops import Op
 from adelta.ir.program import Builder, Instr, Program
+from adelta.params import parse_rv_scale
 
 METHODS = ("adelta", "ad", "fd", "spsa")
 DEFAULT_HALF_LENGTH = 2e-3
@@ -126,6 +132,7 @@ class MetricResult:
     non_finite_steps: dict = field(default_factory=dict)         # step -> why its error is None
     rhs: np.ndarray | None = None   # HxW, top row first
     lhs: np.ndarray | None = None
+    rv_scales: dict | None = None   # with random variables: component -> scale (parameter units)
 
     def to_json(self) -> dict:
         """A JSON-safe dict: every number finite (``json.dumps(...,
@@ -135,6 +142,8 @@ class MetricResult:
                "seconds": self.seconds, "rhs_seconds": self.rhs_seconds, "lhs_seconds": self.lhs_seconds,
                "samples_rhs": self.samples_rhs, "samples_lhs": self.samples_lhs,
                "size": list(self.size), "half_length": self.half_length}
+        if self.rv_scales is not None:
+            out["rv_scales"] = self.rv_scales
         if self.step is not None:
             out["step"] = self.step
             out["errors_by_step"] = {f"{k:g}": v for k, v in self.errors_by_step.items()}
@@ -171,14 +180,15 @@ def adelta_program_with_axis(forward: Program, wrt) -> Program:
 # ------------------------------------------------------------------ the metric
 
 class _Evaluator:
-    def __init__(self, shader, size, backend: str, fp64: bool, time: float):
+    def __init__(self, shader, size, backend: str, fp64: bool, time: float, random_vars: bool = False):
         from adelta.api import get_backend
         self.shader = shader
         self.w, self.h = size
         self.backend = get_backend(backend)
         self.dtype = np.float64 if fp64 else np.float32
         self.uniforms = shader.uniforms(self.w, self.h, time)
-        self.forward = jittered(shader.program)
+        self.forward = jittered(shader.forward_program(random_vars))
+        self.scales = None  # random-variable scales (parameter units), with random_vars
         lo, hi = shader.layout.lo_hi()
         bounded = np.isfinite(lo) & np.isfinite(hi)
         self.lo = np.where(bounded, lo, 0.0)
@@ -198,10 +208,14 @@ class _Evaluator:
         u[OX], u[OY] = float(ox), float(oy)
         return u
 
-    def image(self, x, ox, oy) -> np.ndarray:
-        """R+G+B, [H, W] bottom row first, float64."""
-        out = self.backend.evaluate(self.forward, self.w, self.h,
-                                    EvalInputs(self.theta(x), self._uni(ox, oy)), dtype=self.dtype)
+    def _inputs(self, x, ox, oy, noise: int, **extra) -> EvalInputs:
+        return EvalInputs(self.theta(x), self._uni(ox, oy), scales=self.scales, iteration=noise, **extra)
+
+    def image(self, x, ox, oy, noise: int = 0) -> np.ndarray:
+        """R+G+B, [H, W] bottom row first, float64; ``noise``: the random
+        variables' draw (their iteration), where there are any."""
+        out = self.backend.evaluate(self.forward, self.w, self.h, self._inputs(x, ox, oy, noise),
+                                    dtype=self.dtype)
         return out["r"].astype(np.float64) + out["g"] + out["b"]
 
     def grad_program(self, method):
@@ -218,10 +232,10 @@ class _Evaluator:
             self._programs[method] = (prog, [w.name for w in wrt])
         return self._programs[method]
 
-    def directional(self, method, x, d_theta, ox, oy):
+    def directional(self, method, x, d_theta, ox, oy, noise: int = 0):
         """(grad_theta(R+G+B) . d_theta per pixel, axis map or None)."""
         prog, names = self.grad_program(method)
-        inputs = EvalInputs(self.theta(x), self._uni(ox, oy), seeds=self.ones)
+        inputs = self._inputs(x, ox, oy, noise, seeds=self.ones)
         out = self.backend.evaluate(prog, self.w, self.h, inputs, dtype=self.dtype)
         acc = np.zeros((self.h, self.w))
         for name, di in zip(names, d_theta):
@@ -297,10 +311,13 @@ def gradient_error(shader_path_or_shader, size, params=None, method: str = "adel
                    samples_rhs: int = DEFAULT_SAMPLES_RHS, samples_lhs: int = DEFAULT_SAMPLES_LHS,
                    half_length: float = DEFAULT_HALF_LENGTH, seed: int = 0, backend: str | None = None,
                    fp64: bool = False, time: float = 0.0, lhs_filter: str = "axis",
-                   keep_maps: bool = False, progress=None) -> MetricResult:
+                   keep_maps: bool = False, progress=None, random_vars: bool = False,
+                   rv_scale=None) -> MetricResult:
     """The section 7.3 error of ``method``'s gradient of R+G+B (see the
     module docstring), with its standard error.  ``step``: a number or a
     list (FD*/SPSA*: the best is reported, every one in ``errors_by_step``).
+    ``random_vars``, ``rv_scale``: the gradient with random variables (their
+    scale as ``Shader.grad`` takes it; default chosen per parameter).
     ``progress(phase, done, total)``, if given, is called after each sample
     (phase ``"rhs"`` or ``"lhs"``).  Non-finite parameters, or renders or
     gradients that make the metric non-finite, raise ``AdeltaError``."""
@@ -317,7 +334,13 @@ def gradient_error(shader_path_or_shader, size, params=None, method: str = "adel
         else Shader.load(str(shader_path_or_shader))
     backend = backend or default_backend()
     t_start = _time.perf_counter()
-    ev = _Evaluator(shader, size, backend, fp64, time)
+    if rv_scale is not None and not random_vars:
+        raise AdeltaError("rv_scale sets the scale of the random variables: pass random_vars=True too")
+    try:
+        rv_default, rv_overrides = parse_rv_scale(rv_scale)
+    except ValueError as exc:
+        raise AdeltaError(str(exc)) from None
+    ev = _Evaluator(shader, size, backend, fp64, time, random_vars)
     n = ev.n
     if n == 0:
         raise AdeltaError("the shader has no parameters")
@@ -326,6 +349,9 @@ def gradient_error(shader_path_or_shader, size, params=None, method: str = "adel
     if bad:
         raise AdeltaError(f"the parameters are not finite: {', '.join(bad[:5])}"
                           + (f" and {len(bad) - 5} more" if len(bad) > 5 else ""))
+    if random_vars:
+        from adelta.fit.rvscale import initial_scales
+        ev.scales = initial_scales(shader, size, theta0, rv_default, rv_overrides, backend=backend, time=time)
     report = progress or (lambda phase, done, total: None)
     rng = np.random.default_rng([int(seed), 0x4D45])
     x0 = ev.x_of(theta0)
@@ -343,7 +369,7 @@ def gradient_error(shader_path_or_shader, size, params=None, method: str = "adel
     for k in range(samples_rhs):
         o = rrng.uniform(-1.0, 1.0, 2)
         jit = rrng.uniform(-xi, xi, n)
-        rhs_b.add(ev.image(xb + jit, o[0], o[1]) - ev.image(xa + jit, o[0], o[1]))
+        rhs_b.add(ev.image(xb + jit, o[0], o[1], k) - ev.image(xa + jit, o[0], o[1], k))
         report("rhs", k + 1, samples_rhs)
     rhs = rhs_b.mean()
     rhs_seconds = _time.perf_counter() - t0
@@ -369,12 +395,13 @@ def gradient_error(shader_path_or_shader, size, params=None, method: str = "adel
         o = lrng.uniform(-1.0, 1.0, 2)
         jit = lrng.uniform(-xi, xi, n)
         x = xa + t * seg + jit
+        noise = samples_rhs + k  # the random variables' draws of the LHS, apart from the RHS's
         if method == "adelta" and lhs_filter == "axis":
-            g_x, _ = ev.directional("adelta_x", x, d_theta, 0.0, o[1])  # x kernels, y jittered
-            g_y, _ = ev.directional("adelta_y", x, d_theta, o[0], 0.0)  # y kernels, x jittered
+            g_x, _ = ev.directional("adelta_x", x, d_theta, 0.0, o[1], noise)  # x kernels, y jittered
+            g_y, _ = ev.directional("adelta_y", x, d_theta, o[0], 0.0, noise)  # y kernels, x jittered
             lhs_b.add(take_x * g_x + (1.0 - take_x) * g_y)
         elif method in ("adelta", "ad"):
-            g, _ = ev.directional(method, x, d_theta, o[0], o[1])
+            g, _ = ev.directional(method, x, d_theta, o[0], o[1], noise)
             lhs_b.add(g)
         elif method == "fd":
             for s in steps:
@@ -384,13 +411,13 @@ def gradient_error(shader_path_or_shader, size, params=None, method: str = "adel
                         continue
                     e = np.zeros(n)
                     e[i] = s
-                    diff = ev.image(x + e, o[0], o[1]) - ev.image(x - e, o[0], o[1])
+                    diff = ev.image(x + e, o[0], o[1], noise) - ev.image(x - e, o[0], o[1], noise)
                     acc += diff / (2.0 * s) * seg[i]
                 lhs_by_step[s].add(acc)
         else:  # spsa, one perturbation per point
             delta = lrng.choice(np.array([-1.0, 1.0]), size=n)
             for s in steps:
-                diff = ev.image(x + s * delta, o[0], o[1]) - ev.image(x - s * delta, o[0], o[1])
+                diff = ev.image(x + s * delta, o[0], o[1], noise) - ev.image(x - s * delta, o[0], o[1], noise)
                 lhs_by_step[s].add(diff / (2.0 * s) * float(np.dot(delta, seg)))
         report("lhs", k + 1, samples_lhs)
     lhs_seconds = _time.perf_counter() - t0
@@ -426,7 +453,9 @@ def gradient_error(shader_path_or_shader, size, params=None, method: str = "adel
                         step=best_step, errors_by_step=errors_by_step,
                         standard_errors_by_step=ses_by_step, non_finite_steps=problems,
                         rhs=np.ascontiguousarray(rhs[::-1]) if keep_maps else None,
-                        lhs=np.ascontiguousarray(lhs[::-1]) if keep_maps else None)
+                        lhs=np.ascontiguousarray(lhs[::-1]) if keep_maps else None,
+                        rv_scales=None if ev.scales is None else {
+                            name: float(v) for name, v in zip(shader.layout.component_names, ev.scales) if v})
 
 
 # ------------------------------------------------------------------ command line
@@ -515,7 +544,8 @@ def cmd_metric(args) -> int:
         r = gradient_error(shader, size, params=params, method=args.method, step=step,
                            samples_rhs=samples_rhs, samples_lhs=samples_lhs,
                            half_length=args.half_length, seed=args.seed, backend=args.backend,
-                           fp64=args.fp64, time=args.time, lhs_filter=args.lhs_filter, progress=printer)
+                           fp64=args.fp64, time=args.time, lhs_filter=args.lhs_filter, progress=printer,
+                           random_vars=args.random_vars, rv_scale=args.rv_scale)
     finally:
         if printer is not None:
             printer.close()
