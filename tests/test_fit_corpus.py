@@ -24,7 +24,7 @@ CORPUS = sorted(str(p.relative_to(ROOT)) for p in [*ROOT.glob("corpus/*.adsl"), 
 TARGETS = {  # the shader's target in targets/ (targets/README.md)
     "disk": "disk.png", "ring": "ring.png", "ellipse_circle": "ellipse.png", "ellipse_ring": "ellipse_ring.png",
     "celtic_knot": "celtic_knot.png", "olympic_rings": "olympic_rings.png", "tf_logo_cast": "tf_logo.png",
-    "tf_logo_march": "tf_logo.png",
+    "tf_logo_march": "tf_logo.png", "siggraph_logo": "siggraph_logo.png",
 }
 HEIGHT = 16
 

@@ -1,6 +1,6 @@
 """The TensorFlow-logo scenes (paper section 8.2): 4 boxes ray-marched
 (corpus/raymarch/tf_logo_march.adsl) and ray-cast (corpus/tf_logo_cast.adsl),
-and the SIGGRAPH-logo-like ray-marched shader."""
+and the SIGGRAPH-logo ray-marched shader (more in tests/test_siggraph_logo.py)."""
 
 import numpy as np
 import pytest
