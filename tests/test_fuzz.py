@@ -420,7 +420,7 @@ def test_compile_budget_counts_work_not_seconds(monkeypatch, tmp_path):
 
 def test_corpus_shaders_are_well_under_the_compile_budget():
     """Legitimate shaders use a small fraction of the budget (the largest,
-    raymarch/siggraph_logo, about a ninth), so it can stop pathological
+    raymarch/siggraph_logo, about an eighth), so it can stop pathological
     programs early without refusing real ones."""
     from adelta.parser import parse_file
     from adelta.sema.lower import MAX_WORK, elaborate
