@@ -13,7 +13,7 @@ the 640x640 celtic_knot.png), then rounds to 8 bits.  The true parameters are th
 lists them and each hard-edged scene also gets a parameter file
 (targets/NAME.params.json, the format of ``adelta render --params``).
 
-olympic_rings.png and tf_logo.png are copies of the project's shared targets
+olympic_rings.png, tf_logo.png and siggraph_logo.png are copies of the project's shared targets
 (not generated here); see targets/README.md.
 """
 

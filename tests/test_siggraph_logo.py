@@ -7,6 +7,7 @@ found).
 The GL test needs Mesa's EGL and GL (apt-get install libegl1 libgl1):
 without them it fails, it is not skipped."""
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -48,8 +49,12 @@ def _l2(a, b):
 
 
 def test_target_is_the_papers_960x960_logo():
+    """The copy of the paper's target is the one targets/README.md names."""
     img = read_image(str(TARGET))
     assert img.shape == (960, 960, 3)
+    row = next(line for line in (ROOT / "targets" / "README.md").read_text().splitlines()
+               if line.startswith("| `siggraph_logo.png`"))
+    assert hashlib.sha256(TARGET.read_bytes()).hexdigest() in row
 
 
 def test_reference_parameters_render_close_to_the_target(shader, reference, target):
