@@ -23,9 +23,9 @@ SHADER = ROOT / "corpus" / "raymarch" / "siggraph_logo.adsl"
 TARGET = ROOT / "targets" / "siggraph_logo.png"
 PARAMS = ROOT / "targets" / "siggraph_logo.params.json"
 SIZE = (64, 64)
-# L2 at 64x64 (numpy backend), measured: reference parameters 0.0072, the
+# L2 at 64x64 (numpy backend), measured: reference parameters 0.0062, the
 # file's values (the hand start) 0.0132.
-REFERENCE_L2 = 0.0080
+REFERENCE_L2 = 0.0068
 START_L2 = 0.0145
 
 
