@@ -50,7 +50,7 @@ MAX_INLINED_CALLS = 20_000  # inlined function calls in one program
 # simplified or folded; ``Builder.work``), unrolled iterations and inlined
 # calls included.  It counts work, not seconds, so the error is the same on
 # any machine.  The largest corpus shader (raymarch/siggraph_logo) needs
-# about 32 000; 250 000 is a few seconds of lowering.
+# about 33 000; 250 000 is a few seconds of lowering.
 MAX_WORK = 250_000
 MAX_VALUE_COMPONENTS = 1 << 16  # scalar components of one variable
 
