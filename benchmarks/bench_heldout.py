@@ -5,14 +5,14 @@
 
 For every scene of ``benchmarks/heldout/make_targets.py`` (targets written
 afresh into OUTDIR/targets, deterministically): the true parameters'
-L2 (our shader rendered at them, at the fitting size, against the target
+L2 (our shader rendered at them, without the blocks the truth prunes, at the fitting size, against the target
 read at that size the way ``fit`` reads it), then ``adelta.fit.fit`` with
 default options apart from ``restarts``, ``size``, ``time_budget`` (and
 ``method``: the ``--compare`` scenes are fitted with FD and SPSA too, at
 the same budget, to record them beside Aδ).  Per restart: its final L2,
 success (L2 within 2x of the true parameters'), the depth orders /
 crossings its final parameters render right (``count_orders`` on a render
-at the truth JSON's ``check_size``), and the seconds at which its logged L2 first
+of the restart's pruned shader at the truth JSON's ``check_size``), and the seconds at which its logged L2 first
 came within 2x (from its kernel build; the restarts run in parallel).  A
 scene succeeds when one restart both reaches the L2 and gets every order
 right.
@@ -44,19 +44,19 @@ def load_make_targets():
 
 
 def true_loss(shader_path, target_path, truth, size):
-    """L2 of the shader at the true parameters against the target, both at
-    size x size."""
-    from adelta import api
+    """L2 of the shader (without the truth's ``pruned`` blocks) at the true
+    parameters against the target, both at size x size."""
+    from adelta.api import Shader
     from adelta.fit.loss import l2
     from adelta.io.images import read_image
-    shader = api.load(str(shader_path))
+    shader = Shader.load(str(shader_path), pruned=frozenset(truth.get("pruned", ())))
     target = read_image(str(target_path), size=(size, size))
     return float(l2(shader.render((size, size), truth["params"]), target))
 
 
-def orders_of(shader_path, vector, truth, mt):
-    from adelta import api
-    shader = api.load(str(shader_path))
+def orders_of(shader_path, vector, truth, mt, pruned=()):
+    from adelta.api import Shader
+    shader = Shader.load(str(shader_path), pruned=frozenset(pruned))
     n = truth["check_size"]
     return mt.count_orders(shader.render((n, n), vector), truth)
 
@@ -64,7 +64,7 @@ def orders_of(shader_path, vector, truth, mt):
 def run_scene(name, mt, out, restarts, size, budget, method):
     from adelta.fit import fit
     _, shader_file = mt.SCENES[name]
-    shader = HELDOUT / shader_file
+    shader = mt.shader_path(shader_file)
     target = out / "targets" / f"{name}.png"
     truth = json.loads((out / "targets" / f"{name}.json").read_text())
     ref = true_loss(shader, target, truth, size)
@@ -76,13 +76,13 @@ def run_scene(name, mt, out, restarts, size, budget, method):
     for r in res.restarts:
         ok_l2 = r.loss <= 2 * ref
         hit = np.nonzero(np.asarray(r.log_loss) <= 2 * ref)[0]
-        right, total = orders_of(shader, r.theta, truth, mt)
+        right, total = orders_of(shader, r.theta, truth, mt, r.pruned)
         rows.append({"restart": r.restart, "loss": float(r.loss), "iterations": int(r.iterations),
                      "l2_success": bool(ok_l2), "orders_right": right, "orders": total,
                      "seconds_to_l2": float(r.log_seconds[hit[0]]) if hit.size else None,
-                     "stopped": r.stopped})
+                     "stopped": r.stopped, "pruned": list(r.pruned)})
     good = [x for x in rows if x["l2_success"] and x["orders_right"] == x["orders"]]
-    return {"scene": name, "shader": f"benchmarks/heldout/{shader_file}", "method": method,
+    return {"scene": name, "shader": str(shader.relative_to(ROOT)), "method": method,
             "size": size, "restarts": restarts, "time_budget": budget, "true_loss": ref,
             "best_loss": float(min(x["loss"] for x in rows)),
             "best_orders": max(x["orders_right"] for x in rows), "orders": rows[0]["orders"],

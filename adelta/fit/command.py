@@ -14,7 +14,9 @@ the optimiser of ``optimize.py``, prunes ``@prunable`` blocks
 ``fitted.adsl``       the source with each parameter's initial value replaced
                       by the best value, everything else byte-identical:
                       every ``@prunable`` block is kept, so that it can be
-                      fitted again (its L2 is ``summary["unpruned_loss"]``)
+                      fitted again (its L2 is ``summary["unpruned_loss"]``;
+                      blocks dropped during the fit draw wherever the fit
+                      left their parameters)
 ``fitted.glsl``       Shadertoy GLSL of the final (pruned) shader with the values
 ``render.png``        the final (pruned) shader rendered at the fitting size
 ``loss.csv``          ``restart,iteration,seconds,loss``: full-resolution L2
@@ -46,10 +48,14 @@ is an error (exit 2) and writes nothing: the starting values are never
 presented as a fit.  A fit with nothing to fit (no parameters, or every
 one frozen) is an error too.
 
-Pruning (``@prunable`` blocks, ``prune.py``) happens after the restarts;
-``render.png``, ``loss`` (and ``FitResult.loss``), ciede2000 and
-``fitted.glsl`` all describe the pruned shader, whose L2 is within 1% of
-the unpruned one's; ``fitted.adsl`` keeps every block (see above).
+Pruning (``@prunable`` blocks, ``prune.py``) happens during the restarts
+(between cycles of stages, a block whose removal does not raise the L2 is
+dropped and later stages fit the pruned shader; ``pruned_during_fit`` in
+summary.json) and after them (from the best restart's pruned shader, a
+block goes when the L2 rises by at most 1%); ``render.png``, ``loss`` (and
+``FitResult.loss``), ciede2000 and ``fitted.glsl`` all describe the final
+pruned shader; ``fitted.adsl`` keeps every block (see above; its L2 at the
+fitted values is ``unpruned_loss``).
 
 The same seed and inputs give byte-identical ``params.json`` on the same
 backend (a time budget or an interruption of course changes where
@@ -737,18 +743,22 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
                           "give the fit more time")
 
     vec = best.theta
-    pruned_labels: list[str] = []
-    final_shader = shader
+    pruned_labels: list[str] = list(best.pruned)   # dropped during the fit: best.loss is without them
+    final_shader = Shader.load(shader_path, pruned=frozenset(pruned_labels)) if pruned_labels else shader
     if prune and shader.prunable:
         from adelta.fit.prune import prune_blocks
         try:
-            pr = prune_blocks(shader, vec, target, size, backend=backend, time=time, fp64=fp64)
+            pr = prune_blocks(shader, vec, target, size, backend=backend, time=time, fp64=fp64,
+                              already=pruned_labels)
             pruned_labels, final_shader = pr.pruned, pr.shader
         except KeyboardInterrupt:
             interrupted = True
     # every output describes the final (pruned) shader: fitted.glsl draws it
     render_img = final_shader.render(size, vec, backend=backend, time=time, fp64=fp64)
-    final_loss = l2(render_img, target) if pruned_labels else float(best.loss)
+    final_loss = l2(render_img, target) if pruned_labels != list(best.pruned) else float(best.loss)
+    # fitted.adsl keeps every block: its L2 at the fitted values
+    unpruned_loss = float(best.loss) if not best.pruned else \
+        l2(shader.render(size, vec, backend=backend, time=time, fp64=fp64), target)
     seconds = _time.monotonic() - t_start
     logs = with_history(results, history)
     previous = sum(int(h[0][-1]) for h in history.values()) if history else 0
@@ -762,7 +772,8 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
         "size": [size[0], size[1]],
         "best_restart": best.restart,
         "pruned": list(pruned_labels),
-        "unpruned_loss": _finite_or_none(best.loss),
+        "unpruned_loss": _finite_or_none(unpruned_loss),
+        "pruned_during_fit": list(best.pruned),
         "render_loss": _finite_or_none(l2(render_img, target)),
         "loss_kind": loss,
         "random_vars": bool(random_vars),

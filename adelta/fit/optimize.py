@@ -164,6 +164,8 @@ REJECT_RISE = 0.25       # a step that raises the stage objective by more is tak
 SHRINK = 0.5             # ... and the steps shrink by this factor,
 CALIBRATION_TRIES = 3    # renders per Dirac component to find its one-pixel step
 GROW = 1.25              # growing back by this factor (to at most 1) per kept step
+NOISE_END = 0.8          # the random-variable scales' ceiling reaches 0 at this fraction of a run
+PRUNE_TOLERANCE = 0.0    # during a fit, a block goes when its removal does not raise the L2
 
 
 def stage_plan(iters: int, n_stages: int, cycles: int = CYCLES) -> list[int]:
@@ -269,6 +271,7 @@ class RestartResult:
     error: str | None = None     # the NonFiniteError message, when stopped == "non-finite"
     stop_rule: str = ""          # the rule that stopped it, in words
     no_gradient: tuple = ()      # free Dirac components with a gradient of 0 all through stage 1
+    pruned: tuple = ()           # @prunable labels dropped during the restart (``theta``'s loss is without them)
 
 
 # ------------------------------------------------------------------ the problem
@@ -332,14 +335,76 @@ class Problem:
         self.z_hi = np.concatenate([zhi, np.full(self.rv.size, np.inf)])
         self._budget_end = None  # set when the kernels are built (``start_budget``)
 
-        self.forward = self.shader.program
+        self.full_shader = self.shader          # every @prunable block in
+        self.pruned: frozenset = frozenset()     # the blocks this restart dropped (``use_pruned``)
+        self._programs: dict = {}                # pruned labels -> (shader, forward, noisy, gradient)
         self._cached = None  # (theta bytes, image) of the last noiseless render
-        self.noisy_forward = self.shader.forward_program(True) if self.random_vars else self.forward
-        self.grad_program = None
-        if config.method in ("adelta", "ad") and self.n_vars:
-            wrt = [Wrt(Op.PARAM, int(i)) for i in self.free] + [Wrt(Op.SCALE, int(i)) for i in self.rv]
-            self.grad_names = [w.name for w in wrt]
-            self.grad_program = self.shader.gradient_program(wrt, config.method, self.random_vars)
+        self.grad_names = [Wrt(Op.PARAM, int(i)).name for i in self.free] + \
+            [Wrt(Op.SCALE, int(i)).name for i in self.rv]
+        self.use_pruned(frozenset())
+
+    def use_pruned(self, labels) -> None:
+        """Fit the shader without the ``@prunable`` blocks ``labels`` from
+        now on (its programs built once per process and set of labels; the
+        parameter layout is the same)."""
+        labels = frozenset(labels)
+        if labels not in self._programs:
+            from adelta.api import Shader
+            shader = self.full_shader if not labels else Shader.load(self.config.shader_path, pruned=labels)
+            forward = shader.program
+            noisy = shader.forward_program(True) if self.random_vars else forward
+            grad = None
+            if self.config.method in ("adelta", "ad") and self.n_vars:
+                wrt = [Wrt(Op.PARAM, int(i)) for i in self.free] + [Wrt(Op.SCALE, int(i)) for i in self.rv]
+                grad = shader.gradient_program(wrt, self.config.method, self.random_vars)
+            self._programs[labels] = (shader, forward, noisy, grad)
+        self.shader, self.forward, self.noisy_forward, self.grad_program = self._programs[labels]
+        self.pruned = labels
+        self._cached = None
+
+    def prune(self, theta) -> list[str]:
+        """Between stages: drop each further ``@prunable`` block whose
+        removal raises neither the noiseless L2 at ``theta`` nor its
+        coarse counterpart (``adelta.fit.prune.two_scale_l2``, with the
+        blocks already dropped) by more than ``PRUNE_TOLERANCE``
+        (``adelta.fit.prune.greedy_prune``); switch to the pruned shader.
+        Returns the labels newly dropped."""
+        if not self.full_shader.prunable:
+            return []
+        from adelta.api import Shader
+        from adelta.fit.prune import greedy_prune, two_scale_l2
+        theta = np.asarray(theta, dtype=np.float64)
+        loaded: dict = {}
+
+        def load(labels):
+            if labels in self._programs:
+                return self._programs[labels][0]
+            if labels not in loaded:
+                loaded[labels] = Shader.load(self.config.shader_path, pruned=labels)
+            return loaded[labels]
+
+        def loss_of(candidate):
+            try:
+                return two_scale_l2(self._evaluate(candidate.program, theta), self.target)
+            except NonFiniteError:
+                return np.array([math.inf, math.inf])
+
+        before = self.pruned
+        base = two_scale_l2(self.render(theta), self.target)
+        labels, shader, _ = greedy_prune(self.full_shader, loss_of, base, PRUNE_TOLERANCE,
+                                         sorted(before, key=self._label_order), load)
+        if shader is None:
+            return []
+        self.use_pruned(labels)
+        return [x for x in labels if x not in before]
+
+    def _label_order(self, label) -> int:
+        return [x for x, _ in self.full_shader.prunable].index(label)
+
+    def dropped_components(self) -> np.ndarray:
+        """Dirac components the current (pruned) shader no longer reads."""
+        now = set(self.shader.dirac_components)
+        return np.array([i for i in self.full_shader.dirac_components if i not in now], dtype=int)
 
     def initial_scales(self, theta) -> np.ndarray:
         """The random-variable scales a restart from ``theta`` starts with
@@ -450,6 +515,16 @@ class Problem:
         if not noisy and self._cached is not None and self._cached[0] == key:
             return self._cached[1]
         program = self.noisy_forward if noisy else self.forward
+        img = self._evaluate(program, theta, scales if noisy else None, noise_seed, iteration, ctx)
+        if not noisy:
+            self._cached = (key, img)
+        return img
+
+    def _evaluate(self, program, theta, scales=None, noise_seed: int = 0, iteration: int = 0,
+                  ctx: tuple[int, int] = (0, 0)) -> np.ndarray:
+        """``program``'s image at ``theta`` (HxWx3 float64, bottom row first);
+        ``NonFiniteError`` on NaN/Inf."""
+        noisy = scales is not None
         inputs = EvalInputs(params=np.asarray(theta, dtype=np.float64), uniforms=self.uniforms,
                             scales=np.asarray(scales, dtype=np.float64) if noisy else None,
                             seed=noise_seed, iteration=iteration)
@@ -463,8 +538,6 @@ class Problem:
                 f"{self._where(ctx)}: the {'noisy ' if noisy else ''}render has NaN or infinite "
                 f"values at {int(bad.sum())} of {bad.size} pixels (first at x={int(xs[0])}, "
                 f"y={y_top} from the top) with parameters {self.describe(theta)}")
-        if not noisy:
-            self._cached = (key, img)
         return img
 
     def warm_up(self, theta) -> None:
@@ -610,11 +683,34 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
             return "time budget"
         return None
 
+    noise_off = False   # the noise-free polish: set by the schedule's end or by convergence under noise
+    nf = problem.free.size
+
+    def noise_factor() -> float:
+        """The ceiling of the scales, as a fraction of their start: 1 at
+        the start, 0 from ``NOISE_END`` of the run (iterations or time)."""
+        if noise_off:
+            return 0.0
+        p = steps / cfg.iters
+        if problem.deadline is not None and problem.deadline > m0:
+            p = max(p, (_time.monotonic() - m0) / (problem.deadline - m0))
+        return max(0.0, 1.0 - p / NOISE_END)
+
+    def capped(z):
+        """Adam variables with each scale under its ceiling."""
+        if not problem.random_vars:
+            return z
+        ceiling = scales_start[problem.rv] * noise_factor() / problem.width_norm[problem.rv]
+        return np.concatenate([z[:nf], np.minimum(z[nf:], ceiling)])
+
     try:
+        problem.use_pruned(frozenset())
         problem.warm_up(theta0)  # kernels built before the clock (and the time budget) starts
         state["scales"] = problem.initial_scales(theta0)
+        scales_start = state["scales"].copy()
         problem.start_budget()
         t0 = _time.perf_counter()
+        m0 = _time.monotonic()
         img = problem.render(theta0, ctx=(restart, 0))
         init_loss = problem.l2.value(img)
         state.update(loss=init_loss, image=img)
@@ -636,6 +732,16 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
             else:
                 stage, stages_left = problem.loss.n_stages - 1, 1
             budget = min(stage_budget(cfg.iters - steps, stages_left), cfg.iters - steps)
+            if k > 0 and k % per_cycle == 0 and problem.full_shader.prunable:
+                # between cycles: blocks whose removal does not raise the L2 leave the fit
+                if problem.prune(state["theta"]):
+                    img = problem.render(state["theta"], ctx=(restart, steps))
+                    gone = problem.dropped_components()
+                    scales_start[gone] = 0.0
+                    state = dict(state, loss=problem.l2.value(img), image=img,
+                                 scales=np.where(np.isin(np.arange(state["scales"].size), gone), 0.0,
+                                                 state["scales"]))
+                    problem.plateau = np.setdiff1d(problem.plateau, gone)
             theta_base, scales_base = state["theta"], state["scales"]
             if k % per_cycle == 0 or k >= len(plan):
                 caps = problem.step_caps(theta_base, cfg.lr, (restart, steps))
@@ -648,15 +754,16 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
             current_loss = state["loss"]
             # a stage along a plateau (unsampled components) does not improve its objective until
             # a flip: it runs its whole budget
-            wait = budget if problem.plateau.size else patience(budget)
+            wait = budget if problem.plateau.size and noise_factor() > 0 else patience(budget)
             since = 0
             adam.reset()
             for _ in range(budget):
+                z = capped(z)
                 theta, scales = problem.from_vars(z, theta_base, scales_base, z_base)
                 g = problem.gradient(theta, scales, stage, noise_seed, steps, rng, (restart, steps))
                 if k == 1:
                     silent &= g[problem.dirac_free] == 0
-                z_new = problem.clamp_vars(z + trust * np.clip(adam.step(z, g) - z, -caps, caps))
+                z_new = capped(problem.clamp_vars(z + trust * np.clip(adam.step(z, g) - z, -caps, caps)))
                 steps += 1
                 theta, scales = problem.from_vars(z_new, theta_base, scales_base, z_base)
                 img = problem.render(theta, ctx=(restart, steps))
@@ -699,6 +806,9 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                 names = problem.layout.component_names
                 no_gradient = tuple(names[problem.free[j]] for j in problem.dirac_free[silent])
             if cfg.early_stop and steps - progress_step >= window and steps < cfg.iters:
+                if problem.random_vars and noise_factor() > 0:
+                    noise_off, progress_step = True, steps   # converged under noise: polish without it
+                    continue
                 stopped = "converged"
                 rule = (f"converged: the best L2 fell by less than {IMPROVE_TOL:.1%} in the last "
                         f"{window} iterations")
@@ -726,7 +836,8 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                          init_loss=init_loss, iterations=steps, seconds=seconds,
                          log_iteration=np.array(log_it, dtype=np.int64), log_seconds=np.array(log_s),
                          log_loss=np.array(log_l), stopped=stopped, stages=stages_run, error=error,
-                         stop_rule=rule, no_gradient=no_gradient)
+                         stop_rule=rule, no_gradient=no_gradient,
+                         pruned=tuple(sorted(problem.pruned, key=problem._label_order)))
 
 
 def full_l2(problem: Problem, theta) -> float:

@@ -1,4 +1,4 @@
-"""Pruning ``@prunable`` blocks after a fit (the paper's
+"""Pruning ``@prunable`` blocks during and after a fit (the paper's
 ``EliminateIfUnused()``, section 8.2.1).
 
 Greedily, in source order, each labelled block is tried: the shader is
@@ -10,6 +10,19 @@ fit can still drop blocks that draw nothing).  Comparing every candidate
 with the unpruned L2, not with the previous step's, keeps the total rise
 within the tolerance however many blocks go.  A candidate that fails to
 compile, changes the parameter layout or renders NaN/Inf is kept.
+
+During a fit (``adelta.fit.optimize``), ``greedy_prune`` runs between
+cycles of stages at the restart's best point with ``tolerance`` 0 on two
+measures (``two_scale_l2``): a block whose removal raises neither the L2
+nor the L2 of the images average-pooled by ``COARSE_FACTOR`` (a ring that
+left the canvas, one hidden behind others or duplicating one, one drawing
+where the target has nothing) is dropped for the rest of that restart,
+and later stages fit the pruned shader.  The coarse measure keeps a ring
+that lies near a target ring it has not yet been fitted onto: at full
+resolution a misplaced ring costs more than a blank canvas (its strokes
+miss the target's), and pruning on that alone would empty the picture of
+a fit that is still finding its way.  ``prune_blocks`` after the fit starts from the blocks the best
+restart dropped (``already``).
 """
 
 from __future__ import annotations
@@ -23,6 +36,19 @@ from adelta.fit.loss import l2
 
 TOLERANCE = 0.01
 ABSOLUTE = 1e-12
+COARSE_FACTOR = 16   # the pyramid loss's coarsest level (adelta.fit.loss: four 2x poolings)
+
+
+def two_scale_l2(render, target) -> np.ndarray:
+    """(L2, L2 of both images average-pooled ``COARSE_FACTOR`` times per
+    axis, as ``adelta.fit.loss.pool2`` does)."""
+    from adelta.fit.loss import pool2
+    r, t = np.asarray(render, dtype=np.float64), np.asarray(target, dtype=np.float64)
+    full = l2(r, t)
+    k = 1
+    while k < COARSE_FACTOR and min(r.shape[:2]) >= 2:
+        r, t, k = pool2(r), pool2(t), 2 * k
+    return np.array([full, l2(r, t)])
 
 
 @dataclass
@@ -33,32 +59,57 @@ class PruneResult:
     base_loss: float       # the unpruned shader's L2
 
 
+def greedy_prune(shader, loss_of, base: float, tolerance: float = TOLERANCE, already=(),
+                 load=None):
+    """Greedy removal of ``shader``'s ``@prunable`` blocks in source order,
+    beyond the labels ``already`` removed (whose L2 is ``base``): each
+    candidate (``load(frozenset of labels)``, default ``Shader.load`` of
+    the shader's file) stays removed when ``loss_of(candidate)`` is finite
+    and at most ``base * (1 + tolerance) + ABSOLUTE`` (``loss_of`` and
+    ``base`` may be arrays of measures: every one must hold).  Returns (labels
+    removed, ``already`` first; their shader or None when nothing more was
+    removed; its L2)."""
+    from adelta.api import Shader
+    if load is None:
+        def load(labels):
+            return Shader.load(shader.source.path, pruned=labels)
+    kept_out = list(already)
+    current, current_loss = None, base
+    base = np.asarray(base, dtype=np.float64)
+    if not np.isfinite(base).all():
+        return kept_out, None, base
+    limit = base * (1.0 + tolerance) + ABSOLUTE
+    for label, _ in shader.prunable:
+        if label in kept_out:
+            continue
+        try:
+            candidate = load(frozenset(kept_out + [label]))
+        except AdeltaError:
+            continue
+        if candidate.layout.component_names != shader.layout.component_names:
+            continue
+        loss = np.asarray(loss_of(candidate), dtype=np.float64)
+        if np.isfinite(loss).all() and (loss <= limit).all():
+            kept_out.append(label)
+            current, current_loss = candidate, loss
+    return kept_out, current, current_loss
+
+
 def prune_blocks(shader, vec, target: np.ndarray, size, backend: str = "numpy", time: float = 0.0,
-                 fp64: bool = False, tolerance: float = TOLERANCE) -> PruneResult:
+                 fp64: bool = False, tolerance: float = TOLERANCE, already=()) -> PruneResult:
     """Try removing each ``@prunable`` block of ``shader`` (loaded from a
-    file); ``target`` is HxWx3 top row first."""
+    file, every block in) beyond the labels ``already`` removed during the
+    fit; ``target`` is HxWx3 top row first.  The tolerance is relative to
+    the L2 with ``already`` removed."""
     from adelta.api import Shader
     target = np.asarray(target, dtype=np.float64)
 
     def loss_of(s) -> float:
         return l2(s.render(size, vec, backend=backend, time=time, fp64=fp64), target)
 
-    base = loss_of(shader)
-    labels = [label for label, _ in shader.prunable]
-    kept_out: list[str] = []
-    current, current_loss = shader, base
-    if not np.isfinite(base):
-        return PruneResult([], shader, base, base)
-    limit = base * (1.0 + tolerance) + ABSOLUTE
-    for label in labels:
-        try:
-            candidate = Shader.load(shader.source.path, pruned=frozenset(kept_out + [label]))
-        except AdeltaError:
-            continue
-        if candidate.layout.component_names != shader.layout.component_names:
-            continue
-        loss = loss_of(candidate)
-        if np.isfinite(loss) and loss <= limit:
-            kept_out.append(label)
-            current, current_loss = candidate, loss
-    return PruneResult(kept_out, current, current_loss, base)
+    start = shader
+    if already:
+        start = Shader.load(shader.source.path, pruned=frozenset(already))
+    base = loss_of(start)
+    labels, current, loss = greedy_prune(shader, loss_of, base, tolerance, already)
+    return PruneResult(labels, current if current is not None else start, float(loss), base)

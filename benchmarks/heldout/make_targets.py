@@ -31,6 +31,18 @@ render against them (``benchmarks/bench_heldout.py`` on fitted renders,
               crossing-point inequalities have a Farkas certificate
               (``plane_weave_certificate``), so ``celtic6.adsl``'s depth
               adds a second harmonic of the angle about the ring.
+``knot6``     six equal stroked rings on a hexagon (a flat-topped one, of
+              other sizes than celtic6's), 12 crossings, strokes 10 px,
+              for ``corpus/celtic_knot.adsl`` (ten rings, plane depths; the
+              issue's "Done means" scene): the weave is one that planes
+              can realise: every pair interlocks, the even ring over at
+              the outer crossing and the odd one at the inner (along each
+              ring: over, over, under, under), and the true tilts are
+              solved for with a margin over every crossing's region
+              (``_plane_tilts``).  Its true
+              parameters are the six rings plus four spare ones pruned
+              (``pruned`` in the JSON: the labels of their ``@prunable``
+              blocks).
 ``squares``   two overlapping squares, A (orange) in front of B (teal);
               the shader's file values have B in front.
 ``olympic3``  three interlocking coloured rings, smaller and closer than
@@ -228,6 +240,67 @@ def plane_weave_certificate():
     return y, float(np.abs(y @ rows).max())
 
 
+def knot6_geometry():
+    """Six rings of radius 0.185 (half-width 0.03, strokes 10 px) on a
+    hexagon of circumradius 0.26 around the centre, the first to the right,
+    counter-clockwise; at each pair's outer crossing the even ring is over,
+    at the inner one the odd ring (every pair interlocks).  Returns
+    (centres, crossings, (radius, half-width, stroke))."""
+    n, big_r, r, w, stroke = 6, 0.26, 0.185, 0.03, 10.0 / SIZE
+    angles = [2 * math.pi * i / n for i in range(n)]
+    centres = [(0.5 + big_r * math.cos(a), 0.5 + big_r * math.sin(a)) for a in angles]
+    crossings = []
+    for i in range(n):
+        j = (i + 1) % n
+        p, q = circle_crossings(centres[i], r, centres[j], r)
+        outer, inner = (p, q) if np.linalg.norm(p - 0.5) > np.linalg.norm(q - 0.5) else (q, p)
+        even, odd = (i, j) if i % 2 == 0 else (j, i)
+        crossings.append({"point": outer, "over": even, "under": odd})
+        crossings.append({"point": inner, "over": odd, "under": even})
+    return centres, crossings, (r, w, stroke)
+
+
+def _plane_tilts(centres, crossings, radius, half_width, margin=0.01):
+    """Tilts t_i in [-1, 1]^2 for corpus/celtic_knot.adsl's depth z_i =
+    t_i . (uv - c_i) that put the specified ring over at every crossing, on
+    a grid of points within a band's half-width of it (the same ascent as
+    ``_weave_waves``)."""
+    n = len(centres)
+    rows = []
+    for x in crossings:
+        for p in _crossing_region(x, centres, radius, half_width):
+            row = np.zeros(2 * n)
+            row[2 * x["over"]:2 * x["over"] + 2] += p - np.asarray(centres[x["over"]])
+            row[2 * x["under"]:2 * x["under"] + 2] -= p - np.asarray(centres[x["under"]])
+            rows.append(row)
+    a = np.array(rows)
+    v = np.zeros(2 * n)
+    for _ in range(20000):
+        m = a @ v
+        weight = np.exp(-(m - m.min()) * 300.0)
+        v = np.clip(v + 0.003 * (a.T @ weight) / weight.sum(), -1.0, 1.0)
+    if (a @ v).min() < margin:
+        raise RuntimeError("no plane tilts weave these crossings")
+    return [[round(float(c), 4) for c in v[2 * i:2 * i + 2]] for i in range(n)]
+
+
+KNOT6_SPARE = [(0.5, 0.5), (0.5, 0.5), (0.5, 0.5), (0.5, 0.5)]   # pruned: any values
+
+
+def knot6(flip=False):
+    centres, crossings, (r, w, stroke) = knot6_geometry()
+    tilts = _plane_tilts(centres, crossings, r, w)
+    img = draw_rings([(c, r, (255, 255, 255)) for c in centres], _drawn(crossings, flip), w, stroke)
+    params = {"ring_center": [list(c) for c in centres] + [list(c) for c in KNOT6_SPARE],
+              "ring_radius": [r] * 6 + [0.1] * 4,
+              "ring_tilt": [list(t) for t in tilts] + [[0.0, 0.0]] * 4,
+              "band_half_width": w, "stroke_width": stroke}
+    orders = [{"kind": "strokes", "point": list(x["point"]), "over": x["over"], "under": x["under"]}
+              for x in crossings]
+    geometry = {"centers": [list(c) for c in centres], "radius": r, "half_width": w, "stroke": stroke}
+    return img, params, orders, geometry
+
+
 SQ_A = (240, 140, 30)
 SQ_B = (30, 150, 150)
 
@@ -350,12 +423,22 @@ def occlusion():
 # the size at which the benchmark renders a fitted shader to count its orders
 CHECK_SIZE = {"occlusion": 128}
 
-SCENES = {
+SCENES = {   # name -> (drawing, shader: a file name here, or a path from the repository root)
     "celtic6": (celtic6, "celtic6.adsl"),
+    "knot6": (knot6, "corpus/celtic_knot.adsl"),
     "squares": (squares, "squares.adsl"),
     "olympic3": (olympic3, "olympic3.adsl"),
     "occlusion": (occlusion, "occlusion.adsl"),
 }
+
+
+PRUNED = {"knot6": ["i=6", "i=7", "i=8", "i=9"]}   # the @prunable blocks the true picture drops
+
+
+def shader_path(shader: str) -> Path:
+    """A truth JSON's ``shader``: a file of this folder, or (with a /) a
+    path from the repository root."""
+    return HERE.parent.parent / shader if "/" in shader else HERE / shader
 
 
 # ---------------------------------------------------------------- checking orders
@@ -444,6 +527,8 @@ def make(name, flip=False):
     truth = {"scene": name, "shader": shader, "size": [SIZE, SIZE],
              "check_size": CHECK_SIZE.get(name, SIZE // 2), "params": _plain(params),
              "orders": _plain(orders), "geometry": _plain(geometry)}
+    if name in PRUNED:
+        truth["pruned"] = PRUNED[name]
     return img, truth
 
 
