@@ -175,14 +175,18 @@ class Shader:
         return cls(SourceFile(path, text), unit, elaborate(unit, pruned))
 
     @classmethod
-    def load(cls, path: str, pruned=frozenset()) -> "Shader":
+    def load(cls, path: str, pruned=frozenset(), switchable: bool = False) -> "Shader":
+        """The shader of ``path`` without the ``@prunable`` blocks ``pruned``;
+        ``switchable``: each other block runs only where its uniform
+        ``adelta.sema.lower.PRUNED_UNIFORM + label`` is 0 (what a fit uses to
+        drop blocks without new programs)."""
         from adelta.parser import parse_file
         from adelta.sema.lower import elaborate
         unit = parse_file(path)
         text = _read_text(path)
         bom = text.startswith("\ufeff")
         text = text[1:] if bom else text  # spans do not count a byte-order mark
-        shader = cls(SourceFile(str(path), text), unit, elaborate(unit, pruned))
+        shader = cls(SourceFile(str(path), text), unit, elaborate(unit, pruned, switchable))
         shader.byte_order_mark = bom
         return shader
 

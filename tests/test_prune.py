@@ -59,3 +59,84 @@ def test_pruned_export_keeps_the_arrays_whole_as_the_header_says(tmp_path):
     pruned = Shader.load(PATH, pruned=frozenset(summary["pruned"]))
     final = pruned.render((96, 48), params, backend="numpy")
     assert np.abs(read_image(out / "render.png") - np.clip(final, 0, 1)).max() <= 0.5 / 255 + 1e-6
+
+
+SPARE = """
+param vec2 center = vec2(0.4, 0.45) in [0.0, 1.0];
+param float radius = 0.2 in [0.05, 0.5];
+param vec2 spare = vec2(0.8, 0.8) in [0.0, 1.0];
+void mainImage(out vec4 fragColor, in vec2 fragCoord) {
+    vec2 uv = fragCoord / iResolution.y;
+    vec3 col = vec3(1.0);
+    @prunable(main_disk) {
+        if (length(uv - center) < radius) col = vec3(0.2, 0.4, 0.8);
+    }
+    @prunable(spare_disk) {
+        if (length(uv - spare) < 0.12) col = vec3(0.2, 0.4, 0.8);
+    }
+    fragColor = vec4(col, 1.0);
+}
+"""
+
+
+def _disc_target(n, c=(0.5, 0.5), r=0.25, ss=4):
+    ys, xs = np.mgrid[0:n * ss, 0:n * ss]
+    u, v = (xs + 0.5) / ss / n, 1.0 - (ys + 0.5) / ss / n
+    img = np.ones((n * ss, n * ss, 3))
+    img[np.hypot(u - c[0], v - c[1]) < r] = (0.2, 0.4, 0.8)
+    return img.reshape(n, ss, n, ss, 3).mean(axis=(1, 3)).astype(np.float32)
+
+
+def test_a_spare_block_leaves_the_fit_during_it_not_only_after(tmp_path):
+    # issue 21, deliverable 2: a visible spare disc where the target has none is dropped
+    # between cycles of stages, and the later stages fit the pruned shader
+    from adelta.fit import fit
+    from adelta.fit.optimize import FitConfig, Problem, optimise_restart
+    path = tmp_path / "spare.adsl"
+    path.write_text(SPARE)
+    target = _disc_target(32)
+    iters = 160   # two cycles of 9 stages of about 9 iterations: a check after the first
+    problem = Problem(FitConfig(shader_path=str(path), size=(32, 32), iters=iters, backend="numpy",
+                                early_stop=False), target)
+    fitted_with = []
+    gradient = problem.gradient
+
+    def spy(*args):
+        fitted_with.append(problem.pruned)
+        return gradient(*args)
+
+    problem.gradient = spy
+    r = optimise_restart(problem, 0, Shader.load(str(path)).layout.init_vector())
+    assert r.pruned == ("spare_disk",)
+    assert fitted_with[0] == frozenset() and fitted_with[-1] == frozenset({"spare_disk"})
+    assert 0 < fitted_with.count(frozenset({"spare_disk"})) < iters
+    full = Shader.load(str(path))
+    from adelta.fit.loss import l2
+    assert r.loss < l2(full.render((32, 32), r.theta), target)   # its loss is the pruned shader's
+    res = fit(str(path), target, tmp_path / "out", iters=iters, backend="numpy", quiet=True)
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["pruned_during_fit"] == ["spare_disk"] and res.pruned == ["spare_disk"]
+    assert summary["loss"] == res.loss <= summary["unpruned_loss"]
+
+
+def test_a_ring_near_its_target_is_not_pruned_while_the_fit_finds_it():
+    # the coarse measures: at full resolution a ring that misses its target ring by
+    # about a band width costs more than no ring, but it is the ring the fit needs;
+    # best first: with the spare rings still drawn, rings 0 and 5 lower every measure
+    # too (source order would drop them first)
+    from adelta.fit.loss import l2
+    from adelta.fit.optimize import FitConfig, Problem
+    path = "corpus/celtic_knot.adsl"
+    s = Shader.load(path)
+    six = frozenset(f"i={k}" for k in range(6, 10))
+    truth = s.layout.init_vector()
+    target = Shader.load(path, pruned=six).render((96, 96), truth)
+    moved = truth.copy()
+    for i in range(6):
+        moved[s.layout.component(f"ring_center[{i}].x")] += 0.05
+    shifted = Shader.load(path, pruned=six).render((96, 96), moved)
+    alone = Shader.load(path, pruned=six | {"i=0"}).render((96, 96), moved)
+    assert l2(alone, target) < l2(shifted, target)   # full resolution alone would drop ring 0
+    problem = Problem(FitConfig(shader_path=path, size=(96, 96), backend="numpy"), target)
+    # the spare rings go (the wreath's rings 6-9, where the target has none); the six stay
+    assert sorted(problem.prune(moved)) == sorted(six)

@@ -98,3 +98,56 @@ def test_fit_warns_naming_a_parameter_with_no_gradient_in_the_first_stage(tmp_pa
     assert "warning: z1 got no gradient in the first stage" in err.getvalue()
     assert "warning: z2 got no gradient" in err.getvalue()
     assert "c1.x got no gradient" not in err.getvalue()
+
+
+def test_random_variable_scales_decay_to_zero_so_the_final_fit_is_noise_free():
+    # paper 7.2: the scales end so small that the noise is not perceived.  The depth
+    # scales start large (the grid does not sample z1 > z2); before the decay they
+    # stayed about the range width to the end, biasing the colours' fit.
+    from adelta.fit.optimize import NOISE_END, FitConfig, Problem, optimise_restart
+    iters = 60
+    cfg = FitConfig(shader_path=SQUARES, size=(24, 24), iters=iters, backend="numpy", early_stop=False)
+    problem = Problem(cfg, squares_target(24, 24))
+    problem.warm_up(Shader.load(SQUARES).layout.init_vector())   # its own gradient call, once
+    seen = []
+    gradient = problem.gradient
+
+    def spy(theta, scales, *args):
+        seen.append(np.array(scales))
+        return gradient(theta, scales, *args)
+
+    problem.gradient = spy
+    sq = Shader.load(SQUARES)
+    r = optimise_restart(problem, 0, sq.layout.init_vector())
+    assert r.iterations == iters == len(seen)
+    z1 = sq.layout.component("z1")
+    assert seen[0][z1] > 0.2                      # large at the start: the flip is reachable
+    tail = seen[int(np.ceil(NOISE_END * iters)):]
+    assert tail and all(not s.any() for s in tail)   # the last fifth is fitted without noise
+    ceiling = [s[z1] for s in seen]
+    assert all(b <= a + 1e-12 for a, b in zip(ceiling, ceiling[1:]))   # never grows back
+
+
+def test_a_fit_that_converges_under_noise_polishes_without_it():
+    # "converged" with noise still on starts the noise-free polish instead of stopping:
+    # a target the file's values draw exactly, so that nothing improves from the start
+    from adelta.fit.optimize import FitConfig, Problem, optimise_restart, stale_window
+    sq = Shader.load(SQUARES)
+    iters = 1000
+    cfg = FitConfig(shader_path=SQUARES, size=(16, 16), iters=iters, backend="numpy")
+    problem = Problem(cfg, sq.render((16, 16)))
+    problem.warm_up(sq.layout.init_vector())
+    seen = []
+    gradient = problem.gradient
+
+    def spy(theta, scales, *args):
+        seen.append(bool(np.any(scales)))
+        return gradient(theta, scales, *args)
+
+    problem.gradient = spy
+    r = optimise_restart(problem, 0, sq.layout.init_vector())
+    assert r.stopped == "converged" and r.iterations < iters // 2
+    noisy = seen.index(False)   # the polish starts when the noisy fit has converged ...
+    assert stale_window(iters) <= noisy < iters // 2
+    assert not any(seen[noisy:])   # ... and stays noise-free
+    assert len(seen) - noisy >= stale_window(iters)   # converged again, without noise

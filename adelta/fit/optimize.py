@@ -165,7 +165,6 @@ SHRINK = 0.5             # ... and the steps shrink by this factor,
 CALIBRATION_TRIES = 3    # renders per Dirac component to find its one-pixel step
 GROW = 1.25              # growing back by this factor (to at most 1) per kept step
 NOISE_END = 0.8          # the random-variable scales' ceiling reaches 0 at this fraction of a run
-PRUNE_TOLERANCE = 0.0    # during a fit, a block goes when its removal does not raise the L2
 
 
 def stage_plan(iters: int, n_stages: int, cycles: int = CYCLES) -> list[int]:
@@ -286,6 +285,8 @@ class Problem:
             raise AdeltaError(f"unknown method '{config.method}' (choose {', '.join(METHODS)})")
         self.config = config
         self.shader = shader if shader is not None else Shader.load(config.shader_path)
+        if self.shader.prunable:   # blocks dropped during the fit by a switch (``use_pruned``)
+            self.shader = Shader.load(config.shader_path, switchable=True)
         self.width, self.height = config.size
         target = np.asarray(target, dtype=np.float64)
         if target.shape != (self.height, self.width, 3):
@@ -301,7 +302,8 @@ class Problem:
                               "try --backend numpy") from None
         self.dtype = config.dtype
         self._seeds = None   # ``_seed_planes``
-        self.uniforms = self.shader.uniforms(self.width, self.height, config.time)
+        self._base_uniforms = self.shader.uniforms(self.width, self.height, config.time)
+        self.uniforms = dict(self._base_uniforms)
 
         layout = self.shader.layout
         self.layout = layout
@@ -335,76 +337,74 @@ class Problem:
         self.z_hi = np.concatenate([zhi, np.full(self.rv.size, np.inf)])
         self._budget_end = None  # set when the kernels are built (``start_budget``)
 
-        self.full_shader = self.shader          # every @prunable block in
         self.pruned: frozenset = frozenset()     # the blocks this restart dropped (``use_pruned``)
-        self._programs: dict = {}                # pruned labels -> (shader, forward, noisy, gradient)
+        self._dirac_without: dict = {}           # pruned labels -> Dirac components still read
+        self._coarse = None                      # ``prune``'s multi-scale measure
         self._cached = None  # (theta bytes, image) of the last noiseless render
-        self.grad_names = [Wrt(Op.PARAM, int(i)).name for i in self.free] + \
-            [Wrt(Op.SCALE, int(i)).name for i in self.rv]
-        self.use_pruned(frozenset())
+        self.forward = self.shader.program
+        self.noisy_forward = self.shader.forward_program(True) if self.random_vars else self.forward
+        self.grad_program = None
+        wrt = [Wrt(Op.PARAM, int(i)) for i in self.free] + [Wrt(Op.SCALE, int(i)) for i in self.rv]
+        self.grad_names = [w.name for w in wrt]
+        if config.method in ("adelta", "ad") and self.n_vars:
+            self.grad_program = self.shader.gradient_program(wrt, config.method, self.random_vars)
 
     def use_pruned(self, labels) -> None:
-        """Fit the shader without the ``@prunable`` blocks ``labels`` from
-        now on (its programs built once per process and set of labels; the
-        parameter layout is the same)."""
-        labels = frozenset(labels)
-        if labels not in self._programs:
-            from adelta.api import Shader
-            shader = self.full_shader if not labels else Shader.load(self.config.shader_path, pruned=labels)
-            forward = shader.program
-            noisy = shader.forward_program(True) if self.random_vars else forward
-            grad = None
-            if self.config.method in ("adelta", "ad") and self.n_vars:
-                wrt = [Wrt(Op.PARAM, int(i)) for i in self.free] + [Wrt(Op.SCALE, int(i)) for i in self.rv]
-                grad = shader.gradient_program(wrt, self.config.method, self.random_vars)
-            self._programs[labels] = (shader, forward, noisy, grad)
-        self.shader, self.forward, self.noisy_forward, self.grad_program = self._programs[labels]
-        self.pruned = labels
+        """Fit without the ``@prunable`` blocks ``labels`` from now on: their
+        switches on (the programs are built once, ``switchable``)."""
+        from adelta.sema.lower import PRUNED_UNIFORM
+        self.pruned = frozenset(labels)
+        self.uniforms = dict(self._base_uniforms)
+        self.uniforms.update({PRUNED_UNIFORM + label: 1.0 for label in self.pruned})
         self._cached = None
 
     def prune(self, theta) -> list[str]:
-        """Between stages: drop each further ``@prunable`` block whose
-        removal raises neither the noiseless L2 at ``theta`` nor its
-        coarse counterpart (``adelta.fit.prune.two_scale_l2``, with the
-        blocks already dropped) by more than ``PRUNE_TOLERANCE``
-        (``adelta.fit.prune.greedy_prune``); switch to the pruned shader.
+        """Between stages: drop further ``@prunable`` blocks whose removal
+        raises neither the noiseless L2 at ``theta`` nor any term of the
+        multi-scale loss (``adelta.fit.prune.best_first_prune``, with the
+        blocks already dropped), and fit without them from now on.
         Returns the labels newly dropped."""
-        if not self.full_shader.prunable:
+        if not self.shader.prunable:
             return []
-        from adelta.api import Shader
-        from adelta.fit.prune import greedy_prune, two_scale_l2
+        from adelta.fit.loss import PyramidLoss
+        from adelta.fit.prune import best_first_prune
+        if self._coarse is None:
+            self._coarse = PyramidLoss(self.target)
+            self._coarse_target = self._coarse.terms(self.target)
         theta = np.asarray(theta, dtype=np.float64)
-        loaded: dict = {}
-
-        def load(labels):
-            if labels in self._programs:
-                return self._programs[labels][0]
-            if labels not in loaded:
-                loaded[labels] = Shader.load(self.config.shader_path, pruned=labels)
-            return loaded[labels]
-
-        def loss_of(candidate):
-            try:
-                return two_scale_l2(self._evaluate(candidate.program, theta), self.target)
-            except NonFiniteError:
-                return np.array([math.inf, math.inf])
-
         before = self.pruned
-        base = two_scale_l2(self.render(theta), self.target)
-        labels, shader, _ = greedy_prune(self.full_shader, loss_of, base, PRUNE_TOLERANCE,
-                                         sorted(before, key=self._label_order), load)
-        if shader is None:
-            return []
+
+        def measures(img) -> np.ndarray:
+            return np.array([self.l2.value(img)] + [float(np.mean((a - b) ** 2)) for a, b in
+                                                    zip(self._coarse.terms(img), self._coarse_target)])
+
+        def loss_of(labels):
+            self.use_pruned(labels)
+            try:
+                return measures(self.render(theta))
+            except NonFiniteError:
+                return np.full(1 + len(self._coarse_target), math.inf)
+
+        try:
+            base = loss_of(before)
+            labels, _ = best_first_prune([x for x, _ in self.shader.prunable], loss_of, base,
+                                         sorted(before, key=self._label_order))
+        finally:
+            self.use_pruned(before)
         self.use_pruned(labels)
         return [x for x in labels if x not in before]
 
     def _label_order(self, label) -> int:
-        return [x for x, _ in self.full_shader.prunable].index(label)
+        return [x for x, _ in self.shader.prunable].index(label)
 
     def dropped_components(self) -> np.ndarray:
-        """Dirac components the current (pruned) shader no longer reads."""
-        now = set(self.shader.dirac_components)
-        return np.array([i for i in self.full_shader.dirac_components if i not in now], dtype=int)
+        """Dirac components that only the dropped blocks read."""
+        if self.pruned not in self._dirac_without:
+            from adelta.api import Shader
+            self._dirac_without[self.pruned] = set(
+                Shader.load(self.config.shader_path, pruned=self.pruned).dirac_components)
+        now = self._dirac_without[self.pruned]
+        return np.array([i for i in self.shader.dirac_components if i not in now], dtype=int)
 
     def initial_scales(self, theta) -> np.ndarray:
         """The random-variable scales a restart from ``theta`` starts with
@@ -732,7 +732,7 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
             else:
                 stage, stages_left = problem.loss.n_stages - 1, 1
             budget = min(stage_budget(cfg.iters - steps, stages_left), cfg.iters - steps)
-            if k > 0 and k % per_cycle == 0 and problem.full_shader.prunable:
+            if k > 0 and k % per_cycle == 0 and problem.shader.prunable:
                 # between cycles: blocks whose removal does not raise the L2 leave the fit
                 if problem.prune(state["theta"]):
                     img = problem.render(state["theta"], ctx=(restart, steps))

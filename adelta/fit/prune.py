@@ -11,17 +11,22 @@ with the unpruned L2, not with the previous step's, keeps the total rise
 within the tolerance however many blocks go.  A candidate that fails to
 compile, changes the parameter layout or renders NaN/Inf is kept.
 
-During a fit (``adelta.fit.optimize``), ``greedy_prune`` runs between
-cycles of stages at the restart's best point with ``tolerance`` 0 on two
-measures (``two_scale_l2``): a block whose removal raises neither the L2
-nor the L2 of the images average-pooled by ``COARSE_FACTOR`` (a ring that
-left the canvas, one hidden behind others or duplicating one, one drawing
-where the target has nothing) is dropped for the rest of that restart,
-and later stages fit the pruned shader.  The coarse measure keeps a ring
-that lies near a target ring it has not yet been fitted onto: at full
-resolution a misplaced ring costs more than a blank canvas (its strokes
-miss the target's), and pruning on that alone would empty the picture of
-a fit that is still finding its way.  ``prune_blocks`` after the fit starts from the blocks the best
+During a fit (``adelta.fit.optimize``), ``best_first_prune`` runs
+between cycles of stages at the restart's best point, on the L2 and every
+term of the multi-scale loss (``adelta.fit.loss.PyramidLoss``: the image
+pooled down to 16x and blurred): a block whose removal raises none of
+them (a ring that left the canvas, one hidden behind others or
+duplicating one, one drawing where the target has nothing) is dropped for
+the rest of that restart, and later stages fit without it (the fit's
+programs are built ``switchable``: a dropped block's switch is a uniform,
+so that dropping one compiles nothing).  Best first: each round removes the block whose removal lowers the measures most
+(the sum of their relative changes), so that spare rings go before a ring
+that only looks spare because of them.  The coarse terms keep a ring that
+lies near a target ring it has not been fitted onto yet: at full
+resolution such a ring costs more than no ring (its strokes miss the
+target's), and pruning on that alone would empty the picture of a fit
+still finding its way.
+``prune_blocks`` after the fit starts from the blocks the best
 restart dropped (``already``).
 """
 
@@ -36,21 +41,6 @@ from adelta.fit.loss import l2
 
 TOLERANCE = 0.01
 ABSOLUTE = 1e-12
-COARSE_FACTOR = 16   # the pyramid loss's coarsest level (adelta.fit.loss: four 2x poolings)
-
-
-def two_scale_l2(render, target) -> np.ndarray:
-    """(L2, L2 of both images average-pooled ``COARSE_FACTOR`` times per
-    axis, as ``adelta.fit.loss.pool2`` does)."""
-    from adelta.fit.loss import pool2
-    r, t = np.asarray(render, dtype=np.float64), np.asarray(target, dtype=np.float64)
-    full = l2(r, t)
-    k = 1
-    while k < COARSE_FACTOR and min(r.shape[:2]) >= 2:
-        r, t, k = pool2(r), pool2(t), 2 * k
-    return np.array([full, l2(r, t)])
-
-
 @dataclass
 class PruneResult:
     pruned: list[str]      # labels removed, in source order
@@ -93,6 +83,35 @@ def greedy_prune(shader, loss_of, base: float, tolerance: float = TOLERANCE, alr
             kept_out.append(label)
             current, current_loss = candidate, loss
     return kept_out, current, current_loss
+
+
+def best_first_prune(labels, loss_of, base, already=()):
+    """Best-first removal of the blocks ``labels`` beyond ``already``
+    (whose measures are ``base``): each round tries every label not yet
+    removed (``loss_of(frozenset of removed labels)``: an array of
+    measures, each must not rise above the current one) and removes the
+    one whose measures fall most, summed relative to the current ones;
+    until none passes.  Returns (labels removed, ``already`` first; their
+    measures)."""
+    kept_out = list(already)
+    current = np.asarray(base, dtype=np.float64)
+    if not np.isfinite(current).all():
+        return kept_out, current
+    while True:
+        best = None
+        for label in labels:
+            if label in kept_out:
+                continue
+            loss = np.asarray(loss_of(frozenset(kept_out + [label])), dtype=np.float64)
+            if not (np.isfinite(loss).all() and (loss <= current + ABSOLUTE).all()):
+                continue
+            gain = float(np.sum((loss - current) / np.maximum(current, ABSOLUTE)))
+            if best is None or gain < best[0]:
+                best = (gain, label, loss)
+        if best is None:
+            return kept_out, current
+        kept_out.append(best[1])
+        current = best[2]
 
 
 def prune_blocks(shader, vec, target: np.ndarray, size, backend: str = "numpy", time: float = 0.0,

@@ -54,6 +54,12 @@ MAX_INLINED_CALLS = 20_000  # inlined function calls in one program
 MAX_WORK = 250_000
 MAX_VALUE_COMPONENTS = 1 << 16  # scalar components of one variable
 
+# With ``elaborate(..., switchable=True)`` a ``@prunable(L)`` block runs only
+# where the uniform ``PRUNED_UNIFORM + L`` is below 0.5 (backends read a
+# missing uniform as 0: every block runs): a fit drops blocks without
+# compiling new programs (``adelta.fit.optimize.Problem.use_pruned``).
+PRUNED_UNIFORM = "__pruned."
+
 UNIFORMS: dict[str, tuple[Type, list[tuple[str, str]]]] = {
     "iResolution": (VectorType("float", 3), [("iResolution.x", "f"), ("iResolution.y", "f"),
                                             ("iResolution.z", "f")]),
@@ -122,7 +128,8 @@ def _did_you_mean(name: str, known) -> str:
 
 
 class Elaborator:
-    def __init__(self, unit: A.TranslationUnit, pruned: frozenset[str] = frozenset()):
+    def __init__(self, unit: A.TranslationUnit, pruned: frozenset[str] = frozenset(),
+                 switchable: bool = False):
         self.unit = unit
         self.b = Builder()
         self.b.max_work = MAX_WORK
@@ -136,6 +143,7 @@ class Elaborator:
         self.call_stack: list[FuncSig] = []
         self.call_edges: dict[str, list[tuple[str, Span]]] = {}
         self.pruned = pruned
+        self.switchable = switchable   # @prunable blocks under a run-time switch (``PRUNED_UNIFORM``)
         self.prunable: list[tuple[str, Span]] = []
         self.animate: list[Span] = []
         self.builtins = B.BUILTINS
@@ -894,6 +902,18 @@ class Elaborator:
                     self.animate.append(s.span)
         if not self.check and any(label in self.pruned for label in labels):
             return
+        if self.switchable and labels and not self.check:
+            # the block runs where none of its labels' switches is on (a uniform, 0 by default)
+            f = self.frame
+            saved = f.mask
+            try:
+                for label in labels:
+                    on = self.b.leaf(Op.UNIFORM, PRUNED_UNIFORM + label, "f")
+                    f.mask = self.b.and_(f.mask, self.b.op(Op.LT, on, self.b.f(0.5)))
+                self.stmt(s.stmt)
+            finally:
+                f.mask = saved
+            return
         self.stmt(s.stmt)
 
     def annotation_label(self, a: A.Annotation) -> str:
@@ -1214,8 +1234,10 @@ class Elaborator:
 RECURSION_LIMIT = 200_000
 
 
-def elaborate(unit: A.TranslationUnit, pruned=frozenset()) -> Elaborated:
-    """Check ``unit`` and lower its ``mainImage`` to IR (raises AdeltaError).
+def elaborate(unit: A.TranslationUnit, pruned=frozenset(), switchable: bool = False) -> Elaborated:
+    """Check ``unit`` and lower its ``mainImage`` to IR (raises AdeltaError),
+    without the ``@prunable`` blocks ``pruned``; ``switchable``: every other
+    such block under its run-time switch (``PRUNED_UNIFORM``).
 
     The elaborator recurses once per nesting level of the source (operands,
     blocks, else-if chains); Python-to-Python calls use no C stack in
@@ -1224,7 +1246,7 @@ def elaborate(unit: A.TranslationUnit, pruned=frozenset()) -> Elaborated:
     old = sys.getrecursionlimit()
     sys.setrecursionlimit(max(old, RECURSION_LIMIT))
     try:
-        return Elaborator(unit, frozenset(pruned)).run()
+        return Elaborator(unit, frozenset(pruned), bool(switchable)).run()
     except RecursionError:
         raise err(unit.span, "the program is nested too deeply to compile") from None
     except WorkBudgetExceeded as e:
