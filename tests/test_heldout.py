@@ -37,14 +37,16 @@ def mt():
 def made(mt):
     """name -> (pixels in [0, 1], truth) for the 2D scenes, drawn afresh."""
     out = {}
-    for name in ("celtic6", "squares", "olympic3"):
+    for name in ("celtic6", "knot6", "squares", "olympic3"):
         img, truth = mt.make(name)
         out[name] = (np.asarray(img, np.float64) / 255.0, truth)
     return out
 
 
 def _shader(truth):
-    return api.load(str(HELDOUT / truth["shader"]))
+    """The scene's shader, without the blocks its truth prunes."""
+    path = HELDOUT.parent.parent / truth["shader"] if "/" in truth["shader"] else HELDOUT / truth["shader"]
+    return api.Shader.load(str(path), pruned=frozenset(truth.get("pruned", ())))
 
 
 def test_heldout_targets_are_deterministic_and_committed(mt, made):
@@ -64,6 +66,7 @@ def test_heldout_targets_are_deterministic_and_committed(mt, made):
 
 @pytest.mark.parametrize("name,size,true_max,file_min", [
     ("celtic6", 320, 0.01, 0.1),      # thin strokes: the hard render's edges cost most
+    ("knot6", 320, 0.01, 0.1),
     ("squares", 160, 5e-4, 0.02),
     ("olympic3", 160, 4e-3, 0.05),
 ])
@@ -92,6 +95,14 @@ def _counter_right_flipped_and_true(mt, made, name, orders):
 
 def test_celtic6_crossing_counter_right_and_flipped(mt, made):
     _counter_right_flipped_and_true(mt, made, "celtic6", 12)
+
+
+def test_knot6_crossing_counter_right_and_flipped(mt, made):
+    # the done-check scene: corpus/celtic_knot.adsl's plane depths weave it (its spare
+    # rings pruned), every crossing with a margin over its region
+    shader, truth = _counter_right_flipped_and_true(mt, made, "knot6", 12)
+    assert truth["shader"] == "corpus/celtic_knot.adsl" and len(truth["pruned"]) == 4
+    assert mt.shader_path(truth["shader"]) == ROOT / "corpus" / "celtic_knot.adsl"
 
 
 def test_olympic3_crossing_counter_right_and_flipped(mt, made):

@@ -104,7 +104,7 @@ def test_random_variable_scales_decay_to_zero_so_the_final_fit_is_noise_free():
     # paper 7.2: the scales end so small that the noise is not perceived.  The depth
     # scales start large (the grid does not sample z1 > z2); before the decay they
     # stayed about the range width to the end, biasing the colours' fit.
-    from adelta.fit.optimize import NOISE_END, FitConfig, Problem, optimise_restart
+    from adelta.fit.optimize import FitConfig, Problem, optimise_restart
     iters = 60
     cfg = FitConfig(shader_path=SQUARES, size=(24, 24), iters=iters, backend="numpy", early_stop=False)
     problem = Problem(cfg, squares_target(24, 24))
@@ -122,8 +122,8 @@ def test_random_variable_scales_decay_to_zero_so_the_final_fit_is_noise_free():
     assert r.iterations == iters == len(seen)
     z1 = sq.layout.component("z1")
     assert seen[0][z1] > 0.2                      # large at the start: the flip is reachable
-    tail = seen[int(np.ceil(NOISE_END * iters)):]
-    assert tail and all(not s.any() for s in tail)   # the last fifth is fitted without noise
+    tail = seen[-iters // 5:]
+    assert all(not s.any() for s in tail)   # the last fifth is fitted without noise
     ceiling = [s[z1] for s in seen]
     assert all(b <= a + 1e-12 for a, b in zip(ceiling, ceiling[1:]))   # never grows back
 

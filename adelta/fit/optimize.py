@@ -21,7 +21,15 @@ Random variables (paper section 7.2)
     (``adelta.fit.rvscale``, at each restart's starting values: 5% of the
     range where the image grid samples the component's edges, enough to
     reach a flip where it does not, such as a depth order; ``rv_scale`` /
-    ``rv_overrides`` replace that) and are kept >= 0 after each step.  A
+    ``rv_overrides`` replace that) and are kept >= 0 after each step.
+    They decay (paper 7.2: "at convergence ... so small that the random
+    noise is not perceived"): each scale is kept under a ceiling, its
+    start times ``max(0, 1 - p / NOISE_END)`` with p the fraction of the
+    run done (iterations, or of the time to the deadline when that is
+    further), so from ``NOISE_END`` (80%) on the fit is noise-free; a
+    restart that meets the "converged" rule while noise is still on
+    switches the noise off instead of stopping (the noise-free polish), and
+    stops when it converges again.  A
     free Dirac component whose gradient was exactly 0 at every iteration of
     the first stage is named in ``RestartResult.no_gradient`` (``fit``
     warns).  Along a component the grid does not sample (``plateau``) the
@@ -45,6 +53,18 @@ Steps that know the image's scale
     taken-back step still counts as an iteration: its row in the log is the
     point kept.  The best point is always a logged one, iteration 0
     included, so a fit never ends worse than where it started.
+
+Pruning during the fit
+    For a shader with ``@prunable`` blocks the programs are built
+    ``switchable`` (``adelta.sema.lower.PRUNED_UNIFORM``: a block runs
+    where its uniform is 0), so dropping a block builds nothing.  At the
+    start of every cycle of stages after the first, ``Problem.prune``
+    drops, best first, the blocks whose removal raises neither the
+    noiseless L2 at the best point nor any term of the multi-scale loss
+    (``adelta.fit.prune``); the rest of the restart fits without them,
+    their Dirac components lose their noise, and
+    ``RestartResult.pruned`` names them (the restart's loss is the pruned
+    shader's).
 
 Schedule
     ``--loss multiscale``: cycles of the 9 stages of ``PyramidLoss``, 5 of
