@@ -140,3 +140,21 @@ def test_a_ring_near_its_target_is_not_pruned_while_the_fit_finds_it():
     problem = Problem(FitConfig(shader_path=path, size=(96, 96), backend="numpy"), target)
     # the spare rings go (the wreath's rings 6-9, where the target has none); the six stay
     assert sorted(problem.prune(moved)) == sorted(six)
+
+
+def test_a_switchable_shader_drops_a_block_by_its_uniform_as_pruning_does():
+    from adelta.emit.numpy import EvalInputs
+    from adelta.sema.lower import PRUNED_UNIFORM
+    from adelta.api import get_backend
+    s = Shader.load(PATH, switchable=True)
+    vec = s.layout.init_vector()
+    vec[s.layout.component("ring_center[5].y")] = 0.5   # a spare ring moved into the picture
+    u = s.uniforms(96, 48)
+    for labels in (frozenset(), frozenset({"i=5"}), frozenset({"i=0", "i=5"})):
+        flags = dict(u, **{PRUNED_UNIFORM + x: 1.0 for x in labels})
+        out = get_backend("numpy").evaluate(s.program, 96, 48, EvalInputs(params=vec, uniforms=flags))
+        img = np.stack([out[c] for c in "rgb"], axis=-1)[::-1]
+        ref = Shader.load(PATH, pruned=labels).render((96, 48), vec, backend="numpy")
+        np.testing.assert_allclose(img, ref, atol=1e-6)
+    assert not np.allclose(Shader.load(PATH).render((96, 48), vec, backend="numpy"),
+                           Shader.load(PATH, pruned={"i=5"}).render((96, 48), vec, backend="numpy"))
