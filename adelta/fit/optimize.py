@@ -753,7 +753,7 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                 stage, stages_left = problem.loss.n_stages - 1, 1
             budget = min(stage_budget(cfg.iters - steps, stages_left), cfg.iters - steps)
             if k > 0 and k % per_cycle == 0 and problem.shader.prunable:
-                # between cycles: blocks whose removal does not raise the L2 leave the fit
+                # between cycles: blocks whose removal raises neither the L2 nor a coarser term leave the fit
                 if problem.prune(state["theta"]):
                     img = problem.render(state["theta"], ctx=(restart, steps))
                     gone = problem.dropped_components()
