@@ -516,8 +516,12 @@ def test_converged_means_no_progress_over_a_window(disk):
     target = disk_target(disk, (24, 24))
     r = fit(DISK, target, None, iters=1000, loss="l2", init=TRUE_DISK, backend="numpy", quiet=True)
     rr = r.restarts[0]
-    assert rr.stopped == "converged" and rr.iterations == stale_window(1000)
+    # a window under noise, then one of the noise-free polish it starts
+    assert rr.stopped == "converged" and rr.iterations == 2 * stale_window(1000)
     assert "converged" in r.summary["per_restart"][0]["stop_rule"]
+    r = fit(DISK, target, None, iters=1000, loss="l2", init=TRUE_DISK, backend="numpy", quiet=True,
+            random_vars=False)
+    assert r.restarts[0].stopped == "converged" and r.restarts[0].iterations == stale_window(1000)
 
 
 BAR = """\
