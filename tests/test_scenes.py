@@ -372,7 +372,7 @@ def test_every_corpus_file_has_a_header():
 
 
 # Mesa (llvmpipe, EGL) renders the corpus as GLSL ES 3.00 with each `param`
-# turned into a `const`: an independent check that the .adsl sources and the
+# turned into a `const` and each annotation (`@prunable(i)`) removed: an independent check that the .adsl sources and the
 # numpy references compute the same images, pixel for pixel.
 GL_CASES = [
     ("disk", scenes.render_disk, 256, 256),
@@ -386,6 +386,7 @@ GL_CASES = [
     ("celtic_knot", scenes.render_celtic_knot, 640, 640),
 ]
 
+_ANNOTATION_RE = re.compile(r"@\w+(\([^)]*\))?")
 _GL_VS = "#version 300 es\nin vec2 pos;\nvoid main() { gl_Position = vec4(pos, 0.0, 1.0); }\n"
 _GL_HEAD = ("#version 300 es\nprecision highp float;\nprecision highp int;\n"
             "uniform vec3 iResolution;\nuniform float iTime;\nuniform int iFrame;\n"
@@ -402,6 +403,7 @@ def gl_render():
     def render(path, width, height):
         src = _PARAM_RE.sub(lambda m: f"const {m.group(1)} {m.group(2)}"
                             f"{m.group(3) or ''} = {m.group(4)};", path.read_text())
+        src = _ANNOTATION_RE.sub("", src)   # adsl-only, like param
         prog = ctx.program(vertex_shader=_GL_VS,
                            fragment_shader=_GL_HEAD + src + _GL_TAIL)
         if "iResolution" in prog:
