@@ -60,8 +60,8 @@ Pruning during the fit
     where its uniform is 0), so dropping a block builds nothing.  At the
     start of every cycle of stages after the first, ``Problem.prune``
     drops, best first, the blocks whose removal raises neither the
-    noiseless L2 at the best point nor any term of the multi-scale loss
-    (``adelta.fit.prune``); the rest of the restart fits without them,
+    noiseless L2 at the best point nor the whole multi-scale loss (all
+    nine terms, the last stage's objective; ``adelta.fit.prune``); the rest of the restart fits without them,
     their Dirac components lose their noise, and
     ``RestartResult.pruned`` names them (the restart's loss is the pruned
     shader's).
@@ -380,7 +380,7 @@ class Problem:
 
     def prune(self, theta) -> list[str]:
         """Between stages: drop further ``@prunable`` blocks whose removal
-        raises neither the noiseless L2 at ``theta`` nor any term of the
+        raises neither the noiseless L2 at ``theta`` nor the whole
         multi-scale loss (``adelta.fit.prune.best_first_prune``, with the
         blocks already dropped), and fit without them from now on.
         Returns the labels newly dropped."""
@@ -389,21 +389,19 @@ class Problem:
         from adelta.fit.loss import PyramidLoss
         from adelta.fit.prune import best_first_prune
         if self._coarse is None:
-            self._coarse = PyramidLoss(self.target)
-            self._coarse_target = self._coarse.terms(self.target)
+            self._coarse = self.loss if isinstance(self.loss, PyramidLoss) else PyramidLoss(self.target)
         theta = np.asarray(theta, dtype=np.float64)
         before = self.pruned
 
         def measures(img) -> np.ndarray:
-            return np.array([self.l2.value(img)] + [float(np.mean((a - b) ** 2)) for a, b in
-                                                    zip(self._coarse.terms(img), self._coarse_target)])
+            return np.array([self.l2.value(img), self._coarse.value(img, self._coarse.n_stages - 1)])
 
         def loss_of(labels):
             self.use_pruned(labels)
             try:
                 return measures(self.render(theta))
             except NonFiniteError:
-                return np.full(1 + len(self._coarse_target), math.inf)
+                return np.full(2, math.inf)
 
         try:
             base = loss_of(before)
@@ -753,7 +751,7 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                 stage, stages_left = problem.loss.n_stages - 1, 1
             budget = min(stage_budget(cfg.iters - steps, stages_left), cfg.iters - steps)
             if k > 0 and k % per_cycle == 0 and problem.shader.prunable:
-                # between cycles: blocks whose removal raises neither the L2 nor a coarser term leave the fit
+                # between cycles: blocks whose removal raises neither the L2 nor the multi-scale loss go
                 if problem.prune(state["theta"]):
                     img = problem.render(state["theta"], ctx=(restart, steps))
                     gone = problem.dropped_components()

@@ -12,20 +12,24 @@ within the tolerance however many blocks go.  A candidate that fails to
 compile, changes the parameter layout or renders NaN/Inf is kept.
 
 During a fit (``adelta.fit.optimize``), ``best_first_prune`` runs
-between cycles of stages at the restart's best point, on the L2 and every
-term of the multi-scale loss (``adelta.fit.loss.PyramidLoss``: the image
-pooled down to 16x and blurred): a block whose removal raises none of
-them (a ring that left the canvas, one hidden behind others or
-duplicating one, one drawing where the target has nothing) is dropped for
-the rest of that restart, and later stages fit without it (the fit's
-programs are built ``switchable``: a dropped block's switch is a uniform,
-so that dropping one compiles nothing).  Best first: each round removes the block whose removal lowers the measures most
-(the sum of their relative changes), so that spare rings go before a ring
-that only looks spare because of them.  The coarse terms keep a ring that
-lies near a target ring it has not been fitted onto yet: at full
-resolution such a ring costs more than no ring (its strokes miss the
-target's), and pruning on that alone would empty the picture of a fit
-still finding its way.
+between cycles of stages at the restart's best point, on two measures:
+the L2 and the whole multi-scale loss (``adelta.fit.loss.PyramidLoss``,
+all nine terms).  A block whose removal raises neither (a ring that left
+the canvas, one hidden behind others or duplicating one, one drawing
+where the target has nothing, one the first cycle left off every target
+ring) is dropped for the rest of that restart, and later stages fit
+without it (the fit's programs are built ``switchable``: a dropped
+block's switch is a uniform, so that dropping one compiles nothing).
+Best first: each round removes the block whose removal lowers the
+measures most (the sum of their relative changes), so that spare rings go
+before a ring that only looks spare because of them.  Measured on
+celtic6 (six rings) with ``corpus/celtic_knot.adsl`` (ten) at 128x128, 4
+restarts, 60 s: requiring every one of the nine terms not to rise never
+dropped a ring at a restart's best point (final L2 0.112, after the
+after-fit pruning); the two measures dropped four rings in restart 0
+(L2 0.0193) and 1-5 in the others.  A ring that is still off its
+target ring by a fraction of a band width when a cycle ends can go too
+(its removal lowers both measures on thin strokes).
 ``prune_blocks`` after the fit starts from the blocks the best
 restart dropped (``already``).
 """
