@@ -49,7 +49,8 @@ presented as a fit.  A fit with nothing to fit (no parameters, or every
 one frozen) is an error too.
 
 Pruning (``@prunable`` blocks, ``prune.py``) happens during the restarts
-(between cycles of stages, a block whose removal does not raise the L2 is
+(between cycles of stages, a block whose removal raises neither the L2
+nor the multi-scale loss is
 dropped and later stages fit the pruned shader; ``pruned_during_fit`` in
 summary.json) and after them (from the best restart's pruned shader, a
 block goes when the L2 rises by at most 1%); ``render.png``, ``loss`` (and
