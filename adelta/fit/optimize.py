@@ -21,7 +21,15 @@ Random variables (paper section 7.2)
     (``adelta.fit.rvscale``, at each restart's starting values: 5% of the
     range where the image grid samples the component's edges, enough to
     reach a flip where it does not, such as a depth order; ``rv_scale`` /
-    ``rv_overrides`` replace that) and are kept >= 0 after each step.  A
+    ``rv_overrides`` replace that) and are kept >= 0 after each step.
+    They decay (paper 7.2: "at convergence ... so small that the random
+    noise is not perceived"): each scale is kept under a ceiling, its
+    start times ``max(0, 1 - p / NOISE_END)`` with p the fraction of the
+    run done (iterations, or of the time to the deadline when that is
+    further), so from ``NOISE_END`` (80%) on the fit is noise-free; a
+    restart that meets the "converged" rule while noise is still on
+    switches the noise off instead of stopping (the noise-free polish), and
+    stops when it converges again.  A
     free Dirac component whose gradient was exactly 0 at every iteration of
     the first stage is named in ``RestartResult.no_gradient`` (``fit``
     warns).  Along a component the grid does not sample (``plateau``) the
@@ -45,6 +53,18 @@ Steps that know the image's scale
     taken-back step still counts as an iteration: its row in the log is the
     point kept.  The best point is always a logged one, iteration 0
     included, so a fit never ends worse than where it started.
+
+Pruning during the fit
+    For a shader with ``@prunable`` blocks the programs are built
+    ``switchable`` (``adelta.sema.lower.PRUNED_UNIFORM``: a block runs
+    where its uniform is 0), so dropping a block builds nothing.  At the
+    start of every cycle of stages after the first, ``Problem.prune``
+    drops, best first, the blocks whose removal raises neither the
+    noiseless L2 at the best point nor the whole multi-scale loss (all
+    nine terms, the last stage's objective; ``adelta.fit.prune``); the rest of the restart fits without them,
+    their Dirac components lose their noise, and
+    ``RestartResult.pruned`` names them (the restart's loss is the pruned
+    shader's).
 
 Schedule
     ``--loss multiscale``: cycles of the 9 stages of ``PyramidLoss``, 5 of
@@ -164,6 +184,7 @@ REJECT_RISE = 0.25       # a step that raises the stage objective by more is tak
 SHRINK = 0.5             # ... and the steps shrink by this factor,
 CALIBRATION_TRIES = 3    # renders per Dirac component to find its one-pixel step
 GROW = 1.25              # growing back by this factor (to at most 1) per kept step
+NOISE_END = 0.8          # the random-variable scales' ceiling reaches 0 at this fraction of a run
 
 
 def stage_plan(iters: int, n_stages: int, cycles: int = CYCLES) -> list[int]:
@@ -269,6 +290,7 @@ class RestartResult:
     error: str | None = None     # the NonFiniteError message, when stopped == "non-finite"
     stop_rule: str = ""          # the rule that stopped it, in words
     no_gradient: tuple = ()      # free Dirac components with a gradient of 0 all through stage 1
+    pruned: tuple = ()           # @prunable labels dropped during the restart (``theta``'s loss is without them)
 
 
 # ------------------------------------------------------------------ the problem
@@ -283,6 +305,8 @@ class Problem:
             raise AdeltaError(f"unknown method '{config.method}' (choose {', '.join(METHODS)})")
         self.config = config
         self.shader = shader if shader is not None else Shader.load(config.shader_path)
+        if self.shader.prunable:   # blocks dropped during the fit by a switch (``use_pruned``)
+            self.shader = Shader.load(config.shader_path, switchable=True)
         self.width, self.height = config.size
         target = np.asarray(target, dtype=np.float64)
         if target.shape != (self.height, self.width, 3):
@@ -298,7 +322,8 @@ class Problem:
                               "try --backend numpy") from None
         self.dtype = config.dtype
         self._seeds = None   # ``_seed_planes``
-        self.uniforms = self.shader.uniforms(self.width, self.height, config.time)
+        self._base_uniforms = self.shader.uniforms(self.width, self.height, config.time)
+        self.uniforms = dict(self._base_uniforms)
 
         layout = self.shader.layout
         self.layout = layout
@@ -332,14 +357,72 @@ class Problem:
         self.z_hi = np.concatenate([zhi, np.full(self.rv.size, np.inf)])
         self._budget_end = None  # set when the kernels are built (``start_budget``)
 
-        self.forward = self.shader.program
+        self.pruned: frozenset = frozenset()     # the blocks this restart dropped (``use_pruned``)
+        self._dirac_without: dict = {}           # pruned labels -> Dirac components still read
+        self._coarse = None                      # ``prune``'s multi-scale measure
         self._cached = None  # (theta bytes, image) of the last noiseless render
+        self.forward = self.shader.program
         self.noisy_forward = self.shader.forward_program(True) if self.random_vars else self.forward
         self.grad_program = None
+        wrt = [Wrt(Op.PARAM, int(i)) for i in self.free] + [Wrt(Op.SCALE, int(i)) for i in self.rv]
+        self.grad_names = [w.name for w in wrt]
         if config.method in ("adelta", "ad") and self.n_vars:
-            wrt = [Wrt(Op.PARAM, int(i)) for i in self.free] + [Wrt(Op.SCALE, int(i)) for i in self.rv]
-            self.grad_names = [w.name for w in wrt]
             self.grad_program = self.shader.gradient_program(wrt, config.method, self.random_vars)
+
+    def use_pruned(self, labels) -> None:
+        """Fit without the ``@prunable`` blocks ``labels`` from now on: their
+        switches on (the programs are built once, ``switchable``)."""
+        from adelta.sema.lower import PRUNED_UNIFORM
+        self.pruned = frozenset(labels)
+        self.uniforms = dict(self._base_uniforms)
+        self.uniforms.update({PRUNED_UNIFORM + label: 1.0 for label in self.pruned})
+        self._cached = None
+
+    def prune(self, theta) -> list[str]:
+        """Between stages: drop further ``@prunable`` blocks whose removal
+        raises neither the noiseless L2 at ``theta`` nor the whole
+        multi-scale loss (``adelta.fit.prune.best_first_prune``, with the
+        blocks already dropped), and fit without them from now on.
+        Returns the labels newly dropped."""
+        if not self.shader.prunable:
+            return []
+        from adelta.fit.loss import PyramidLoss
+        from adelta.fit.prune import best_first_prune
+        if self._coarse is None:
+            self._coarse = self.loss if isinstance(self.loss, PyramidLoss) else PyramidLoss(self.target)
+        theta = np.asarray(theta, dtype=np.float64)
+        before = self.pruned
+
+        def measures(img) -> np.ndarray:
+            return np.array([self.l2.value(img), self._coarse.value(img, self._coarse.n_stages - 1)])
+
+        def loss_of(labels):
+            self.use_pruned(labels)
+            try:
+                return measures(self.render(theta))
+            except NonFiniteError:
+                return np.full(2, math.inf)
+
+        try:
+            base = loss_of(before)
+            labels, _ = best_first_prune([x for x, _ in self.shader.prunable], loss_of, base,
+                                         sorted(before, key=self._label_order))
+        finally:
+            self.use_pruned(before)
+        self.use_pruned(labels)
+        return [x for x in labels if x not in before]
+
+    def _label_order(self, label) -> int:
+        return [x for x, _ in self.shader.prunable].index(label)
+
+    def dropped_components(self) -> np.ndarray:
+        """Dirac components that only the dropped blocks read."""
+        if self.pruned not in self._dirac_without:
+            from adelta.api import Shader
+            self._dirac_without[self.pruned] = set(
+                Shader.load(self.config.shader_path, pruned=self.pruned).dirac_components)
+        now = self._dirac_without[self.pruned]
+        return np.array([i for i in self.shader.dirac_components if i not in now], dtype=int)
 
     def initial_scales(self, theta) -> np.ndarray:
         """The random-variable scales a restart from ``theta`` starts with
@@ -450,6 +533,16 @@ class Problem:
         if not noisy and self._cached is not None and self._cached[0] == key:
             return self._cached[1]
         program = self.noisy_forward if noisy else self.forward
+        img = self._evaluate(program, theta, scales if noisy else None, noise_seed, iteration, ctx)
+        if not noisy:
+            self._cached = (key, img)
+        return img
+
+    def _evaluate(self, program, theta, scales=None, noise_seed: int = 0, iteration: int = 0,
+                  ctx: tuple[int, int] = (0, 0)) -> np.ndarray:
+        """``program``'s image at ``theta`` (HxWx3 float64, bottom row first);
+        ``NonFiniteError`` on NaN/Inf."""
+        noisy = scales is not None
         inputs = EvalInputs(params=np.asarray(theta, dtype=np.float64), uniforms=self.uniforms,
                             scales=np.asarray(scales, dtype=np.float64) if noisy else None,
                             seed=noise_seed, iteration=iteration)
@@ -463,8 +556,6 @@ class Problem:
                 f"{self._where(ctx)}: the {'noisy ' if noisy else ''}render has NaN or infinite "
                 f"values at {int(bad.sum())} of {bad.size} pixels (first at x={int(xs[0])}, "
                 f"y={y_top} from the top) with parameters {self.describe(theta)}")
-        if not noisy:
-            self._cached = (key, img)
         return img
 
     def warm_up(self, theta) -> None:
@@ -610,11 +701,34 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
             return "time budget"
         return None
 
+    noise_off = False   # the noise-free polish: set by the schedule's end or by convergence under noise
+    nf = problem.free.size
+
+    def noise_factor() -> float:
+        """The ceiling of the scales, as a fraction of their start: 1 at
+        the start, 0 from ``NOISE_END`` of the run (iterations or time)."""
+        if noise_off:
+            return 0.0
+        p = steps / cfg.iters
+        if problem.deadline is not None and problem.deadline > m0:
+            p = max(p, (_time.monotonic() - m0) / (problem.deadline - m0))
+        return max(0.0, 1.0 - p / NOISE_END)
+
+    def capped(z):
+        """Adam variables with each scale under its ceiling."""
+        if not problem.random_vars:
+            return z
+        ceiling = scales_start[problem.rv] * noise_factor() / problem.width_norm[problem.rv]
+        return np.concatenate([z[:nf], np.minimum(z[nf:], ceiling)])
+
     try:
+        problem.use_pruned(frozenset())
         problem.warm_up(theta0)  # kernels built before the clock (and the time budget) starts
         state["scales"] = problem.initial_scales(theta0)
+        scales_start = state["scales"].copy()
         problem.start_budget()
         t0 = _time.perf_counter()
+        m0 = _time.monotonic()
         img = problem.render(theta0, ctx=(restart, 0))
         init_loss = problem.l2.value(img)
         state.update(loss=init_loss, image=img)
@@ -636,6 +750,16 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
             else:
                 stage, stages_left = problem.loss.n_stages - 1, 1
             budget = min(stage_budget(cfg.iters - steps, stages_left), cfg.iters - steps)
+            if k > 0 and k % per_cycle == 0 and problem.shader.prunable:
+                # between cycles: blocks whose removal raises neither the L2 nor the multi-scale loss go
+                if problem.prune(state["theta"]):
+                    img = problem.render(state["theta"], ctx=(restart, steps))
+                    gone = problem.dropped_components()
+                    scales_start[gone] = 0.0
+                    state = dict(state, loss=problem.l2.value(img), image=img,
+                                 scales=np.where(np.isin(np.arange(state["scales"].size), gone), 0.0,
+                                                 state["scales"]))
+                    problem.plateau = np.setdiff1d(problem.plateau, gone)
             theta_base, scales_base = state["theta"], state["scales"]
             if k % per_cycle == 0 or k >= len(plan):
                 caps = problem.step_caps(theta_base, cfg.lr, (restart, steps))
@@ -648,15 +772,16 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
             current_loss = state["loss"]
             # a stage along a plateau (unsampled components) does not improve its objective until
             # a flip: it runs its whole budget
-            wait = budget if problem.plateau.size else patience(budget)
+            wait = budget if problem.plateau.size and noise_factor() > 0 else patience(budget)
             since = 0
             adam.reset()
             for _ in range(budget):
+                z = capped(z)
                 theta, scales = problem.from_vars(z, theta_base, scales_base, z_base)
                 g = problem.gradient(theta, scales, stage, noise_seed, steps, rng, (restart, steps))
                 if k == 1:
                     silent &= g[problem.dirac_free] == 0
-                z_new = problem.clamp_vars(z + trust * np.clip(adam.step(z, g) - z, -caps, caps))
+                z_new = capped(problem.clamp_vars(z + trust * np.clip(adam.step(z, g) - z, -caps, caps)))
                 steps += 1
                 theta, scales = problem.from_vars(z_new, theta_base, scales_base, z_base)
                 img = problem.render(theta, ctx=(restart, steps))
@@ -699,6 +824,9 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                 names = problem.layout.component_names
                 no_gradient = tuple(names[problem.free[j]] for j in problem.dirac_free[silent])
             if cfg.early_stop and steps - progress_step >= window and steps < cfg.iters:
+                if problem.random_vars and noise_factor() > 0:
+                    noise_off, progress_step = True, steps   # converged under noise: polish without it
+                    continue
                 stopped = "converged"
                 rule = (f"converged: the best L2 fell by less than {IMPROVE_TOL:.1%} in the last "
                         f"{window} iterations")
@@ -726,7 +854,8 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                          init_loss=init_loss, iterations=steps, seconds=seconds,
                          log_iteration=np.array(log_it, dtype=np.int64), log_seconds=np.array(log_s),
                          log_loss=np.array(log_l), stopped=stopped, stages=stages_run, error=error,
-                         stop_rule=rule, no_gradient=no_gradient)
+                         stop_rule=rule, no_gradient=no_gradient,
+                         pruned=tuple(sorted(problem.pruned, key=problem._label_order)))
 
 
 def full_l2(problem: Problem, theta) -> float:
