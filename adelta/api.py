@@ -199,6 +199,13 @@ class Shader:
         return [i for i in range(self.layout.size) if self.continuity.is_dirac_component(i)]
 
     @property
+    def random_variable_components(self) -> list[int]:
+        """The components that can get random variables (paper 7.2): the
+        Dirac ones, except those a ray march depends on (appendix D.4)."""
+        marched = set(self.program.meta.get("raymarch_params", ()))
+        return [i for i in self.dirac_components if i not in marched]
+
+    @property
     def prunable(self):
         return self._elab.prunable
 
@@ -297,9 +304,7 @@ class Shader:
         prog = self._grad_cache.get(key)
         if prog is None:
             from adelta.transform.gradient import add_random_variables
-            # never on parameters a ray-marching primitive depends on (paper D.4)
-            marched = set(self.program.meta.get("raymarch_params", ()))
-            prog = add_random_variables(self.program, [i for i in self.dirac_components if i not in marched])
+            prog = add_random_variables(self.program, self.random_variable_components)
             self._grad_cache[key] = prog
         return prog
 
@@ -360,11 +365,8 @@ class Shader:
         for name, value in overrides:
             fraction[list(self.components_of(name, "--rv-scale"))] = value
         scales = np.zeros(self.layout.size)
-        marched = set(self.program.meta.get("raymarch_params", ()))
-        for i in self.dirac_components:
-            if i in marched:
-                continue
-            scales[i] = fraction[i] * width[i]
+        rv = self.random_variable_components
+        scales[rv] = fraction[rv] * width[rv]
         return scales
 
     def components_of(self, name: str, what: str = "parameter") -> tuple[int, ...]:

@@ -80,6 +80,19 @@ def test_random_variables_skip_marched_parameters():
     assert np.all(m.default_scales() == 0)
 
 
+def test_a_fit_of_a_shader_whose_dirac_parameters_are_all_marched_has_no_random_variables():
+    """The fit neither builds the noisy programs nor differentiates scales
+    that no program reads (they were counted as random-variable parameters:
+    24 dead scale gradients on the SIGGRAPH logo)."""
+    from adelta.fit.optimize import FitConfig, Problem
+    m = Shader.load(MARCH)
+    assert m.dirac_components and m.random_variable_components == []
+    problem = Problem(FitConfig(shader_path=MARCH, size=(16, 16), backend="numpy"), m.render((16, 16)))
+    assert not problem.random_vars and problem.rv.size == 0
+    assert not any(name.startswith("scale") for name in problem.grad_names)
+    assert problem.noisy_forward is problem.forward
+
+
 def test_glsl_export_is_an_ordinary_loop_and_renders_the_same():
     from adelta.emit.glsl import export_glsl
     from adelta.runtime.gl import render_gl

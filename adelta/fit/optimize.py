@@ -338,7 +338,10 @@ class Problem:
         frozen = set(config.frozen)
         self.free = np.array([i for i in range(n) if i not in frozen], dtype=int)
         dirac = set(self.shader.dirac_components)
-        self.rv = np.array([i for i in self.free if i in dirac], dtype=int) if config.random_vars \
+        # random variables where the program can take them (never on ray-marched
+        # parameters: a shader whose Dirac parameters are all marched fits without)
+        noisy = set(self.shader.random_variable_components)
+        self.rv = np.array([i for i in self.free if i in noisy], dtype=int) if config.random_vars \
             else np.zeros(0, dtype=int)
         self.random_vars = self.rv.size > 0
         rv_scale = DEFAULT_RV_SCALE if config.rv_scale is None else config.rv_scale

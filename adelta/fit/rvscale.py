@@ -56,8 +56,7 @@ LADDER_MAX_PX = 96
 def candidates(shader, components=None) -> list[int]:
     """The components that get random variables: Dirac, not ray-marched
     (and among ``components`` when given)."""
-    marched = set(shader.program.meta.get("raymarch_params", ()))
-    comps = [i for i in shader.dirac_components if i not in marched]
+    comps = list(shader.random_variable_components)
     if components is not None:
         keep = set(int(c) for c in components)
         comps = [i for i in comps if i in keep]
