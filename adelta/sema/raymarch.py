@@ -157,7 +157,9 @@ def _march(el, sdf, ro: Val, rd: Val, n_iter: int, far, e) -> Val:
     # dt/dθ = -(df/dθ)/den at f = 0 (eq. 14): den's own derivative meets
     # f's value, zero up to the convergence tolerance
     newton = b.div(f_star, b.op(Op.SELECT, usable, stop_gradient(b, den), one, attr=NO_DIRAC))
-    t_out = b.op(Op.SELECT, usable, b.sub(T, newton), T, attr=NO_DIRAC)
+    # tagged: values computed from the hit point are found from it
+    # (``KernelContext.march_gate``)
+    t_out = tag(b, b.op(Op.SELECT, usable, b.sub(T, newton), T, attr=NO_DIRAC), (hit_label, "t_out"))
     pos = [b.add(o, b.mul(t_out, d)) for o, d in zip(ro.comps, rd.comps)]
     # the normal at the differentiable hit point, so that it follows the
     # surface as parameters move it; taken a hair inside the surface, where
@@ -185,25 +187,30 @@ def _closest_approach(el, sdf, ro: Val, rd: Val, t_before, t_close, d_close, e) 
     minimum itself (sampled before it, near a box's edge, the nearest
     feature is a face, whose motion along the ray counts wrongly)."""
     b = el.b
-    lo, hi = t_before, b.add(t_close, d_close)
-    ratio = b.f(GOLDEN)
 
     def at(t):
         return _call_sdf(el, sdf, [b.add(o, b.mul(t, d)) for o, d in zip(ro.comps, rd.comps)], e)
 
+    best, f_best = golden_section(b, at, t_before, b.add(t_close, d_close), CLOSEST_REFINE)
+    return b.select(b.op(Op.LT, f_best, d_close), best, t_close)
+
+
+def golden_section(b, at, lo: int, hi: int, steps: int) -> tuple[int, int]:
+    """(t, at(t)) of the minimum of ``at`` (a function building IR from
+    an IR distance) in [lo, hi], by ``steps`` golden-section steps after
+    two first evaluations (the bracket shrinks by 0.618^(steps+1))."""
+    ratio = b.f(GOLDEN)
     x1 = b.sub(hi, b.mul(ratio, b.sub(hi, lo)))
     x2 = b.add(lo, b.mul(ratio, b.sub(hi, lo)))
     f1, f2 = at(x1), at(x2)
-    for _ in range(CLOSEST_REFINE):
+    for _ in range(steps):
         left = b.op(Op.LT, f1, f2)  # the minimum is in [lo, x2]
         lo, hi = b.select(left, lo, x1), b.select(left, x2, hi)
         new = b.select(left, b.sub(hi, b.mul(ratio, b.sub(hi, lo))), b.add(lo, b.mul(ratio, b.sub(hi, lo))))
         f_new = at(new)
         x1, x2, f1, f2 = (b.select(left, new, x2), b.select(left, x1, new),
                           b.select(left, f_new, f2), b.select(left, f1, f_new))
-    best = b.select(b.op(Op.LT, f1, f2), x1, x2)
-    f_best = b.op(Op.MIN, f1, f2)
-    return b.select(b.op(Op.LT, f_best, d_close), best, t_close)
+    return b.select(b.op(Op.LT, f1, f2), x1, x2), b.op(Op.MIN, f1, f2)
 
 
 def _hit_flag(el, sdf, ro: Val, rd: Val, t_hit, hit, t_close, e) -> int:

@@ -54,6 +54,7 @@ from adelta.ir.passes import FORWARD_VALUES, eliminate_dead_code, instantiate, r
 from adelta.ir.program import LAZY, STOPGRAD, Builder, Instr, Program, const_attr_value, stop_gradient
 from adelta.sema.continuity import DISCONTINUITY_SOURCES, Continuity, analyse
 from adelta.transform.jump_classes import MAX_UNITS, axis_changes, pack_units, units_of
+from adelta.transform.occlusion import hit_flags, occlusion_flip, occlusion_terms, virtual_flip
 from adelta.transform.sparsity import nonzero_condition
 from adelta.transform.rules import FLIP_RULES, GRAD_RULES, PARTIALS, RAYMARCH_HIT, MissingGradientRule, dot, \
     live_operands, reads_neighbours, reverse_ad
@@ -130,23 +131,16 @@ class KernelContext:
 
     def nb_value(self, k: int) -> int:
         """The neighbour's value of k for a difference quotient: where k
-        is computed from a ray-marched hit point (the normal, the shading)
-        and the neighbour's ray misses, its value there is meaningless
-        (that pixel shows the background) and this pixel's own is used,
-        which makes the quotient this pixel's derivative."""
-        b = self.b
-        deps = b.__dict__.get("_march_deps")
-        if deps is None:
-            deps = b.__dict__["_march_deps"] = _march_dependence(b.program, self.n_forward)
+        is computed from a ray-marched hit point (the depth, the position,
+        the normal, the shading) and the neighbour's ray shows another
+        surface (it misses, or the depth jumps: ``march_gate``), its value
+        there is meaningless and this pixel's own is used, which makes the
+        quotient this pixel's derivative."""
         n = self.nb(k)
-        if k >= self.n_forward or not deps[k] or n == k:
+        if n == k:
             return n
-        ok = None
-        for label in sorted(deps[k]):
-            hit = self.hit_parts(label)["hit"]
-            both = b.and_(hit, self.nb(hit))
-            ok = both if ok is None else b.and_(ok, both)
-        return b.select(ok, n, k)
+        ok = self.march_gate(k)
+        return n if ok is None else self.b.select(ok, n, k)
 
     def pairwise(self, k: int) -> tuple[int, int, int]:
         """(Δg, g here, g of the neighbour at its own depth) of a
@@ -200,15 +194,56 @@ class KernelContext:
                 here = shading(parts["n"], parts["rd"])
                 there = shading([self.nb(v) for v in parts["n"]], [self.nb(v) for v in parts["rd"]])
                 facing = b.and_(facing, b.and_(b.op(Op.LT, here, limit), b.op(Op.LT, there, limit)))
-            hits = b.and_(parts["hit"], self.nb(parts["hit"]))
-            # the two rays' lateral distance at this depth
-            apart = [b.add(b.sub(self.nb(o), o), b.mul(depth, b.sub(self.nb(d), d)))
-                     for o, d in zip(parts["ro"], parts["rd"])]
-            jump = b.sub(self.nb(depth), depth)
-            allowed = b.mul(b.f(CREASE_DEPTH_SLOPE ** 2), dot(b, apart, apart))
-            continuous = b.op(Op.LE, b.mul(b.mul(jump, jump), dot(b, parts["rd"], parts["rd"])), allowed)
-            cache[key] = b.and_(b.and_(hits, facing), continuous)
+            continuous = b.not_(self.depth_jumps(label, CREASE_DEPTH_SLOPE))
+            cache[key] = b.and_(b.and_(self.same_surface(label), facing), continuous)
         return cache[key]
+
+    def same_surface(self, label) -> int:
+        """Where both rays of this kernel's pair hit march ``label``'s
+        surface and do not straddle an occluding contour of it
+        (``occlusion.virtual_flip``): elsewhere they see different parts of
+        the scene (a silhouette, or one part over another)."""
+        b = self.b
+        cache = b.__dict__.setdefault("_same_surface", {})
+        key = (label, self.direction)
+        if key not in cache:
+            parts = self.hit_parts(label)
+            hits = b.and_(parts["hit"], self.nb(parts["hit"]))
+            cache[key] = b.and_(hits, b.not_(virtual_flip(self, label)[0]))
+        return cache[key]
+
+    def depth_jumps(self, label, slope: float) -> int:
+        """Where the two rays' depths differ by more than ``slope`` times
+        the rays' distance apart at this pixel's depth (a surface seen at
+        angle theta to the ray changes depth by 1/tan(theta) per lateral
+        distance)."""
+        b = self.b
+        parts = self.hit_parts(label)
+        depth = parts["depth"]
+        apart = [b.add(b.sub(self.nb(o), o), b.mul(depth, b.sub(self.nb(d), d)))
+                 for o, d in zip(parts["ro"], parts["rd"])]
+        jump = b.sub(self.nb(depth), depth)
+        allowed = b.mul(b.f(slope ** 2), dot(b, apart, apart))
+        return b.op(Op.GT, b.mul(b.mul(jump, jump), dot(b, parts["rd"], parts["rd"])), allowed)
+
+    def march_gate(self, k: int) -> int | None:
+        """Where both rays of this kernel's pair see one surface
+        (``same_surface``) of every ray march whose hit point value k is
+        computed from (its depth, position, normal); None where k depends
+        on no hit point.  Elsewhere a jump of such a value is a consequence
+        of the silhouette or the occluding contour, which the march's own
+        rules sample (``adelta.transform.occlusion``)."""
+        b = self.b
+        deps = b.__dict__.get("_march_deps")
+        if deps is None:
+            deps = b.__dict__["_march_deps"] = _march_dependence(b.program, self.n_forward)
+        if k >= self.n_forward or not deps[k]:
+            return None
+        ok = None
+        for label in sorted(deps[k]):
+            same = self.same_surface(label)
+            ok = same if ok is None else b.and_(ok, same)
+        return ok
 
     def axis_step(self, v: int) -> int:
         """v's first-order change from this pixel to the neighbour: its
@@ -308,8 +343,8 @@ def _tangents(b: Builder, root: int, memo: dict) -> tuple[int, int]:
 
 def _march_dependence(program: Program, n_forward: int) -> list[frozenset]:
     """Per forward value: the ray marches (hit-flag labels) whose hit point
-    it is computed from (their tagged ``pos``), not through gradient
-    stops."""
+    it is computed from (their tagged marched distance ``t_out``, from
+    which the hit point and its normal are), not through gradient stops."""
     none = frozenset()
     out = [none] * n_forward
     for k in range(n_forward):
@@ -318,7 +353,7 @@ def _march_dependence(program: Program, n_forward: int) -> list[frozenset]:
             continue
         attr = ins.attr
         if isinstance(attr, tuple) and len(attr) == 2 and attr[0] == "tag" and isinstance(attr[1], tuple) \
-                and len(attr[1]) == 3 and attr[1][1] == "pos":
+                and len(attr[1]) == 2 and attr[1][1] == "t_out":
             out[k] = frozenset((attr[1][0],))
             continue
         deps = [out[a] for a in ins.args if out[a]]
@@ -433,6 +468,12 @@ def kernel_flips(b: Builder, forward: Program, seeds: dict[int, int], ctx: Kerne
             up = active if up is None else b.or_(up, active)
         if up is not None:
             jumped[k] = up
+    if ctx.adelta:
+        for k in hit_flags(forward, len(forward.instrs)):
+            # a march's occluding contour (``adelta.transform.occlusion``)
+            own, size = occlusion_flip(ctx, k, list(seeds))
+            smallest = b.select(own, b.op(Op.MIN, smallest, size), smallest)
+            count = b.add(count, b.op(Op.BTOF, own))
     return count, smallest
 
 
@@ -507,6 +548,16 @@ def reverse_pass(b: Builder, forward: Program, seeds: dict[int, int], wrt: list[
         total = b.add(total, w)
     per: dict[int, list[int]] = {v: [s] * m for v, s in seeds.items()}
     weighted: dict[int, int] = {}
+    if shared.adelta:
+        # the marches' occluding contours: the output's jump across the
+        # pair, to the values the front surface's SDF is computed from
+        # (``adelta.transform.occlusion``)
+        zero = b.f(0.0)
+        for k in hit_flags(forward, n):
+            for d, ctx in enumerate(contexts):
+                for v, c in occlusion_terms(ctx, k, seeds):
+                    values = per.setdefault(v, [zero] * m)
+                    values[d] = c if b.is_const(values[d], 0.0) else b.add(values[d], c)
 
     def accumulate(table, operand, value):
         prev = table.get(operand)
@@ -691,6 +742,9 @@ def sampled_anything(b: Builder, forward: Program, seeds: dict[int, int], kernel
             if flip is not None:
                 sampled = flip[0] if ins.op is Op.ATAN2 else b.op(Op.NE, k, ctx.nb(k))
                 out[axis_of[d]] = b.or_(out[axis_of[d]], b.and_(here, sampled))
+    for k in hit_flags(forward, len(forward.instrs)):
+        for d, ctx in enumerate(kernels):   # occluding contours (``adelta.transform.occlusion``)
+            out[axis_of[d]] = b.or_(out[axis_of[d]], occlusion_flip(ctx, k, list(seeds))[0])
     zero = b.i(0)
     units = units_of(forward)
     for start in range(0, len(units), MAX_UNITS):

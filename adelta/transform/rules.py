@@ -361,8 +361,21 @@ def _compare_samples(ctx, k):
         dn = b.sub(fl(b, ctx.nb(a)), fl(b, ctx.nb(c)))
         delta = b.sub(dn, d)
         if _is_crease(ins):
-            return _crease_samples(ctx, k, d, delta)
-    return _sampled_jump(ctx, k, delta), delta
+            return _march_gated(ctx, k, _crease_samples(ctx, k, d, delta))
+    return _march_gated(ctx, k, (_sampled_jump(ctx, k, delta), delta))
+
+
+def _march_gated(ctx, k, sampled):
+    """A flip of a value computed from a ray-marched hit point is sampled
+    only where both rays of the pair see one surface of that march
+    (``KernelContext.march_gate``): across a silhouette or an occluding
+    contour it is a consequence of the march's own discontinuity, whose
+    rule accounts for the whole jump (``adelta.transform.occlusion``)."""
+    gate = ctx.march_gate(k)
+    if gate is None:
+        return sampled
+    valid, delta = sampled
+    return ctx.b.and_(valid, gate), delta
 
 
 def _is_crease(ins) -> bool:
@@ -450,8 +463,8 @@ def _jump_samples(ctx, k):
     b = ctx.b
     delta = b.sub(fl(b, ctx.nb(g)), fl(b, g))
     if _is_crease(ctx.ins(k)):
-        return _crease_samples(ctx, k, fl(b, g), delta)
-    return _sampled_jump(ctx, k, delta), delta
+        return _march_gated(ctx, k, _crease_samples(ctx, k, fl(b, g), delta))
+    return _march_gated(ctx, k, (_sampled_jump(ctx, k, delta), delta))
 
 
 def rule_jump(ctx, k, adj):
