@@ -25,9 +25,12 @@ silhouettes):
   the common depth max(T, T_n)), for smooth silhouettes and creases
   between sub-surfaces (D.2) alike; dg/dθ is the missing ray's, at its
   closest approach, refined by golden-section search;
-- values computed from the hit point (normal, shading) take difference
-  quotients only where the neighbour's ray hits too
-  (``KernelContext.nb_value``): a missing ray's normal is meaningless;
+- values computed from the hit point (the tagged marched distance
+  ``t_out`` and everything from it: position, normal, shading) take
+  difference quotients, and their comparisons Dirac terms, only where the
+  neighbour's ray sees the same surface (``KernelContext.nb_value``,
+  ``march_gate``, ``same_surface``): across a silhouette or an occluding
+  contour the march's own rule accounts for the whole jump;
 - the normal is the gradient of the SDF at the hit point, differentiated
   automatically from the user's function (no hand-written normals), and
   itself differentiable;
@@ -49,8 +52,10 @@ silhouettes):
 Parameters the primitive depends on are excluded from random variables
 (appendix D.4): ``Program.meta["raymarch_params"]``.
 
-Not sampled: an occluding contour of one part of the scene over another
-(both rays hit, the depth jumps): it has no gradient of its own.
+Occluding contours (one part of the scene over another: both rays hit,
+the depth jumps) are sampled as the front part's silhouette, D.1's rule on
+a virtual hit flag at the front ray's reference depth
+(``adelta.transform.occlusion``).
 """
 
 from __future__ import annotations

@@ -1,0 +1,98 @@
+"""Occluding contours of a ray march (one part of the scene over another:
+both rays hit, the depth jumps), sampled as the front surface's silhouette
+(``adelta.transform.occlusion``), against supersampled renders."""
+
+import numpy as np
+
+from adelta.api import Shader
+from adelta.evaluate.reference import box3, supersampled_difference
+
+S = (64, 64)
+
+# A flat-coloured sphere wholly in front of a larger box: its whole outline
+# is an occluding contour (no silhouette against the background).
+SPHERE_OVER_BOX = """
+param vec3  sphere_center = vec3(0.0, 0.0, 3.5) in [-2.0, 6.0];
+param float sphere_radius = 0.6 in [0.1, 1.5];
+param vec3  box_center    = vec3(0.3, 0.1, 5.0) in [-2.0, 6.0];
+param vec3  box_half      = vec3(1.4, 1.2, 0.5) in [0.1, 1.5];
+
+float sdSphere(vec3 p) { return length(p - sphere_center) - sphere_radius; }
+float sdBox(vec3 p) {
+    vec3 q = abs(p - box_center) - box_half;
+    return length(max(q, 0.0)) + min(max(q.x, max(q.y, q.z)), 0.0);
+}
+float sdScene(vec3 p) { return min(sdSphere(p), sdBox(p)); }
+
+void mainImage(out vec4 fragColor, in vec2 fragCoord) {
+    vec2 uv = (fragCoord - 0.5 * iResolution.xy) / iResolution.y;
+    vec3 rd = normalize(vec3(uv, 1.0));
+    RaymarchHit h = raymarch(sdScene, vec3(0.0), rd, 96);
+    vec3 col = vec3(0.95, 0.95, 0.92);
+    if (h.hit) col = sdSphere(h.pos) < sdBox(h.pos) ? vec3(0.8, 0.4, 0.3) : vec3(0.3, 0.6, 0.9);
+    fragColor = vec4(col, 1.0);
+}
+"""
+
+# Two shaded boxes overlapping in depth (the front one's back face is
+# behind the back one's front face), the front one covering a corner of the
+# other.  Written after the rule, not used while designing it.
+TWO_BOXES = """
+param vec3 front_center = vec3(-0.25, -0.1, 4.0) in [-2.0, 6.0];
+param vec3 front_half   = vec3(0.45, 0.45, 0.45) in [0.1, 1.5];
+param vec3 back_center  = vec3(0.5, 0.2, 5.0) in [-2.0, 6.0];
+param vec3 back_half    = vec3(0.6, 0.6, 0.6) in [0.1, 1.5];
+
+float sdBoxAt(vec3 p, vec3 c, vec3 b) {
+    vec3 q = abs(p - c) - b;
+    return length(max(q, 0.0)) + min(max(q.x, max(q.y, q.z)), 0.0);
+}
+float sdFront(vec3 p) { return sdBoxAt(p, front_center, front_half); }
+float sdBack(vec3 p) { return sdBoxAt(p, back_center, back_half); }
+float sdScene(vec3 p) { return min(sdFront(p), sdBack(p)); }
+
+void mainImage(out vec4 fragColor, in vec2 fragCoord) {
+    vec2 uv = (fragCoord - 0.5 * iResolution.xy) / iResolution.y;
+    vec3 rd = normalize(vec3(uv, 1.0));
+    RaymarchHit h = raymarch(sdScene, vec3(0.0), rd, 96);
+    vec3 col = vec3(1.0);
+    if (h.hit) {
+        vec3 albedo = sdFront(h.pos) < sdBack(h.pos) ? vec3(0.2, 0.6, 0.3) : vec3(0.7, 0.3, 0.6);
+        col = albedo * (0.4 + 0.6 * abs(dot(h.normal, normalize(vec3(0.2, 0.3, -1.0)))));
+    }
+    fragColor = vec4(col, 1.0);
+}
+"""
+
+
+def _against_supersampled(source, comp, backend="numpy"):
+    s = Shader.from_source(source, "occlusion.adsl")
+    g = s.grad(S, comp, backend=backend).astype(np.float64)
+    fd = supersampled_difference(s, comp, S, k=6, h=1e-2, backend=backend)
+    return g, fd, np.corrcoef(box3(fd).ravel(), box3(g).ravel())[0, 1]
+
+
+def test_occluding_contour_of_a_sphere_over_a_box_gets_its_silhouette_gradient():
+    """The sphere's outline over the box is its silhouette: the radius's
+    total matches the supersampled render's derivative (measured 0.97x,
+    corr 0.98; before the rule 0.10x: the contour had no gradient)."""
+    g, fd, corr = _against_supersampled(SPHERE_OVER_BOX, "sphere_radius")
+    assert abs(g.sum() - fd.sum()) <= 0.1 * abs(fd.sum()), (g.sum(), fd.sum())
+    assert corr > 0.9, corr
+
+
+def test_front_box_position_over_a_back_box_overlapping_in_depth():
+    """Moving the front box sideways moves its occluding contour over the
+    back box: the total matches the supersampled render's derivative
+    (measured 1.07x; before the rule 1.50x, the back box's face choice and
+    difference quotients firing across the depth jump)."""
+    g, fd, _ = _against_supersampled(TWO_BOXES, "front_center.x")
+    assert abs(g.sum() - fd.sum()) <= 0.1 * abs(fd.sum()), (g.sum(), fd.sum())
+
+
+def test_opencl_kernels_sample_the_occluding_contour_as_numpy_does():
+    s = Shader.from_source(SPHERE_OVER_BOX, "occlusion.adsl")
+    a = s.grad(S, "sphere_radius", backend="numpy").astype(np.float64)
+    b = s.grad(S, "sphere_radius", backend="opencl").astype(np.float64)
+    assert abs(a.sum() - b.sum()) <= 0.02 * abs(a.sum()), (a.sum(), b.sum())
+    assert np.corrcoef(a.ravel(), b.ravel())[0, 1] > 0.99
