@@ -65,6 +65,37 @@ void mainImage(out vec4 fragColor, in vec2 fragCoord) {
 """
 
 
+# A shaded sphere sunk in a floor plane, seen from above (written after the
+# rule, not used while designing it): where the sphere meets the floor the
+# hit point crosses a crease of one min() (appendix D.2), at which both
+# the normal's sub-surface mask and the shader's own material test flip.
+SPHERE_IN_FLOOR = """
+param vec3  ball_center = vec3(0.15, -0.05, 4.0) in [-2.0, 6.0];
+param float ball_radius = 0.55 in [0.05, 1.5];
+param float floor_height = -0.35 in [-2.0, 2.0];
+
+float sdBall(vec3 p) { return length(p - ball_center) - ball_radius; }
+float sdFloor(vec3 p) { return p.y - floor_height; }
+float sdScene(vec3 p) { return min(sdBall(p), sdFloor(p)); }
+
+void mainImage(out vec4 fragColor, in vec2 fragCoord) {
+    vec2 uv = (fragCoord - 0.5 * iResolution.xy) / iResolution.y;
+    vec3 ro = vec3(0.0, 1.2, 0.0);
+    vec3 fw = normalize(vec3(0.0, -0.6, 1.0));
+    vec3 rt = normalize(cross(vec3(0.0, 1.0, 0.0), fw));
+    vec3 up = cross(fw, rt);
+    vec3 rd = normalize(uv.x * rt + uv.y * up + 1.3 * fw);
+    RaymarchHit h = raymarch(sdScene, ro, rd, 128, 40.0);
+    vec3 col = vec3(0.85, 0.9, 1.0);
+    if (h.hit) {
+        vec3 albedo = sdBall(h.pos) < sdFloor(h.pos) ? vec3(0.8, 0.25, 0.25) : vec3(0.45, 0.6, 0.4);
+        col = albedo * (0.35 + 0.65 * max(dot(h.normal, normalize(vec3(-0.4, 0.8, -0.5))), 0.0));
+    }
+    fragColor = vec4(col, 1.0);
+}
+"""
+
+
 def _against_supersampled(source, comp, backend="numpy"):
     s = Shader.from_source(source, "occlusion.adsl")
     g = s.grad(S, comp, backend=backend).astype(np.float64)
@@ -96,3 +127,15 @@ def test_opencl_kernels_sample_the_occluding_contour_as_numpy_does():
     b = s.grad(S, "sphere_radius", backend="opencl").astype(np.float64)
     assert abs(a.sum() - b.sum()) <= 0.02 * abs(a.sum()), (a.sum(), b.sum())
     assert np.corrcoef(a.ravel(), b.ravel())[0, 1] > 0.99
+
+
+def test_crease_of_a_sphere_sunk_in_a_floor_is_one_discontinuity():
+    """The floor's height moves only the crease where the sphere meets the
+    floor (the floor's shading is constant).  Two flips of functions of the
+    one hit point cross it between the same two rays, the normal's mask
+    and the material test: counted once, the kernel stays valid (measured
+    1.16x, corr 0.93; before, counted twice, every kernel there was
+    discarded: 0.0x)."""
+    g, fd, corr = _against_supersampled(SPHERE_IN_FLOOR, "floor_height")
+    assert 0.8 * fd.sum() <= g.sum() <= 1.25 * fd.sum(), (g.sum(), fd.sum())
+    assert corr > 0.85, corr

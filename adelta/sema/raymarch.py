@@ -47,7 +47,10 @@ silhouettes):
   other operand, so every min/max is tried once (linear in their number,
   D.3).  At a silhouette the neighbour's ray reaches another part of the
   shape and those masks flip too: gated off there, they leave the hit
-  flag's kernel valid.
+  flag's kernel valid.  Flips of functions of one hit point in one pair
+  (the normal's mask and the shader's own material test at a crease of a
+  min()) are one feature curve crossed by the hit point and count once
+  in the kernel's flip count (``gradient.kernel_flips``).
 
 Parameters the primitive depends on are excluded from random variables
 (appendix D.4): ``Program.meta["raymarch_params"]``.

@@ -452,6 +452,10 @@ def kernel_flips(b: Builder, forward: Program, seeds: dict[int, int], ctx: Kerne
     count = b.f(0.0)
     smallest = b.f(NO_FLIP)
     jumped: dict[int, int] = {}
+    deps = b.__dict__.get("_march_deps")
+    if deps is None:
+        deps = b.__dict__["_march_deps"] = _march_dependence(b.program, ctx.n_forward)
+    on_surface: dict[frozenset, int] = {}   # a hit-point flip already counted, per set of marches
     for k, ins in enumerate(forward.instrs):
         if not ctx.sampled(k) or ins.attr == STOPGRAD:
             continue   # continuous, the same at both samples, or a gradient stop
@@ -463,6 +467,17 @@ def kernel_flips(b: Builder, forward: Program, seeds: dict[int, int], ctx: Kerne
         if k in active_flips:
             active, size = active_flips[k]
             own = active if up is None else b.and_(active, b.not_(up))
+            if k < len(deps) and deps[k]:
+                # flips of functions of one marched surface's hit point
+                # (sampled only where both rays see that surface,
+                # ``march_gate``) are one feature curve crossed by the hit
+                # point between the two rays: the normal's sub-surface
+                # mask and the user's own material test at a crease of
+                # a min() (appendix D.2) count once
+                seen = on_surface.get(deps[k])
+                on_surface[deps[k]] = own if seen is None else b.or_(seen, own)
+                if seen is not None:
+                    own = b.and_(own, b.not_(seen))
             smallest = b.select(own, b.op(Op.MIN, smallest, size), smallest)
             count = b.add(count, b.op(Op.BTOF, own))
             up = active if up is None else b.or_(up, active)
