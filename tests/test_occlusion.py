@@ -96,6 +96,44 @@ void mainImage(out vec4 fragColor, in vec2 fragCoord) {
 """
 
 
+# A shaded capsule in front of a box (written after the rule, not used
+# while designing it): the capsule's lower outline against the background
+# runs beside the box's edge, so a missing ray there passes closest to the
+# box, not to the capsule its neighbour hits.
+CAPSULE_OVER_BOX = """
+param vec3  cap_center = vec3(-0.1, 0.05, 3.2) in [-2.0, 6.0];
+param float cap_radius = 0.28 in [0.05, 1.0];
+param float cap_half   = 0.55 in [0.05, 1.5];
+param vec3  box_center = vec3(0.25, -0.1, 4.6) in [-2.0, 6.0];
+param vec3  box_half   = vec3(0.7, 0.55, 0.4) in [0.1, 1.5];
+
+float sdCapsule(vec3 p) {
+    vec3 a = cap_center - vec3(cap_half, 0.0, 0.0);
+    vec3 pa = p - a;
+    float h = clamp(pa.x / (2.0 * cap_half), 0.0, 1.0);
+    return length(pa - vec3(2.0 * cap_half * h, 0.0, 0.0)) - cap_radius;
+}
+float sdBox(vec3 p) {
+    vec3 q = abs(p - box_center) - box_half;
+    return length(max(q, 0.0)) + min(max(q.x, max(q.y, q.z)), 0.0);
+}
+float sdScene(vec3 p) { return min(sdCapsule(p), sdBox(p)); }
+
+void mainImage(out vec4 fragColor, in vec2 fragCoord) {
+    vec2 uv = (fragCoord - 0.5 * iResolution.xy) / iResolution.y;
+    vec3 rd = normalize(vec3(uv, 1.2));
+    RaymarchHit h = raymarch(sdScene, vec3(0.0), rd, 96);
+    vec3 col = vec3(0.9, 0.92, 0.95);
+    if (h.hit) {
+        vec3 albedo = sdCapsule(h.pos) < sdBox(h.pos) ? vec3(0.9, 0.55, 0.2) : vec3(0.25, 0.35, 0.7);
+        float diffuse = max(dot(h.normal, normalize(vec3(0.3, 0.5, -1.0))), 0.0);
+        col = albedo * (0.3 + 0.7 * diffuse);
+    }
+    fragColor = vec4(col, 1.0);
+}
+"""
+
+
 def _against_supersampled(source, comp, backend="numpy"):
     s = Shader.from_source(source, "occlusion.adsl")
     g = s.grad(S, comp, backend=backend).astype(np.float64)
@@ -139,3 +177,17 @@ def test_crease_of_a_sphere_sunk_in_a_floor_is_one_discontinuity():
     g, fd, corr = _against_supersampled(SPHERE_IN_FLOOR, "floor_height")
     assert 0.8 * fd.sum() <= g.sum() <= 1.25 * fd.sum(), (g.sum(), fd.sum())
     assert corr > 0.85, corr
+
+
+def test_silhouette_beside_another_part_takes_the_hit_parts_motion():
+    """Where a missing ray's own closest approach is to another part of
+    the scene (the box) than the one its neighbour hits (the capsule), the
+    silhouette's Δg and dg/dθ are taken near the hitting ray's depth, not
+    at the box, where both rays pass outside at almost the same distance
+    (before: one pixel of -3000 against at most 46 in the supersampled
+    derivative; total 8.5x, corr -0.17; now 0.31x, corr 0.84: the box's
+    straight edges against the background are still under-sampled)."""
+    g, fd, corr = _against_supersampled(CAPSULE_OVER_BOX, "box_center.x")
+    assert np.abs(g).max() < 2.0 * np.abs(fd).max(), (np.abs(g).max(), np.abs(fd).max())
+    assert 0.2 * fd.sum() >= g.sum() >= 1.5 * fd.sum(), (g.sum(), fd.sum())   # both negative
+    assert corr > 0.75, corr

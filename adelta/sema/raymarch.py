@@ -24,7 +24,12 @@ silhouettes):
   Heaviside rule samples it pairwise (appendix D.1: both rays of a pair at
   the common depth max(T, T_n)), for smooth silhouettes and creases
   between sub-surfaces (D.2) alike; dg/dθ is the missing ray's, at its
-  closest approach, refined by golden-section search;
+  closest approach, refined by golden-section search.  Where g does not
+  change sign between the rays at that depth (the missing ray passes
+  closest to another part of the scene, further on), both are taken near
+  the hitting ray's depth instead: Δg at its deepest point, dg/dθ at the
+  missing ray's closest approach to the surface it enters
+  (``KernelContext.pairwise``, ``occlusion.approach_to_front``);
 - values computed from the hit point (the tagged marched distance
   ``t_out`` and everything from it: position, normal, shading) take
   difference quotients, and their comparisons Dirac terms, only where the

@@ -54,7 +54,7 @@ from adelta.ir.passes import FORWARD_VALUES, eliminate_dead_code, instantiate, r
 from adelta.ir.program import LAZY, STOPGRAD, Builder, Instr, Program, const_attr_value, stop_gradient
 from adelta.sema.continuity import DISCONTINUITY_SOURCES, Continuity, analyse
 from adelta.transform.jump_classes import MAX_UNITS, axis_changes, pack_units, units_of
-from adelta.transform.occlusion import hit_flags, occlusion_flip, occlusion_terms, virtual_flip
+from adelta.transform.occlusion import approach_to_front, hit_flags, occlusion_flip, occlusion_terms, virtual_flip
 from adelta.transform.sparsity import nonzero_condition
 from adelta.transform.rules import FLIP_RULES, GRAD_RULES, PARTIALS, RAYMARCH_HIT, MissingGradientRule, dot, \
     live_operands, reads_neighbours, reverse_ad
@@ -142,29 +142,43 @@ class KernelContext:
         ok = self.march_gate(k)
         return n if ok is None else self.b.select(ok, n, k)
 
-    def pairwise(self, k: int) -> tuple[int, int, int]:
-        """(Δg, g here, g of the neighbour at its own depth) of a
+    def pairwise(self, k: int) -> tuple[int, int, int, int]:
+        """(Δg, g here, g of the neighbour at its own depth, near) of a
         ray-marched hit flag ``g < 0`` (appendix D.1): Δg is the SDF at both
         rays of the pair at their common depth max(T, T_n) (the hitting
         ray's deepest point, near which the missing ray passes closest),
         from copies of the SDF's computation
-        (``adelta.ir.passes.instantiate``)."""
+        (``adelta.ir.passes.instantiate``).  Where g does not change sign
+        between the rays there (the missing ray's own closest approach is
+        to another part of the scene, further on, outside which the hitting
+        ray passes too: Δg would be tiny and dg/dθ another part's), the
+        common depth is the hitting ray's deepest point, and ``near`` is
+        false: dg/dθ is then taken at the missing ray's closest approach to
+        the surface the hitting ray enters (``silhouette_approach``)."""
         b = self.b
         cache = b.__dict__.setdefault("_pairwise", {})
         key = (k, self.direction)
         if key not in cache:
             parts = self.hit_parts(self.ins(k).attr[1])
-            t_star = stop_gradient(b, b.op(Op.MAX, parts["T"], self.nb(parts["T"])))
-            here = [b.add(o, b.mul(t_star, d)) for o, d in zip(parts["ro"], parts["rd"])]
-            there = [b.add(self.nb(o), b.mul(t_star, self.nb(d))) for o, d in zip(parts["ro"], parts["rd"])]
-            g_here = instantiate(b, parts["g"], parts["p"], here)
-            g_there = instantiate(b, parts["g"], parts["p"], there)
+
+            def at_depth(t):
+                here = [b.add(o, b.mul(t, d)) for o, d in zip(parts["ro"], parts["rd"])]
+                there = [b.add(self.nb(o), b.mul(t, self.nb(d))) for o, d in zip(parts["ro"], parts["rd"])]
+                return instantiate(b, parts["g"], parts["p"], here), instantiate(b, parts["g"], parts["p"], there)
+
+            zero = b.f(0.0)
+            g_here, g_there = at_depth(stop_gradient(b, b.op(Op.MAX, parts["T"], self.nb(parts["T"]))))
+            g_hit = b.select(k, g_here, g_there)
+            g_miss = b.select(k, g_there, g_here)
+            near = b.and_(b.op(Op.LT, g_hit, zero), b.op(Op.GT, g_miss, zero))
+            f_here, f_there = at_depth(stop_gradient(b, b.select(k, parts["T"], self.nb(parts["T"]))))
+            g_here, g_there = b.select(near, g_here, f_here), b.select(near, g_there, f_there)
             # the neighbour's own reference point (its closest approach when
             # it misses): where the envelope theorem takes dg/dθ
             own = [b.add(self.nb(o), b.mul(self.nb(parts["T"]), self.nb(d)))
                    for o, d in zip(parts["ro"], parts["rd"])]
             g_own = instantiate(b, parts["g"], parts["p"], own)
-            cache[key] = (b.sub(g_there, g_here), g_here, g_own)
+            cache[key] = (b.sub(g_there, g_here), g_here, g_own, near)
         return cache[key]
 
     def crease_gate(self, label) -> int:
@@ -262,6 +276,13 @@ class KernelContext:
 
     def pairwise_delta(self, k: int) -> int:
         return self.pairwise(k)[0]
+
+    def silhouette_approach(self, k: int) -> int:
+        """The SDF at the missing ray's closest approach to the surface the
+        hitting ray of this kernel's pair enters (``occlusion.approach_to_front``),
+        where a silhouette's dg/dθ is taken."""
+        parts = self.hit_parts(self.ins(k).attr[1])
+        return approach_to_front(self, parts, k)
 
     def copy_partials(self, root: int) -> list[tuple[int, int]]:
         """[(forward value, ∂root/∂value)] of a value built in the gradient

@@ -138,21 +138,42 @@ def occlusion_terms(ctx, k: int, seeds: dict[int, int]) -> list[tuple[int, int]]
         return []
     dl_dg = b.select(valid, b.div(jump, b.select(valid, delta, b.f(1.0))), zero)
 
+    back = b.select(front_here, ctx.nb(parts["depth"]), parts["depth"])
+    g_back = approach_to_front(ctx, parts, front_here, back)
+    return [(v, b.select(valid, b.mul(dl_dg, p), zero)) for v, p in ctx.copy_partials(g_back)]
+
+
+def approach_to_front(ctx, parts, front_here, limit=None) -> int:
+    """The SDF at the back ray's closest approach to the surface the front
+    ray enters (the envelope theorem's point for dg/dθ), as a copy of the
+    SDF's computation with a gradient-stopped point: golden-section search
+    in a bracket around the front ray's chord (entry to deepest point,
+    widened by twice its length and a small fraction of the depth, and
+    kept below halfway to ``limit``, the back ray's own depth where it
+    hits another part of the scene, if given).  ``front_here``: this
+    pixel's ray is the front (hitting) one.  The silhouette rule takes it
+    too (``rules.rule_compare``): a missing ray's own closest approach may
+    be to another part of the scene than the one its neighbour hits."""
+    b = ctx.b
+    zero = b.f(0.0)
+
     def pick(v, front):  # v of the front ray (front) or of the back ray
         return b.select(front_here, v, ctx.nb(v)) if front else b.select(front_here, ctx.nb(v), v)
 
     ro = [pick(o, False) for o in parts["ro"]]
     rd = [pick(d, False) for d in parts["rd"]]
-    entry, deepest = pick(parts["depth"], True), pick(parts["T"], True)
-    back = pick(parts["depth"], False)
+    # (where nothing reads the march's depth, its deepest point stands in
+    # for the entry)
+    entry, deepest = pick(parts.get("depth", parts["T"]), True), pick(parts["T"], True)
     chord = b.op(Op.MAX, b.sub(deepest, entry), zero)
     widen = b.add(b.mul(b.f(2.0), chord), b.mul(b.f(BRACKET_MARGIN), entry))
     lo = b.op(Op.MAX, b.sub(entry, widen), zero)
-    hi = b.op(Op.MIN, b.add(deepest, widen), b.mul(b.f(0.5), b.add(deepest, back)))
+    hi = b.add(deepest, widen)
+    if limit is not None:
+        hi = b.op(Op.MIN, hi, b.mul(b.f(0.5), b.add(deepest, limit)))
 
     def at(t):
         return instantiate(b, parts["g"], parts["p"], [b.add(o, b.mul(t, d)) for o, d in zip(ro, rd)])
 
     t_close, _ = golden_section(b, at, lo, hi, CLOSEST_REFINE)
-    g_back = at(stop_gradient(b, t_close))
-    return [(v, b.select(valid, b.mul(dl_dg, p), zero)) for v, p in ctx.copy_partials(g_back)]
+    return at(stop_gradient(b, t_close))

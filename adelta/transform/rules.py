@@ -434,12 +434,19 @@ def rule_compare(ctx, k, adj):
     if _is_raymarch_hit(ctx.ins(k)):
         # dg/dθ on the missing ray's side, at its closest approach (the
         # envelope theorem's point; inside a CSG shape g has creases): this
-        # pixel's own g where it misses, the neighbour's where it hits
+        # pixel's own g where it misses, the neighbour's where it hits;
+        # where that approach is to another part of the scene (not
+        # ``near``), at its closest approach to the surface the hitting
+        # ray enters
         zero = b.f(0.0)
-        g_miss = b.select(k, zero, g)
-        partials = ctx.copy_partials(ctx.pairwise(k)[2])
+        near = ctx.pairwise(k)[3]
+        g_near, g_far = b.select(near, g, zero), b.select(near, zero, g)
+        g_miss = b.select(k, zero, g_near)
+        own = ctx.copy_partials(ctx.pairwise(k)[2])
+        front = ctx.copy_partials(ctx.silhouette_approach(k))
         return [(a, g_miss), (c, b.neg(g_miss))] + \
-            [(v, b.mul(b.select(k, g, zero), p)) for v, p in partials]
+            [(v, b.mul(b.select(k, g_near, zero), p)) for v, p in own] + \
+            [(v, b.mul(g_far, p)) for v, p in front]
     return [(a, g), (c, b.neg(g))]
 
 
