@@ -191,3 +191,19 @@ def test_silhouette_beside_another_part_takes_the_hit_parts_motion():
     assert np.abs(g).max() < 2.0 * np.abs(fd).max(), (np.abs(g).max(), np.abs(fd).max())
     assert 0.2 * fd.sum() >= g.sum() >= 1.5 * fd.sum(), (g.sum(), fd.sum())   # both negative
     assert corr > 0.75, corr
+
+
+def test_grazing_front_ray_that_never_enters_still_sees_the_occluding_contour():
+    """At the sphere's outline over the floor the front ray converges at a
+    grazing angle, its deepest point still (just) outside: by the loop's
+    verdict it is inside, so the pair is an occluding contour (before, it
+    was taken for one surface: difference quotients of the shading across
+    the jump, spikes of 100, and no contour term; radius -0.02x, corr 0.31,
+    centre.x 8.6x, corr 0.60; measured now 0.66x, corr 0.92 and 0.90x,
+    corr 0.95)."""
+    g, fd, corr = _against_supersampled(SPHERE_IN_FLOOR, "ball_radius")
+    assert 0.5 * fd.sum() >= g.sum() >= 1.5 * fd.sum(), (g.sum(), fd.sum())   # both negative
+    assert corr > 0.85, corr
+    g, fd, corr = _against_supersampled(SPHERE_IN_FLOOR, "ball_center.x")
+    assert abs(g.sum() - fd.sum()) <= 0.2 * abs(fd.sum()), (g.sum(), fd.sum())
+    assert corr > 0.9, corr

@@ -7,8 +7,9 @@ discontinuity between them is F's silhouette, B's ray grazing past F near
 depth t_A.  It is sampled with appendix D.1's rule applied to F, through a
 virtual hit flag ``g < 0``, g the SDF along each ray at the front ray's
 reference depth (its deepest point inside F, ``raymarch._hit_flag``): the
-front ray is inside there (g < 0), the back ray outside (g > 0, it first
-meets the scene further on).  Only a pair whose g has those signs is an
+front ray is inside there (g < 0; by the loop's verdict, like the hit
+flag's, where it converged at a grazing angle without entering), the back
+ray outside (g > 0, it first meets the scene further on).  Only a pair whose g has those signs is an
 occluding contour (a surface seen at a grazing angle, whose depth changes
 fast but continuously, is outside neither ray there).
 
@@ -36,7 +37,7 @@ from __future__ import annotations
 from adelta.ir.ops import Op
 from adelta.ir.passes import instantiate
 from adelta.ir.program import Program, stop_gradient
-from adelta.sema.raymarch import CLOSEST_REFINE, golden_section
+from adelta.sema.raymarch import CLOSEST_REFINE, HIT_MARGIN, golden_section
 from adelta.transform.rules import HEAVISIDE_GUARD, RAYMARCH_HIT
 
 OCCLUSION_DEPTH_SLOPE = 2.0  # least depth change per lateral distance across an occluding contour
@@ -76,6 +77,13 @@ def virtual_flip(ctx, label) -> tuple[int, int, int]:
         g_here = instantiate(b, parts["g"], parts["p"], here)
         g_there = instantiate(b, parts["g"], parts["p"], there)
         zero = b.f(0.0)
+        # the front ray is inside at its reference depth by the loop's
+        # verdict (as for the hit flag, ``raymarch._hit_flag``): a ray that
+        # converged at a grazing angle without entering the shape (its
+        # deepest point still outside) sees the front part all the same
+        inside = b.f(-HIT_MARGIN)
+        g_here = b.select(b.and_(front_here, b.op(Op.GE, g_here, zero)), inside, g_here)
+        g_there = b.select(b.and_(b.not_(front_here), b.op(Op.GE, g_there, zero)), inside, g_there)
         inside_out = b.and_(b.op(Op.LT, g_here, zero), b.op(Op.GT, g_there, zero))
         outside_in = b.and_(b.op(Op.GT, g_here, zero), b.op(Op.LT, g_there, zero))
         # (and the depth jumps: near a silhouette, where the chords inside
