@@ -24,10 +24,18 @@ silhouettes):
   Heaviside rule samples it pairwise (appendix D.1: both rays of a pair at
   the common depth max(T, T_n)), for smooth silhouettes and creases
   between sub-surfaces (D.2) alike; dg/dθ is the missing ray's, at its
-  closest approach, refined by golden-section search;
-- values computed from the hit point (normal, shading) take difference
-  quotients only where the neighbour's ray hits too
-  (``KernelContext.nb_value``): a missing ray's normal is meaningless;
+  closest approach, refined by golden-section search.  Where g does not
+  change sign between the rays at that depth (the missing ray passes
+  closest to another part of the scene, further on), both are taken near
+  the hitting ray's depth instead: Δg at its deepest point, dg/dθ at the
+  missing ray's closest approach to the surface it enters
+  (``KernelContext.pairwise``, ``occlusion.approach_to_front``);
+- values computed from the hit point (the tagged marched distance
+  ``t_out`` and everything from it: position, normal, shading) take
+  difference quotients, and their comparisons Dirac terms, only where the
+  neighbour's ray sees the same surface (``KernelContext.nb_value``,
+  ``march_gate``, ``same_surface``): across a silhouette or an occluding
+  contour the march's own rule accounts for the whole jump;
 - the normal is the gradient of the SDF at the hit point, differentiated
   automatically from the user's function (no hand-written normals), and
   itself differentiable;
@@ -44,13 +52,18 @@ silhouettes):
   other operand, so every min/max is tried once (linear in their number,
   D.3).  At a silhouette the neighbour's ray reaches another part of the
   shape and those masks flip too: gated off there, they leave the hit
-  flag's kernel valid.
+  flag's kernel valid.  Flips of functions of one hit point in one pair
+  (the normal's mask and the shader's own material test at a crease of a
+  min()) are one feature curve crossed by the hit point and count once
+  in the kernel's flip count (``gradient.kernel_flips``).
 
 Parameters the primitive depends on are excluded from random variables
 (appendix D.4): ``Program.meta["raymarch_params"]``.
 
-Not sampled: an occluding contour of one part of the scene over another
-(both rays hit, the depth jumps): it has no gradient of its own.
+Occluding contours (one part of the scene over another: both rays hit,
+the depth jumps) are sampled as the front part's silhouette, D.1's rule on
+a virtual hit flag at the front ray's reference depth
+(``adelta.transform.occlusion``).
 """
 
 from __future__ import annotations
@@ -157,7 +170,9 @@ def _march(el, sdf, ro: Val, rd: Val, n_iter: int, far, e) -> Val:
     # dt/dθ = -(df/dθ)/den at f = 0 (eq. 14): den's own derivative meets
     # f's value, zero up to the convergence tolerance
     newton = b.div(f_star, b.op(Op.SELECT, usable, stop_gradient(b, den), one, attr=NO_DIRAC))
-    t_out = b.op(Op.SELECT, usable, b.sub(T, newton), T, attr=NO_DIRAC)
+    # tagged: values computed from the hit point are found from it
+    # (``KernelContext.march_gate``)
+    t_out = tag(b, b.op(Op.SELECT, usable, b.sub(T, newton), T, attr=NO_DIRAC), (hit_label, "t_out"))
     pos = [b.add(o, b.mul(t_out, d)) for o, d in zip(ro.comps, rd.comps)]
     # the normal at the differentiable hit point, so that it follows the
     # surface as parameters move it; taken a hair inside the surface, where
@@ -185,25 +200,30 @@ def _closest_approach(el, sdf, ro: Val, rd: Val, t_before, t_close, d_close, e) 
     minimum itself (sampled before it, near a box's edge, the nearest
     feature is a face, whose motion along the ray counts wrongly)."""
     b = el.b
-    lo, hi = t_before, b.add(t_close, d_close)
-    ratio = b.f(GOLDEN)
 
     def at(t):
         return _call_sdf(el, sdf, [b.add(o, b.mul(t, d)) for o, d in zip(ro.comps, rd.comps)], e)
 
+    best, f_best = golden_section(b, at, t_before, b.add(t_close, d_close), CLOSEST_REFINE)
+    return b.select(b.op(Op.LT, f_best, d_close), best, t_close)
+
+
+def golden_section(b, at, lo: int, hi: int, steps: int) -> tuple[int, int]:
+    """(t, at(t)) of the minimum of ``at`` (a function building IR from
+    an IR distance) in [lo, hi], by ``steps`` golden-section steps after
+    two first evaluations (the bracket shrinks by 0.618^(steps+1))."""
+    ratio = b.f(GOLDEN)
     x1 = b.sub(hi, b.mul(ratio, b.sub(hi, lo)))
     x2 = b.add(lo, b.mul(ratio, b.sub(hi, lo)))
     f1, f2 = at(x1), at(x2)
-    for _ in range(CLOSEST_REFINE):
+    for _ in range(steps):
         left = b.op(Op.LT, f1, f2)  # the minimum is in [lo, x2]
         lo, hi = b.select(left, lo, x1), b.select(left, x2, hi)
         new = b.select(left, b.sub(hi, b.mul(ratio, b.sub(hi, lo))), b.add(lo, b.mul(ratio, b.sub(hi, lo))))
         f_new = at(new)
         x1, x2, f1, f2 = (b.select(left, new, x2), b.select(left, x1, new),
                           b.select(left, f_new, f2), b.select(left, f1, f_new))
-    best = b.select(b.op(Op.LT, f1, f2), x1, x2)
-    f_best = b.op(Op.MIN, f1, f2)
-    return b.select(b.op(Op.LT, f_best, d_close), best, t_close)
+    return b.select(b.op(Op.LT, f1, f2), x1, x2), b.op(Op.MIN, f1, f2)
 
 
 def _hit_flag(el, sdf, ro: Val, rd: Val, t_hit, hit, t_close, e) -> int:

@@ -361,8 +361,21 @@ def _compare_samples(ctx, k):
         dn = b.sub(fl(b, ctx.nb(a)), fl(b, ctx.nb(c)))
         delta = b.sub(dn, d)
         if _is_crease(ins):
-            return _crease_samples(ctx, k, d, delta)
-    return _sampled_jump(ctx, k, delta), delta
+            return _march_gated(ctx, k, _crease_samples(ctx, k, d, delta))
+    return _march_gated(ctx, k, (_sampled_jump(ctx, k, delta), delta))
+
+
+def _march_gated(ctx, k, sampled):
+    """A flip of a value computed from a ray-marched hit point is sampled
+    only where both rays of the pair see one surface of that march
+    (``KernelContext.march_gate``): across a silhouette or an occluding
+    contour it is a consequence of the march's own discontinuity, whose
+    rule accounts for the whole jump (``adelta.transform.occlusion``)."""
+    gate = ctx.march_gate(k)
+    if gate is None:
+        return sampled
+    valid, delta = sampled
+    return ctx.b.and_(valid, gate), delta
 
 
 def _is_crease(ins) -> bool:
@@ -421,12 +434,19 @@ def rule_compare(ctx, k, adj):
     if _is_raymarch_hit(ctx.ins(k)):
         # dg/dθ on the missing ray's side, at its closest approach (the
         # envelope theorem's point; inside a CSG shape g has creases): this
-        # pixel's own g where it misses, the neighbour's where it hits
+        # pixel's own g where it misses, the neighbour's where it hits;
+        # where that approach is to another part of the scene (not
+        # ``near``), at its closest approach to the surface the hitting
+        # ray enters
         zero = b.f(0.0)
-        g_miss = b.select(k, zero, g)
-        partials = ctx.copy_partials(ctx.pairwise(k)[2])
+        near = ctx.pairwise(k)[3]
+        g_near, g_far = b.select(near, g, zero), b.select(near, zero, g)
+        g_miss = b.select(k, zero, g_near)
+        own = ctx.copy_partials(ctx.pairwise(k)[2])
+        front = ctx.copy_partials(ctx.silhouette_approach(k))
         return [(a, g_miss), (c, b.neg(g_miss))] + \
-            [(v, b.mul(b.select(k, g, zero), p)) for v, p in partials]
+            [(v, b.mul(b.select(k, g_near, zero), p)) for v, p in own] + \
+            [(v, b.mul(g_far, p)) for v, p in front]
     return [(a, g), (c, b.neg(g))]
 
 
@@ -450,8 +470,8 @@ def _jump_samples(ctx, k):
     b = ctx.b
     delta = b.sub(fl(b, ctx.nb(g)), fl(b, g))
     if _is_crease(ctx.ins(k)):
-        return _crease_samples(ctx, k, fl(b, g), delta)
-    return _sampled_jump(ctx, k, delta), delta
+        return _march_gated(ctx, k, _crease_samples(ctx, k, fl(b, g), delta))
+    return _march_gated(ctx, k, (_sampled_jump(ctx, k, delta), delta))
 
 
 def rule_jump(ctx, k, adj):

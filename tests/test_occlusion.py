@@ -1,0 +1,209 @@
+"""Occluding contours of a ray march (one part of the scene over another:
+both rays hit, the depth jumps), sampled as the front surface's silhouette
+(``adelta.transform.occlusion``), against supersampled renders."""
+
+import numpy as np
+
+from adelta.api import Shader
+from adelta.evaluate.reference import box3, supersampled_difference
+
+S = (64, 64)
+
+# A flat-coloured sphere wholly in front of a larger box: its whole outline
+# is an occluding contour (no silhouette against the background).
+SPHERE_OVER_BOX = """
+param vec3  sphere_center = vec3(0.0, 0.0, 3.5) in [-2.0, 6.0];
+param float sphere_radius = 0.6 in [0.1, 1.5];
+param vec3  box_center    = vec3(0.3, 0.1, 5.0) in [-2.0, 6.0];
+param vec3  box_half      = vec3(1.4, 1.2, 0.5) in [0.1, 1.5];
+
+float sdSphere(vec3 p) { return length(p - sphere_center) - sphere_radius; }
+float sdBox(vec3 p) {
+    vec3 q = abs(p - box_center) - box_half;
+    return length(max(q, 0.0)) + min(max(q.x, max(q.y, q.z)), 0.0);
+}
+float sdScene(vec3 p) { return min(sdSphere(p), sdBox(p)); }
+
+void mainImage(out vec4 fragColor, in vec2 fragCoord) {
+    vec2 uv = (fragCoord - 0.5 * iResolution.xy) / iResolution.y;
+    vec3 rd = normalize(vec3(uv, 1.0));
+    RaymarchHit h = raymarch(sdScene, vec3(0.0), rd, 96);
+    vec3 col = vec3(0.95, 0.95, 0.92);
+    if (h.hit) col = sdSphere(h.pos) < sdBox(h.pos) ? vec3(0.8, 0.4, 0.3) : vec3(0.3, 0.6, 0.9);
+    fragColor = vec4(col, 1.0);
+}
+"""
+
+# Two shaded boxes overlapping in depth (the front one's back face is
+# behind the back one's front face), the front one covering a corner of the
+# other.  Written after the rule, not used while designing it.
+TWO_BOXES = """
+param vec3 front_center = vec3(-0.25, -0.1, 4.0) in [-2.0, 6.0];
+param vec3 front_half   = vec3(0.45, 0.45, 0.45) in [0.1, 1.5];
+param vec3 back_center  = vec3(0.5, 0.2, 5.0) in [-2.0, 6.0];
+param vec3 back_half    = vec3(0.6, 0.6, 0.6) in [0.1, 1.5];
+
+float sdBoxAt(vec3 p, vec3 c, vec3 b) {
+    vec3 q = abs(p - c) - b;
+    return length(max(q, 0.0)) + min(max(q.x, max(q.y, q.z)), 0.0);
+}
+float sdFront(vec3 p) { return sdBoxAt(p, front_center, front_half); }
+float sdBack(vec3 p) { return sdBoxAt(p, back_center, back_half); }
+float sdScene(vec3 p) { return min(sdFront(p), sdBack(p)); }
+
+void mainImage(out vec4 fragColor, in vec2 fragCoord) {
+    vec2 uv = (fragCoord - 0.5 * iResolution.xy) / iResolution.y;
+    vec3 rd = normalize(vec3(uv, 1.0));
+    RaymarchHit h = raymarch(sdScene, vec3(0.0), rd, 96);
+    vec3 col = vec3(1.0);
+    if (h.hit) {
+        vec3 albedo = sdFront(h.pos) < sdBack(h.pos) ? vec3(0.2, 0.6, 0.3) : vec3(0.7, 0.3, 0.6);
+        col = albedo * (0.4 + 0.6 * abs(dot(h.normal, normalize(vec3(0.2, 0.3, -1.0)))));
+    }
+    fragColor = vec4(col, 1.0);
+}
+"""
+
+
+# A shaded sphere sunk in a floor plane, seen from above (written after the
+# rule, not used while designing it): where the sphere meets the floor the
+# hit point crosses a crease of one min() (appendix D.2), at which both
+# the normal's sub-surface mask and the shader's own material test flip.
+SPHERE_IN_FLOOR = """
+param vec3  ball_center = vec3(0.15, -0.05, 4.0) in [-2.0, 6.0];
+param float ball_radius = 0.55 in [0.05, 1.5];
+param float floor_height = -0.35 in [-2.0, 2.0];
+
+float sdBall(vec3 p) { return length(p - ball_center) - ball_radius; }
+float sdFloor(vec3 p) { return p.y - floor_height; }
+float sdScene(vec3 p) { return min(sdBall(p), sdFloor(p)); }
+
+void mainImage(out vec4 fragColor, in vec2 fragCoord) {
+    vec2 uv = (fragCoord - 0.5 * iResolution.xy) / iResolution.y;
+    vec3 ro = vec3(0.0, 1.2, 0.0);
+    vec3 fw = normalize(vec3(0.0, -0.6, 1.0));
+    vec3 rt = normalize(cross(vec3(0.0, 1.0, 0.0), fw));
+    vec3 up = cross(fw, rt);
+    vec3 rd = normalize(uv.x * rt + uv.y * up + 1.3 * fw);
+    RaymarchHit h = raymarch(sdScene, ro, rd, 128, 40.0);
+    vec3 col = vec3(0.85, 0.9, 1.0);
+    if (h.hit) {
+        vec3 albedo = sdBall(h.pos) < sdFloor(h.pos) ? vec3(0.8, 0.25, 0.25) : vec3(0.45, 0.6, 0.4);
+        col = albedo * (0.35 + 0.65 * max(dot(h.normal, normalize(vec3(-0.4, 0.8, -0.5))), 0.0));
+    }
+    fragColor = vec4(col, 1.0);
+}
+"""
+
+
+# A shaded capsule in front of a box (written after the rule, not used
+# while designing it): the capsule's lower outline against the background
+# runs beside the box's edge, so a missing ray there passes closest to the
+# box, not to the capsule its neighbour hits.
+CAPSULE_OVER_BOX = """
+param vec3  cap_center = vec3(-0.1, 0.05, 3.2) in [-2.0, 6.0];
+param float cap_radius = 0.28 in [0.05, 1.0];
+param float cap_half   = 0.55 in [0.05, 1.5];
+param vec3  box_center = vec3(0.25, -0.1, 4.6) in [-2.0, 6.0];
+param vec3  box_half   = vec3(0.7, 0.55, 0.4) in [0.1, 1.5];
+
+float sdCapsule(vec3 p) {
+    vec3 a = cap_center - vec3(cap_half, 0.0, 0.0);
+    vec3 pa = p - a;
+    float h = clamp(pa.x / (2.0 * cap_half), 0.0, 1.0);
+    return length(pa - vec3(2.0 * cap_half * h, 0.0, 0.0)) - cap_radius;
+}
+float sdBox(vec3 p) {
+    vec3 q = abs(p - box_center) - box_half;
+    return length(max(q, 0.0)) + min(max(q.x, max(q.y, q.z)), 0.0);
+}
+float sdScene(vec3 p) { return min(sdCapsule(p), sdBox(p)); }
+
+void mainImage(out vec4 fragColor, in vec2 fragCoord) {
+    vec2 uv = (fragCoord - 0.5 * iResolution.xy) / iResolution.y;
+    vec3 rd = normalize(vec3(uv, 1.2));
+    RaymarchHit h = raymarch(sdScene, vec3(0.0), rd, 96);
+    vec3 col = vec3(0.9, 0.92, 0.95);
+    if (h.hit) {
+        vec3 albedo = sdCapsule(h.pos) < sdBox(h.pos) ? vec3(0.9, 0.55, 0.2) : vec3(0.25, 0.35, 0.7);
+        float diffuse = max(dot(h.normal, normalize(vec3(0.3, 0.5, -1.0))), 0.0);
+        col = albedo * (0.3 + 0.7 * diffuse);
+    }
+    fragColor = vec4(col, 1.0);
+}
+"""
+
+
+def _against_supersampled(source, comp, backend="numpy"):
+    s = Shader.from_source(source, "occlusion.adsl")
+    g = s.grad(S, comp, backend=backend).astype(np.float64)
+    fd = supersampled_difference(s, comp, S, k=6, h=1e-2, backend=backend)
+    return g, fd, np.corrcoef(box3(fd).ravel(), box3(g).ravel())[0, 1]
+
+
+def test_occluding_contour_of_a_sphere_over_a_box_gets_its_silhouette_gradient():
+    """The sphere's outline over the box is its silhouette: the radius's
+    total matches the supersampled render's derivative (measured 0.97x,
+    corr 0.98; before the rule 0.10x: the contour had no gradient)."""
+    g, fd, corr = _against_supersampled(SPHERE_OVER_BOX, "sphere_radius")
+    assert abs(g.sum() - fd.sum()) <= 0.1 * abs(fd.sum()), (g.sum(), fd.sum())
+    assert corr > 0.9, corr
+
+
+def test_front_box_position_over_a_back_box_overlapping_in_depth():
+    """Moving the front box sideways moves its occluding contour over the
+    back box: the total matches the supersampled render's derivative
+    (measured 1.07x; before the rule 1.50x, the back box's face choice and
+    difference quotients firing across the depth jump)."""
+    g, fd, _ = _against_supersampled(TWO_BOXES, "front_center.x")
+    assert abs(g.sum() - fd.sum()) <= 0.1 * abs(fd.sum()), (g.sum(), fd.sum())
+
+
+def test_opencl_kernels_sample_the_occluding_contour_as_numpy_does():
+    s = Shader.from_source(SPHERE_OVER_BOX, "occlusion.adsl")
+    a = s.grad(S, "sphere_radius", backend="numpy").astype(np.float64)
+    b = s.grad(S, "sphere_radius", backend="opencl").astype(np.float64)
+    assert abs(a.sum() - b.sum()) <= 0.02 * abs(a.sum()), (a.sum(), b.sum())
+    assert np.corrcoef(a.ravel(), b.ravel())[0, 1] > 0.99
+
+
+def test_crease_of_a_sphere_sunk_in_a_floor_is_one_discontinuity():
+    """The floor's height moves only the crease where the sphere meets the
+    floor (the floor's shading is constant).  Two flips of functions of the
+    one hit point cross it between the same two rays, the normal's mask
+    and the material test: counted once, the kernel stays valid (measured
+    1.16x, corr 0.93; before, counted twice, every kernel there was
+    discarded: 0.0x)."""
+    g, fd, corr = _against_supersampled(SPHERE_IN_FLOOR, "floor_height")
+    assert 0.8 * fd.sum() <= g.sum() <= 1.25 * fd.sum(), (g.sum(), fd.sum())
+    assert corr > 0.85, corr
+
+
+def test_silhouette_beside_another_part_takes_the_hit_parts_motion():
+    """Where a missing ray's own closest approach is to another part of
+    the scene (the box) than the one its neighbour hits (the capsule), the
+    silhouette's Δg and dg/dθ are taken near the hitting ray's depth, not
+    at the box, where both rays pass outside at almost the same distance
+    (before: one pixel of -3000 against at most 46 in the supersampled
+    derivative; total 8.5x, corr -0.17; now 0.31x, corr 0.84: the box's
+    straight edges against the background are still under-sampled)."""
+    g, fd, corr = _against_supersampled(CAPSULE_OVER_BOX, "box_center.x")
+    assert np.abs(g).max() < 2.0 * np.abs(fd).max(), (np.abs(g).max(), np.abs(fd).max())
+    assert 0.2 * fd.sum() >= g.sum() >= 1.5 * fd.sum(), (g.sum(), fd.sum())   # both negative
+    assert corr > 0.75, corr
+
+
+def test_grazing_front_ray_that_never_enters_still_sees_the_occluding_contour():
+    """At the sphere's outline over the floor the front ray converges at a
+    grazing angle, its deepest point still (just) outside: by the loop's
+    verdict it is inside, so the pair is an occluding contour (before, it
+    was taken for one surface: difference quotients of the shading across
+    the jump, spikes of 100, and no contour term; radius -0.02x, corr 0.31,
+    centre.x 8.6x, corr 0.60; measured now 0.66x, corr 0.92 and 0.90x,
+    corr 0.95)."""
+    g, fd, corr = _against_supersampled(SPHERE_IN_FLOOR, "ball_radius")
+    assert 0.5 * fd.sum() >= g.sum() >= 1.5 * fd.sum(), (g.sum(), fd.sum())   # both negative
+    assert corr > 0.85, corr
+    g, fd, corr = _against_supersampled(SPHERE_IN_FLOOR, "ball_center.x")
+    assert abs(g.sum() - fd.sum()) <= 0.2 * abs(fd.sum()), (g.sum(), fd.sum())
+    assert corr > 0.9, corr
