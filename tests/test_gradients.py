@@ -230,7 +230,7 @@ def test_axis_specialised_program_equals_the_full_one_where_jumps_lie_along_one_
     flag, _ = lazy_selects(full, full.outputs)
     sampled_x, sampled_y = axis_flags(full, flag)
     flags = eliminate_dead_code(Program(list(full.instrs), list(full.spans),
-                                        [("sx", sampled_x), ("sy", sampled_y)]))
+                                        [("sx", sampled_x), ("sy", sampled_y)], {}, dict(full.meta)))
     w, h = 96, 64
     seeds = {c: np.ones((h, w), np.float32) for c in "rgb"}
     inputs = EvalInputs(shader.values(), shader.uniforms(w, h), seeds=seeds)
