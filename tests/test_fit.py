@@ -357,6 +357,17 @@ def test_pruning_drops_only_blocks_that_do_not_matter(tmp_path):
     assert "@prunable(offscreen)" in (tmp_path / "out" / "fitted.adsl").read_text()
 
 
+def test_fitted_adsl_and_the_glsl_export_spell_a_value_alike(tmp_path):
+    """One literal writer: a small value is ``1.0e-06`` in fitted.adsl as in
+    the export (fitted.adsl wrote ``1e-06``, a second copy of the writer)."""
+    from adelta.emit.glsl import export_glsl
+    src = "param float k = 0.5 in [0.0, 1.0];\nvoid mainImage(out vec4 o, in vec2 f) { o = vec4(k); }\n"
+    s = Shader.from_source(src, str(tmp_path / "k.adsl"))
+    vec = np.array([1e-06])
+    assert fitted_source(s, vec).splitlines()[0] == "param float k = 1.0e-06 in [0.0, 1.0];"
+    assert "1.0e-06" in export_glsl(s, vec)
+
+
 def test_fitted_source_replaces_literals_in_place(tmp_path):
     shader = Shader.load(RINGS)
     vec = shader.layout.init_vector() + np.linspace(-0.01, 0.01, shader.layout.size)

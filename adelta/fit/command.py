@@ -84,6 +84,7 @@ from pathlib import Path
 import numpy as np
 
 from adelta.diagnostics import AdeltaError, FileError
+from adelta.emit.glsl import glsl_float  # the one literal writer (fitted.adsl and the export agree)
 from adelta.fit.loss import LOSSES, l2
 from adelta.fit.optimize import DEFAULT_LR, METHODS, FitConfig, NonFiniteError, RestartResult
 from adelta.fit.restarts import Progress, best_result, initial_vectors, run_restarts
@@ -280,16 +281,6 @@ _TOKEN = re.compile(r"""
   | (?P<space>\s+)
   | (?P<other>.)
 """, re.VERBOSE | re.DOTALL)
-
-
-def glsl_float(v: float) -> str:
-    """A GLSL float literal that reads back as exactly ``v``."""
-    text = repr(float(v))
-    if not math.isfinite(float(v)):
-        raise ValueError(f"cannot write a non-finite value ({text}) into a shader")
-    if "." not in text and "e" not in text and "E" not in text:
-        text += ".0"
-    return text
 
 
 def _constructor_text(p, values) -> str:
