@@ -244,8 +244,9 @@ class Shader:
 
     @staticmethod
     def uniforms(width: int, height: int, time: float = 0.0) -> dict[str, float]:
-        return {"iResolution.x": float(width), "iResolution.y": float(height), "iResolution.z": 1.0,
-                "iTime": float(time), "iFrame": 0, "iTimeDelta": 1.0 / 60.0, "iFrameRate": 60.0}
+        """The Shadertoy uniforms' component values of a render (``adelta.ir.uniforms``)."""
+        from adelta.ir.uniforms import values
+        return values(width, height, time)
 
     def _inputs(self, size, params, time, **kw) -> EvalInputs:
         from adelta.emit.numpy import EvalInputs

@@ -149,3 +149,23 @@ def test_gl_frames_survive_eviction_of_their_program_and_framebuffer(monkeypatch
     again = frames.render()                            # rebuilt, not drawn with released ones
     assert r.builds["program"] > builds["program"] and r.builds["framebuffer"] == builds["framebuffer"] + 1
     np.testing.assert_array_equal(again, first)
+
+
+def test_every_shadertoy_uniform_reads_the_same_in_every_backend(tmp_path):
+    """One table (``adelta.ir.uniforms``) gives the elaborator its types,
+    the renders their values and the GL prologue its declarations: a shader
+    that reads every uniform renders alike on numpy, OpenCL and GL."""
+    from adelta.ir.uniforms import SHADERTOY
+    src = ("void mainImage(out vec4 o, in vec2 f) {\n"
+           "    o = vec4(iResolution.x / 100.0 + iTime, iTimeDelta * 30.0 + iFrameRate / 120.0,\n"
+           "             float(iFrame) + iMouse.x + iMouse.w + iDate.y + iDate.w + iSampleRate + 0.25, 1.0);\n"
+           "}\n")
+    import re
+    assert {u.name for u in SHADERTOY} <= set(re.findall(r"\bi[A-Z][A-Za-z]*", src))
+    for u in SHADERTOY:
+        assert f"uniform {u.glsl_type} {u.name};" in glmod.DESKTOP_PROLOGUE
+    s = Shader.from_source(src, str(tmp_path / "u.adsl"))
+    ref = s.render((8, 4), backend="numpy", time=0.25)
+    assert np.allclose(ref[..., :3], [0.33, 1.0, 0.25], atol=1e-6)
+    for backend in ("opencl", "gl"):
+        np.testing.assert_allclose(s.render((8, 4), backend=backend, time=0.25), ref, atol=1.5 / 255)

@@ -309,7 +309,3 @@ COMMUTATIVE = frozenset({Op.ADD, Op.MUL, Op.MIN, Op.MAX, Op.EQ, Op.NE, Op.AND, O
 NEIGHBOURS = {0: (0, +1), 1: (0, -1), 2: (1, +1), 3: (1, -1)}
 NEIGHBOUR_NAMES = {0: "x+", 1: "x-", 2: "y+", 3: "y-"}
 
-# Uniform inputs a shader may read, by the names lowering gives them.
-UNIFORM_NAMES = ("iResolution.x", "iResolution.y", "iResolution.z", "iTime", "iTimeDelta",
-                 "iFrame", "iFrameRate", "iMouse.x", "iMouse.y", "iMouse.z", "iMouse.w",
-                 "iDate.x", "iDate.y", "iDate.z", "iDate.w")

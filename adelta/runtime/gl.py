@@ -52,24 +52,14 @@ from collections import OrderedDict
 import numpy as np
 
 from adelta.diagnostics import AdeltaError, Diagnostic, SourceFile, Span
+from adelta.ir.uniforms import glsl_declarations, glsl_values
 
 __all__ = ["render_gl", "gl_frames", "GLFrames", "check_strict", "gl_context", "wrap_desktop", "wrap_es",
            "GLRenderer", "INSTALL_HINT"]
 
 INSTALL_HINT = "apt-get install libegl1 libgl1"
 
-UNIFORM_DECLS = """#define HW_PERFORMANCE 1
-uniform vec3 iResolution;
-uniform float iTime;
-uniform float iTimeDelta;
-uniform float iFrameRate;
-uniform int iFrame;
-uniform float iChannelTime[4];
-uniform vec3 iChannelResolution[4];
-uniform vec4 iMouse;
-uniform vec4 iDate;
-uniform float iSampleRate;
-"""
+UNIFORM_DECLS = "#define HW_PERFORMANCE 1\n" + glsl_declarations()
 
 MAIN = """
 out vec4 adelta_FragColor;
@@ -367,14 +357,9 @@ def _export_for(shader, vec, uniforms: bool, pruned):
 
 
 def shadertoy_uniforms(w: int, h: int, time: float = 0.0) -> dict:
-    """The Shadertoy uniforms' values (those ``Shader.uniforms`` gives the
-    other backends; the mouse, date and sample rate zero)."""
-    from adelta.api import Shader
-    base = Shader.uniforms(w, h, time)
-    return {"iResolution": (base["iResolution.x"], base["iResolution.y"], base["iResolution.z"]),
-            "iTime": base["iTime"], "iTimeDelta": base["iTimeDelta"], "iFrameRate": base["iFrameRate"],
-            "iFrame": int(base["iFrame"]), "iMouse": (0.0, 0.0, 0.0, 0.0), "iDate": (0.0, 0.0, 0.0, 0.0),
-            "iSampleRate": 0.0}
+    """The Shadertoy uniforms' values (those the other backends get,
+    ``adelta.ir.uniforms``; the mouse, date and sample rate zero)."""
+    return glsl_values(w, h, time)
 
 
 def gl_frames(shader_or_glsl, size, vec=None, time: float = 0.0, *, uniforms: bool = False,

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from adelta.diagnostics import AdeltaError, Diagnostic, Span, NO_SPAN
 from adelta.ir.ops import Op
 from adelta.ir.program import Builder, Program, WorkBudgetExceeded
+from adelta.ir.uniforms import SHADERTOY as SHADERTOY_UNIFORMS
 from adelta.params import ParamInfo, BASE_SIZES
 from adelta.parser import ast as A
 from adelta.sema import builtins as B
@@ -60,17 +61,10 @@ MAX_VALUE_COMPONENTS = 1 << 16  # scalar components of one variable
 # compiling new programs (``adelta.fit.optimize.Problem.use_pruned``).
 PRUNED_UNIFORM = "__pruned."
 
+_GLSL_TYPES = {"float": FLOAT, "int": INT, "vec3": VectorType("float", 3), "vec4": VectorType("float", 4)}
+# the Shadertoy uniforms (``adelta.ir.uniforms``): type and (leaf name, IR type) per component
 UNIFORMS: dict[str, tuple[Type, list[tuple[str, str]]]] = {
-    "iResolution": (VectorType("float", 3), [("iResolution.x", "f"), ("iResolution.y", "f"),
-                                            ("iResolution.z", "f")]),
-    "iTime": (FLOAT, [("iTime", "f")]),
-    "iTimeDelta": (FLOAT, [("iTimeDelta", "f")]),
-    "iFrameRate": (FLOAT, [("iFrameRate", "f")]),
-    "iFrame": (INT, [("iFrame", "i")]),
-    "iMouse": (VectorType("float", 4), [(f"iMouse.{c}", "f") for c in "xyzw"]),
-    "iDate": (VectorType("float", 4), [(f"iDate.{c}", "f") for c in "xyzw"]),
-    "iSampleRate": (FLOAT, [("iSampleRate", "f")]),
-}
+    u.name: (_GLSL_TYPES[u.glsl_type], [(c, u.kind) for c in u.components]) for u in SHADERTOY_UNIFORMS}
 UNSUPPORTED_NAMES = {
     "iChannel0": "texture channels (iChannel0..3)", "iChannel1": "texture channels (iChannel0..3)",
     "iChannel2": "texture channels (iChannel0..3)", "iChannel3": "texture channels (iChannel0..3)",
