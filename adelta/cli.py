@@ -378,11 +378,8 @@ def cmd_compile(args):
     elif args.emit == "opencl":
         from adelta.emit.opencl import emit_source
         text = emit_source(shader.program, "forward", fp64=args.fp64)
-        from adelta.ir.ops import Op
-        from adelta.transform.gradient import Wrt
-        wrt = [Wrt(Op.PARAM, i) for i in range(shader.layout.size)]
-        if wrt:
-            text += "\n" + emit_source(shader.gradient_program(wrt, "adelta"), "gradient", fp64=args.fp64)
+        if shader.layout.size:
+            text += "\n" + emit_source(_gradient_of_every_parameter(shader), "gradient", fp64=args.fp64)
     else:
         from adelta.emit.glsl import export_glsl
         text = export_glsl(shader, vec, uniforms=args.uniforms)
@@ -393,18 +390,20 @@ def cmd_compile(args):
 
 
 def _verify_report(shader, args):
-    """--verify: the forward program and (for the IR and OpenCL) the
-    gradient program verified too, directly, whatever passes made them; a
-    broken invariant is an internal error (exit 1, from main)."""
+    """--verify: checking was on while the programs were made, so each pass's
+    result was verified (``adelta.ir.verify.checked``); the IR dump's
+    gradient program is made too, to be checked.  A broken invariant is an
+    internal error (exit 1, from main)."""
     from adelta.ir import verify
-    verify.verify(shader.program, "forward")
-    if args.emit != "glsl" and shader.layout.size:
-        from adelta.ir.ops import Op
-        from adelta.transform.gradient import Wrt
-        wrt = [Wrt(Op.PARAM, i) for i in range(shader.layout.size)]
-        verify.verify(shader.gradient_program(wrt, "adelta"), "gradient")
-    print(f"{args.file}: IR verified ({verify.verified_count()} programs after passes, and the results)",
-          file=sys.stderr)
+    if args.emit == "ir" and shader.layout.size:
+        _gradient_of_every_parameter(shader)
+    print(f"{args.file}: IR verified after every pass ({verify.verified_count()} programs)", file=sys.stderr)
+
+
+def _gradient_of_every_parameter(shader):
+    from adelta.ir.ops import Op
+    from adelta.transform.gradient import Wrt
+    return shader.gradient_program([Wrt(Op.PARAM, i) for i in range(shader.layout.size)], "adelta")
 
 
 def cmd_info(args):
