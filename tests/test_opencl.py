@@ -1021,12 +1021,13 @@ def test_split_with_no_edge_pixel_and_with_every_pixel_an_edge(runtime):
 def test_ray_march_gradients_keep_lazy_blocks(runtime):
     """A ray march's edge kernel would recompute the whole march at four
     neighbours (and take LLVM minutes): its gradient uses lazy blocks."""
-    from adelta.emit.opencl import MAX_RECOMPUTED_SHARE, _KernelWriter
+    from adelta.emit.opencl import MAX_RECOMPUTED_SHARE
+    from adelta.emit.opencl.writer import KernelWriter
     _, march = _shader_gradient("corpus/raymarch/sphere_march.adsl")
     _, disk = _shader_gradient("corpus/disk.adsl")
     emitter = OpenCLEmitter()
-    share = {name: _KernelWriter(emitter, prog, "gradient", False, list(prog.outputs),
-                                 part="edges").recomputed_share()
+    share = {name: KernelWriter(emitter, prog, "gradient", False, list(prog.outputs),
+                                part="edges").recomputed_share()
              for name, prog in (("march", march), ("disk", disk))}
     assert share["disk"] < MAX_RECOMPUTED_SHARE < share["march"]
     assert emitter.emit(march).edges is None

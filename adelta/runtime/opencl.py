@@ -32,16 +32,22 @@ Facts about PoCL this module is built around (``docs/platform.md``):
 * a gradient program split in two parts (``adelta.emit.opencl``, lazy
   mode ``split``) runs as commands with one wait at the end: the first
   kernel, a one-work-item compaction of its per-work-item pixel lists in
-  work-item order (``_COMPACT_SOURCE``) into one list per edge kernel (the
+  work-item order (``prelude.compact_source``) into one list per edge kernel (the
   jump classes' list class by class, each padded to whole vectors), and
   the edge kernels (all axes; x only; y only; the jump classes), each a
   fixed number of work-items looping over its list (a host read of the
   counts between the kernels left the device idle while the host worked
   out the launch);
 * a reduce evaluation's per-work-group partial sums are added on the
-  device, in float64 and in group order (``_SUM_SOURCE``), so that one
-  small read ends the call (``input_array`` gives callers inputs the
+  device, in float64 and in group order (``prelude.sum_source``), so that
+  one small read ends the call (``input_array`` gives callers inputs the
   kernels read in place).
+
+The runtime holds no C: the kernels, its own included, come from
+``adelta.emit.opencl``, and every argument list it passes is the kernel
+ABI's (``adelta.emit.opencl.abi``: ``KernelSource.arguments``,
+``COMPACT_ARGUMENTS``, ``sum_arguments``), each argument's value chosen by
+its role (``abi.bind``).
 
 Build failures become an ``AdeltaError`` pointing at the generated line
 and at the ``.adsl`` line behind it.
@@ -64,12 +70,13 @@ import numpy as np
 from adelta.cache import writable_cache_dir
 from adelta.diagnostics import AdeltaError, Diagnostic
 from adelta.emit.numpy import EvalInputs
-from adelta.emit.opencl import CLASS_TAG, EDGE_TAGS, KernelSource, OpenCLEmitter
-from adelta.transform.jump_classes import MAX_UNITS
+from adelta.emit.opencl import OpenCLEmitter
+from adelta.emit.opencl.abi import COMPACT_ARGUMENTS, EDGE_TAGS, MAX_EDGE_LIST_SIDE, KernelSource, bind, \
+    sum_arguments
+from adelta.emit.opencl.prelude import compact_source, sum_source
 from adelta.ir.program import Program
 
 PLATFORM_NAME = "Portable Computing Language"
-MAX_EDGE_LIST_SIDE = 0xFFFF  # a lazy split's list entries are y << 16 | x
 TOOLCHAIN_PACKAGES = "apt-get install binutils libc6-dev libgcc-12-dev"
 # Correctly rounded fp32 division and sqrt, as numpy; no warnings about
 # generated code (self-comparisons and the like are the program's own).
@@ -155,100 +162,6 @@ class _Compiled:
     # of source.axis_edges (the pixels whose jumps lie along x only, y only)
     edges: list = field(default_factory=list)
     classes: tuple | None = None   # (source, cl.Kernel) of source.class_edges
-
-
-# Sums each column of one or two row-major tables of per-group partial
-# sums in float64, in row order: work-item j < cols_a takes column j of a,
-# the next cols_b work-items the columns of b.
-_SUM_SOURCE = """
-#pragma OPENCL EXTENSION cl_khr_fp64 : enable
-__kernel void adelta_sum_columns(__global const REAL* a, const int rows_a, const int cols_a,
-                                 __global const REAL* b, const int rows_b, const int cols_b,
-                                 __global double* out) {
-    const int j = (int)get_global_id(0);
-    __global const REAL* t = j < cols_a ? a : b;
-    const int rows = j < cols_a ? rows_a : rows_b;
-    const int cols = j < cols_a ? cols_a : cols_b;
-    const int col = j < cols_a ? j : j - cols_a;
-    if (col >= cols) return;
-    double s = 0.0;
-    for (int i = 0; i < rows; ++i) s += (double)t[i * cols + col];
-    out[j] = s;
-}
-"""
-_SUM_SOURCES = {real: _SUM_SOURCE.replace("REAL", real) for real in ("float", "double")}
-
-
-# Copies each work-item's recorded pixels into the edge kernels' lists by
-# their tags (adelta.emit.opencl.EDGE_TAGS); with jump classes (n_classes:
-# the units and "none") a tag is the word of the units that change around
-# the pixel, and the pixels where one unit or none does go to the classes'
-# list, class by class, each class padded to whole vectors with its last
-# pixel, with the class and valid lanes of each vector beside (class |
-# lanes << 8).
-_COMPACT_SOURCE = """
-inline int list_of(const int tag, const int n_classes) {
-    if (n_classes == 0) return tag;
-    if (tag & (tag - 1)) return 0;   // several units change: the general list
-    // one unit (a power of two: its exponent, read from its float) or none
-    return CLASS_TAG + (tag ? (as_int((float)tag) >> 23) - 127 : n_classes - 1);
-}
-
-__kernel void adelta_compact(__global const int* count, __global const int* recorded, __global int* tags,
-                             const int capacity, const int items, const int n_classes,
-                             __global int* all_axes, __global int* x_only, __global int* y_only,
-                             __global int* n_all_axes, __global int* n_x_only, __global int* n_y_only,
-                             __global int* class_pixels, __global int* class_vectors,
-                             __global int* n_class_vectors) {
-    // one work-item: the lists one after the other, in work-item order
-    if (get_global_id(0) != 0) return;
-    int n0 = 0, n1 = 0, n2 = 0;
-    int in_class[MAX_CLASSES], at[MAX_CLASSES];
-    for (int c = 0; c < n_classes; ++c) in_class[c] = 0;
-    for (int item = 0; item < items; ++item) {
-        const int n = count[item];
-        __global const int* pixel = recorded + item * capacity;
-        __global int* tag = tags + item * capacity;
-        for (int i = 0; i < n; ++i) {
-            const int t = tag[i] = list_of(tag[i], n_classes);   // (kept for the second pass)
-            if (t == 0) all_axes[n0++] = pixel[i];
-            else if (t == 1) x_only[n1++] = pixel[i];
-            else if (t == 2) y_only[n2++] = pixel[i];
-            else in_class[t - CLASS_TAG]++;
-        }
-    }
-    n_all_axes[0] = n0;
-    n_x_only[0] = n1;
-    n_y_only[0] = n2;
-    int vectors = 0, classified = 0;
-    for (int c = 0; c < n_classes; ++c) {
-        at[c] = vectors * VW;
-        classified += in_class[c];
-        for (int left = in_class[c]; left > 0; left -= VW) class_vectors[vectors++] = c | ((left < VW ? left : VW) << 8);
-    }
-    n_class_vectors[0] = vectors;
-    if (classified == 0) return;
-    for (int item = 0; item < items; ++item) {
-        const int n = count[item];
-        __global const int* pixel = recorded + item * capacity;
-        __global const int* tag = tags + item * capacity;
-        for (int i = 0; i < n; ++i) {
-            const int t = tag[i];
-            if (t >= CLASS_TAG) class_pixels[at[t - CLASS_TAG]++] = pixel[i];
-        }
-    }
-    for (int c = 0; c < n_classes; ++c) {
-        if (in_class[c] == 0) continue;
-        const int last = class_pixels[at[c] - 1];
-        for (int j = in_class[c]; j % VW; ++j) class_pixels[at[c]++] = last;
-    }
-}
-"""
-
-
-def _compact_source(vector_width: int) -> str:
-    return _COMPACT_SOURCE.replace("MAX_CLASSES", str(MAX_UNITS + 1)).replace("CLASS_TAG", str(CLASS_TAG)) \
-        .replace("VW", str(vector_width))
 
 
 @dataclass
@@ -428,33 +341,36 @@ class OpenCLRuntime:
             raise AdeltaError(f"a {width}x{height} gradient is wider or taller than its edge lists index "
                               f"({MAX_EDGE_LIST_SIDE} pixels); try a smaller --size")
         uploaded: dict = {}
-        args = self._arguments(source, width, height, inputs, dtype, launch, uploaded)
+        values = self._input_values(source, width, height, inputs, dtype, launch, uploaded)
         recording = self._edge_buffers(source, launch)
+        values.update(recording)
         if reduce:
-            partial = self._buffer("partial", launch.groups * len(source.outputs) * dtype.itemsize)
-            self._run(compiled.kernel, args + recording + [partial], launch)
+            values["partial"] = self._buffer("partial", launch.groups * len(source.outputs) * dtype.itemsize)
+            self._run(compiled.kernel, bind(source.arguments, values), launch)
             if not recording:
                 return self._sums([(source, launch.groups, "partial")], dtype)
             # (the edge kernels' arguments are made while the first kernel runs)
             groups = self._run_edges(compiled, width, height, inputs, dtype, launch, uploaded, recording, None)
             return self._sums([(source, launch.groups, "partial"), (source.edges, groups, "edge_partial")], dtype)
         images = self._output_images(source, width, height, dtype)
-        self._run(compiled.kernel, args + recording + [buf for _, buf in images], launch)
+        values["out"] = _by_name(source, images)
+        self._run(compiled.kernel, bind(source.arguments, values), launch)
         if recording:
             self._run_edges(compiled, width, height, inputs, dtype, launch, uploaded, recording, images)
         return self._finish_images(source, images)
 
-    def _edge_buffers(self, source: KernelSource, launch: "_Launch") -> list:
-        """A lazy split's recording buffers: a pixel count per work-item and
-        room for each work-item's pixels."""
+    def _edge_buffers(self, source: KernelSource, launch: "_Launch") -> dict:
+        """A lazy split's recording buffers, by role: a pixel count per
+        work-item and room for each work-item's pixels and their tags."""
         if not source.records_edges:
-            return []
+            return {}
         items, capacity = _edge_list_shape(source, launch)
-        return [self._buffer("edge_count", items * 4), self._buffer("edge_pixels", items * capacity * 4),
-                self._buffer("edge_tags", items * capacity * 4)]
+        return {"edge_count": self._buffer("edge_count", items * 4),
+                "edge_pixels": self._buffer("edge_pixels", items * capacity * 4),
+                "edge_tags": self._buffer("edge_tags", items * capacity * 4)}
 
     def _run_edges(self, compiled: _Compiled, width, height, inputs, dtype, launch: "_Launch", uploaded,
-                   recording: list, images) -> int:
+                   recording: dict, images) -> int:
         """Enqueue the edge kernels of a lazy split over the pixels the
         first kernel recorded, compacted on the device in work-item order
         into one list per edge kernel (so that results do not depend on
@@ -469,27 +385,29 @@ class OpenCLRuntime:
         class_lists = [self._buffer("class_pixels", (items * capacity + n_classes * vw) * 4 if n_classes else 4),
                        self._buffer("class_vectors", (items * capacity // vw + n_classes) * 4 if n_classes else 4),
                        self._buffer("class_total", 4)]
-        self._run(self._helper_kernel(_compact_source(vw), "adelta_compact"),
-                  list(recording) + [np.int32(capacity), np.int32(items), np.int32(n_classes)] + lists + totals +
-                  class_lists, _Launch(1, (1,), (1,), 1))
+        compact = dict(recording, capacity=np.int32(capacity), items=np.int32(items), n_classes=np.int32(n_classes),
+                       all_axes=lists[0], x_only=lists[1], y_only=lists[2],
+                       n_all_axes=totals[0], n_x_only=totals[1], n_y_only=totals[2], class_pixels=class_lists[0],
+                       class_vectors=class_lists[1], class_total=class_lists[2])
+        self._run(self._helper_kernel(compact_source(vw), "adelta_compact"), bind(COMPACT_ARGUMENTS, compact),
+                  _Launch(1, (1,), (1,), 1))
         self._last_lists = (totals, class_lists if n_classes else None)
         n_items = self.edge_items
         edge_launch = _Launch(1, (n_items, 1), (1, 1), n_items)
-        by_name = {} if images is None else \
-            {name: buf for (name, _), (_, buf) in zip(source.outputs, images)}
-        kernels = [(edges, kernel, [totals[j], lists[j]]) for j, (edges, kernel) in enumerate(compiled.edges)]
+        kernels = [(edges, kernel, {"edge_total": totals[j], "edge_list": lists[j]})
+                   for j, (edges, kernel) in enumerate(compiled.edges)]
         if compiled.classes is not None:
-            kernels.append(compiled.classes + ([class_lists[2], class_lists[1], class_lists[0]],))
+            kernels.append(compiled.classes + ({"class_total": class_lists[2], "class_vectors": class_lists[1],
+                                                "class_pixels": class_lists[0]},))
         groups = n_items * len(kernels)
-        partial = None
         if images is None:
             partial = self._buffer("edge_partial", groups * len(source.edges.outputs) * dtype.itemsize)
-        for j, (edges, kernel, listed) in enumerate(kernels):
-            head = self._arguments(edges, width, height, inputs, dtype, launch, uploaded) + listed
-            if images is None:
-                self._run(kernel, head + [np.int32(j * n_items), partial], edge_launch)
-            else:
-                self._run(kernel, head + [by_name[name] for name, _ in edges.outputs], edge_launch)
+            ends = [{"first_group": np.int32(j * n_items), "partial": partial} for j in range(len(kernels))]
+        else:
+            ends = [{"out": _by_name(source, images)}] * len(kernels)
+        for (edges, kernel, listed), end in zip(kernels, ends):
+            values = self._input_values(edges, width, height, inputs, dtype, launch, uploaded)
+            self._run(kernel, bind(edges.arguments, {**values, **listed, **end}), edge_launch)
         return groups
 
     def edge_counts(self) -> dict[str, int]:
@@ -561,10 +479,11 @@ class OpenCLRuntime:
         g0, g1 = -(-segments // l0) * l0, -(-bands // l1) * l1
         return _Launch(rows, (g0, g1), (l0, l1), (g0 // l0) * (g1 // l1))
 
-    def _arguments(self, source: KernelSource, width, height, inputs: EvalInputs, dtype, launch,
-                   uploaded: dict | None = None):
-        """The kernel's leading arguments; ``uploaded`` (per evaluation)
-        keeps the buffers already uploaded for another kernel of the call."""
+    def _input_values(self, source: KernelSource, width, height, inputs: EvalInputs, dtype, launch,
+                      uploaded: dict | None = None) -> dict:
+        """The values of the kernel's leading arguments (``abi.leading_arguments``),
+        by role; ``uploaded`` (per evaluation) keeps the buffers already
+        uploaded for another kernel of the call."""
         real = dtype.type
         uploaded = {} if uploaded is None else uploaded
 
@@ -574,16 +493,16 @@ class OpenCLRuntime:
                 uploaded[key] = self._host_buffer(values(), dtype, key)
             return uploaded[key]
 
-        args = [np.int32(width), np.int32(height), np.int32(launch.rows_per_item),
-                upload("params", lambda: _leaf_values(inputs.params, source.n_params, "params"),
-                       source.n_params)[1],
-                upload("scales", lambda: _leaf_values(inputs.scales, source.n_scales, "scales"),
-                       source.n_scales)[1],
-                np.uint32(inputs.seed & 0xFFFFFFFF), np.uint32(inputs.iteration & 0xFFFFFFFF)]
-        args += [real(inputs.uniforms.get(name, 0.0)) for name in source.uniforms]
-        for name in source.seeds:
-            args.append(upload("seed", lambda: _seed_plane(inputs, name, width, height), name)[1])
-        return args
+        return {
+            "W": np.int32(width), "H": np.int32(height), "rows_per_item": np.int32(launch.rows_per_item),
+            "params": upload("params", lambda: _leaf_values(inputs.params, source.n_params, "params"),
+                             source.n_params)[1],
+            "scales": upload("scales", lambda: _leaf_values(inputs.scales, source.n_scales, "scales"),
+                             source.n_scales)[1],
+            "seed": np.uint32(inputs.seed & 0xFFFFFFFF), "iteration": np.uint32(inputs.iteration & 0xFFFFFFFF),
+            "uniform": lambda name: real(inputs.uniforms.get(name, 0.0)),
+            "seed plane": lambda name: upload("seed", lambda: _seed_plane(inputs, name, width, height), name)[1],
+        }
 
     def _host_buffer(self, values: np.ndarray, dtype, key=None) -> tuple:
         """(host array, buffer over it): a read-only input the kernel reads
@@ -677,15 +596,17 @@ class OpenCLRuntime:
             self.queue.finish()
             totals = np.concatenate([c.sum(axis=0, dtype=np.float64) for c in copies])
         else:
-            tables = [[self._buffer(role, groups * len(source.outputs) * dtype.itemsize),
-                       np.int32(groups), np.int32(len(source.outputs))] for source, groups, role in parts]
+            tables = [(self._buffer(role, groups * len(source.outputs) * dtype.itemsize),
+                       np.int32(groups), np.int32(len(source.outputs))) for source, groups, role in parts]
             if len(tables) == 1:   # the kernel's second table, empty
-                tables.append([tables[0][0], np.int32(0), np.int32(0)])
-            args = tables[0] + tables[1]
+                tables.append((tables[0][0], np.int32(0), np.int32(0)))
+            (a, rows_a, cols_a), (b, rows_b, cols_b) = tables
             out = self._buffer("sums", sum(columns) * 8)
-            kernel = self._helper_kernel(_SUM_SOURCES["double" if dtype == np.float64 else "float"],
-                                         "adelta_sum_columns")
-            self._run(kernel, args + [out], _Launch(1, (sum(columns),), (1,), sum(columns)))
+            real = "double" if dtype == np.float64 else "float"
+            kernel = self._helper_kernel(sum_source(real), "adelta_sum_columns")
+            args = bind(sum_arguments(real), {"a": a, "rows_a": rows_a, "cols_a": cols_a, "b": b, "rows_b": rows_b,
+                                              "cols_b": cols_b, "sums": out})
+            self._run(kernel, args, _Launch(1, (sum(columns),), (1,), sum(columns)))
             totals = np.empty(sum(columns), dtype=np.float64)
             self._cl.enqueue_copy(self.queue, totals, out)
         sums: dict = {}
@@ -745,6 +666,11 @@ class _Launch:
 def _edge_list_shape(source: KernelSource, launch: _Launch) -> tuple[int, int]:
     """(work-items, room for pixels per work-item) of a lazy split's lists."""
     return launch.global_size[0] * launch.global_size[1], source.pixels_per_item * launch.rows_per_item
+
+
+def _by_name(source: KernelSource, images) -> dict:
+    """The output buffers by output name (the role ``out`` of the ABI)."""
+    return {name: buf for (name, _), (_, buf) in zip(source.outputs, images)}.__getitem__
 
 
 def _host_dtype(ir_type: str, dtype) -> np.dtype:
