@@ -5,14 +5,16 @@ Every value falls in a class (``value_classes``; the edge kernels'
 per row), LANE (a vector, one lane per pixel) and, in the edge kernels,
 COLUMN (x only).  ``demanded_sites`` gives, for every value, the pixel
 offsets at which the outputs need it (``nb`` reads a neighbour's);
-``sharing_possible`` says whether the shared strategy applies and
-``lazy_selects`` finds the gradient's ``select(flag, Aδ, AD)`` outputs.
-These read a program; they build none.
+``sharing_possible`` says whether the shared strategy applies,
+``lazy_selects`` finds the gradient's ``select(flag, Aδ, AD)`` outputs and
+``lazy_sides`` the values each side of them needs.  These read a program;
+they build none.
 """
 
 from __future__ import annotations
 
 from adelta.ir.ops import LEAVES, NEIGHBOURS, Op
+from adelta.ir.passes import live_values
 from adelta.ir.program import LAZY, Program
 
 INVARIANT, ROW, LANE, COLUMN = 0, 1, 2, 3
@@ -111,3 +113,10 @@ def lazy_selects(program: Program, wanted) -> tuple[int | None, list[int]]:
         return None, []
     return flags.pop(), outs
 
+
+def lazy_sides(program: Program, flag: int, outs: list[int], others: list[int]) -> tuple[list[bool], list[bool]]:
+    """For the lazy outputs ``outs`` of ``flag`` (``lazy_selects``): per
+    value, whether the flag, the outputs' AD sides or the roots ``others``
+    need it (computed whatever the flag), and whether their Aδ sides do."""
+    eager = live_values(program, [flag] + [program.instrs[v].args[2] for v in outs] + list(others))
+    return eager, live_values(program, [program.instrs[v].args[1] for v in outs])

@@ -339,7 +339,7 @@ inline int list_of(const int tag, const int n_classes) {
 def compact_source(vector_width: int) -> str:
     """The compaction kernel ``adelta_compact`` for edge kernels of
     ``vector_width`` lanes."""
-    text = _LIST_OF + "\n" + "\n".join(kernel_declaration("adelta_compact", COMPACT_ARGUMENTS, None)) + " " + \
+    text = _LIST_OF + "\n" + "\n".join(kernel_declaration("adelta_compact", COMPACT_ARGUMENTS, None)) + "\n" + \
         _COMPACT_BODY
     for token, value in (("MAX_CLASSES", MAX_CLASSES), ("CLASS_TAG", CLASS_TAG), ("VW", vector_width),
                          ("ALL_AXES", EDGE_TAGS["all axes"]), ("X_ONLY", EDGE_TAGS["x only"]),
@@ -368,5 +368,5 @@ _SUM_BODY = """{
 def sum_source(real: str) -> str:
     """The column sums ``adelta_sum_columns`` of tables of ``real``."""
     return ("#pragma OPENCL EXTENSION cl_khr_fp64 : enable\n" +
-            "\n".join(kernel_declaration("adelta_sum_columns", sum_arguments(real), None)) + " " +
+            "\n".join(kernel_declaration("adelta_sum_columns", sum_arguments(real), None)) + "\n" +
             _SUM_BODY.replace("REAL", real))

@@ -20,11 +20,10 @@ from typing import TYPE_CHECKING
 from adelta.emit.clike import SourceWriter
 from adelta.emit.opencl.abi import EDGE_TAGS, KernelSource, kernel_arguments, kernel_declaration
 from adelta.emit.opencl.analysis import CENTRE, INVARIANT, LANE, demanded_sites, gathered_classes, lazy_selects, \
-    operand_site, place_of, sharing_possible, value_classes
+    lazy_sides, operand_site, place_of, sharing_possible, value_classes
 from adelta.emit.opencl.prelude import helper_source
 from adelta.emit.opencl.spelling import splice, vconvert, vselect
 from adelta.ir.ops import LEAVES, NEIGHBOURS, NEIGHBOUR_NAMES, Op
-from adelta.ir.passes import live_values
 from adelta.ir.program import Program, const_attr_value
 
 if TYPE_CHECKING:
@@ -186,11 +185,9 @@ class KernelWriter:
             return None, [], set()
         # (in a split's first kernel: its AD side's ``select(reaches, AD,
         # 0)``, skipped where the pixels' branches reach no parameter)
-        eager_roots = [flag] + [prog.instrs[v].args[2] for v in outs] + \
-            [v for _, v in self.wanted if v not in outs] + \
+        others = [v for _, v in self.wanted if v not in outs] + \
             ([self.split_flag] if self.split_flag is not None else [])
-        eager = live_values(prog, eager_roots)
-        adelta_side = live_values(prog, [prog.instrs[v].args[1] for v in outs])
+        eager, adelta_side = lazy_sides(prog, flag, outs, others)
         waiting = {k for k, site in self.emitted() if site == CENTRE and adelta_side[k] and not eager[k]}
         return flag, outs, waiting - self.rolling - set(outs)
 
