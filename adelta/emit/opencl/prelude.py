@@ -17,6 +17,8 @@ of per-work-group partial sums.  Their signatures are the ABI's
 
 from __future__ import annotations
 
+import functools
+
 from adelta.emit.opencl.abi import CLASS_TAG, COMPACT_ARGUMENTS, EDGE_TAGS, MAX_CLASSES, kernel_declaration, \
     sum_arguments
 from adelta.emit.opencl.spelling import LANEWISE_MATH, SWIZZLE as _SWIZZLE, vconvert, vselect
@@ -336,9 +338,10 @@ inline int list_of(const int tag, const int n_classes) {
 """
 
 
+@functools.lru_cache(maxsize=None)
 def compact_source(vector_width: int) -> str:
     """The compaction kernel ``adelta_compact`` for edge kernels of
-    ``vector_width`` lanes."""
+    ``vector_width`` lanes (made once: the runtime asks at every call)."""
     text = _LIST_OF + "\n" + "\n".join(kernel_declaration("adelta_compact", COMPACT_ARGUMENTS, None)) + "\n" + \
         _COMPACT_BODY
     for token, value in (("MAX_CLASSES", MAX_CLASSES), ("CLASS_TAG", CLASS_TAG), ("VW", vector_width),
@@ -365,6 +368,7 @@ _SUM_BODY = """{
 """
 
 
+@functools.lru_cache(maxsize=None)
 def sum_source(real: str) -> str:
     """The column sums ``adelta_sum_columns`` of tables of ``real``."""
     return ("#pragma OPENCL EXTENSION cl_khr_fp64 : enable\n" +
