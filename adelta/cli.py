@@ -381,7 +381,7 @@ def cmd_compile(args):
         if shader.layout.size:
             text += "\n" + emit_source(_gradient_of_every_parameter(shader), "gradient", fp64=args.fp64)
     else:
-        from adelta.emit.glsl import export_glsl
+        from adelta.translate.glsl_export import export_glsl
         text = export_glsl(shader, vec, uniforms=args.uniforms)
     if args.verify:
         _verify_report(shader, args)
@@ -558,7 +558,7 @@ def _write_grad(path, g):
 
 
 COMMANDS = {"compile": cmd_compile, "info": cmd_info, "render": cmd_render, "grad": cmd_grad,
-            "import": lambda args: __import__("adelta.glsl_import", fromlist=["cmd_import"]).cmd_import(args),
+            "import": lambda args: __import__("adelta.translate.glsl_import", fromlist=["cmd_import"]).cmd_import(args),
             "fit": lambda args: __import__("adelta.fit.command", fromlist=["cmd_fit"]).cmd_fit(args),
             "metric": lambda args: __import__("adelta.evaluate.metric", fromlist=["cmd_metric"]).cmd_metric(args),
             "bench": lambda args: __import__("adelta.evaluate.bench", fromlist=["cmd_bench"]).cmd_bench(args)}

@@ -167,7 +167,7 @@ def minimal_gl_loop(shader: Shader, size):
     """An independent lean loop on the same context, written against
     moderngl directly as a GL user would: the exported GLSL compiled once,
     a full-screen triangle drawn, float RGB read back into numpy."""
-    from adelta.emit.glsl import export_glsl
+    from adelta.translate.glsl_export import export_glsl
     from adelta.runtime.gl import VERTEX_DESKTOP, gl_context, shadertoy_uniforms, wrap_desktop
 
     ctx, (w, h) = gl_context(), size

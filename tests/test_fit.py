@@ -23,7 +23,8 @@ from adelta.api import Shader
 from adelta.cli import main
 from adelta.diagnostics import AdeltaError
 from adelta.fit import FitResult, fit
-from adelta.fit.command import OUTPUT_FILES, fitted_source, freeze_components
+from adelta.fit.command import OUTPUT_FILES, freeze_components
+from adelta.translate.fitted import fitted_source
 from adelta.fit.loss import L2Loss, PyramidLoss, blur_matrix, gaussian_taps, l2, make_loss
 from adelta.fit.optimize import Adam, NonFiniteError, stage_schedule
 from adelta.fit.prune import prune_blocks
@@ -360,7 +361,7 @@ def test_pruning_drops_only_blocks_that_do_not_matter(tmp_path):
 def test_fitted_adsl_and_the_glsl_export_spell_a_value_alike(tmp_path):
     """One literal writer: a small value is ``1.0e-06`` in fitted.adsl as in
     the export (fitted.adsl wrote ``1e-06``, a second copy of the writer)."""
-    from adelta.emit.glsl import export_glsl
+    from adelta.translate.glsl_export import export_glsl
     src = "param float k = 0.5 in [0.0, 1.0];\nvoid mainImage(out vec4 o, in vec2 f) { o = vec4(k); }\n"
     s = Shader.from_source(src, str(tmp_path / "k.adsl"))
     vec = np.array([1e-06])

@@ -1,5 +1,5 @@
-"""Shadertoy GLSL export (adelta.emit.glsl), the OpenGL backend
-(adelta.runtime.gl) and `adelta import` (adelta.glsl_import).
+"""Shadertoy GLSL export (adelta.translate.glsl_export), the OpenGL backend
+(adelta.runtime.gl) and `adelta import` (adelta.translate.glsl_import).
 
 These tests need Mesa's EGL and GL (apt-get install libegl1 libgl1): without
 them they fail, they are not skipped.  Strictness is checked by compiling
@@ -20,8 +20,9 @@ from hypothesis import given, settings, strategies as st
 
 from adelta.api import Shader
 from adelta.diagnostics import AdeltaError
-from adelta.emit.glsl import HEADER_MARK, build_export, export_glsl, glsl_float, strip_header
-from adelta.glsl_import import import_glsl, infer_range, parse_param_spec
+from adelta.source import glsl_float
+from adelta.translate.glsl_export import HEADER_MARK, build_export, export_glsl, strip_header
+from adelta.translate.glsl_import import import_glsl, infer_range, parse_param_spec
 from adelta.parser import ast as A
 from adelta.runtime import gl as glmod
 from adelta.runtime.gl import check_strict, render_gl

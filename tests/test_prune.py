@@ -6,7 +6,7 @@ import json
 import numpy as np
 
 from adelta.api import Shader
-from adelta.emit.glsl import export_glsl
+from adelta.translate.glsl_export import export_glsl
 from adelta.runtime.gl import render_gl
 
 PATH = "corpus/olympic_rings10.adsl"

@@ -94,7 +94,7 @@ def test_a_fit_of_a_shader_whose_dirac_parameters_are_all_marched_has_no_random_
 
 
 def test_glsl_export_is_an_ordinary_loop_and_renders_the_same():
-    from adelta.emit.glsl import export_glsl
+    from adelta.translate.glsl_export import export_glsl
     from adelta.runtime.gl import render_gl
     m = Shader.load(MARCH)
     text = export_glsl(m)

@@ -73,7 +73,6 @@ import contextlib
 import json
 import math
 import os
-import re
 import signal
 import sys
 import threading
@@ -84,11 +83,11 @@ from pathlib import Path
 import numpy as np
 
 from adelta.diagnostics import AdeltaError, FileError
-from adelta.emit.glsl import glsl_float  # the one literal writer (fitted.adsl and the export agree)
 from adelta.fit.loss import LOSSES, l2
 from adelta.fit.optimize import DEFAULT_LR, METHODS, FitConfig, NonFiniteError, RestartResult
 from adelta.fit.restarts import Progress, best_result, initial_vectors, run_restarts
 from adelta.params import finite_number, integer, parse_rv_scale, positive_number
+from adelta.translate.fitted import fitted_source
 
 OUTPUT_FILES = ("params.json", "fitted.adsl", "fitted.glsl", "render.png", "loss.csv",
                 "convergence.png", "summary.json")
@@ -272,128 +271,12 @@ class ProgressPrinter:
         self.stream.flush()
 
 
-# ------------------------------------------------------------------ fitted.adsl
-
-_TOKEN = re.compile(r"""
-    (?P<comment>//[^\n]*|/\*.*?\*/)
-  | (?P<ident>[A-Za-z_][A-Za-z_0-9]*)
-  | (?P<number>(?:\d+\.\d*|\.\d+|\d+)(?:[eE][+-]?\d+)?[fFuU]?)
-  | (?P<space>\s+)
-  | (?P<other>.)
-""", re.VERBOSE | re.DOTALL)
-
-
-def _constructor_text(p, values) -> str:
-    vals = [glsl_float(v) for v in values]
-    if p.ncomp == 1:
-        elems = vals
-    else:
-        elems = [f"{p.base}({', '.join(vals[i:i + p.ncomp])})" for i in range(0, len(vals), p.ncomp)]
-    if p.array_len is None:
-        return elems[0]
-    return f"{p.base}[{p.array_len}]({', '.join(elems)})"
-
-
-def _literal_positions(text: str) -> list[tuple[int, int]] | None:
-    """(start, end) of each numeric literal of a constructor-of-literals
-    initialiser (a leading unary minus included), or None when the text is
-    anything else (an expression)."""
-    toks = [(m.lastgroup, m.start(), m.end(), m.group()) for m in _TOKEN.finditer(text)]
-    sig = [t for t in toks if t[0] not in ("comment", "space")]
-    out = []
-    for i, (kind, start, end, value) in enumerate(sig):
-        if kind != "number":
-            continue
-        prev = sig[i - 1][3] if i > 0 else None
-        nxt = sig[i + 1][3] if i + 1 < len(sig) else None
-        if prev == "[" and nxt == "]":
-            continue  # an array size
-        begin = start
-        if prev in ("-", "+"):
-            before = sig[i - 2][3] if i > 1 else None
-            if before not in (None, "(", ","):
-                return None
-            begin = sig[i - 1][1]
-        elif prev not in (None, "(", ","):
-            return None
-        if nxt not in (None, ",", ")"):
-            return None
-        out.append((begin, end))
-    return out
-
-
-def fitted_source(shader, vec) -> str:
-    """The shader's source with each parameter's initial value replaced by
-    its value in ``vec``: literal by literal where the initialiser is a
-    constructor of one literal per component (comments and layout kept),
-    else the whole initialiser by a constructor.  Checked by re-parsing."""
-    from adelta.api import Shader
-    text = shader.source.text
-    bom = "\ufeff" if getattr(shader, "byte_order_mark", False) else ""
-    if text.startswith("\ufeff"):  # the parser's columns do not count a byte-order mark
-        bom, text = "\ufeff", text[1:]
-    vec = np.asarray(vec, dtype=np.float64)
-    starts = [0] + [i + 1 for i, ch in enumerate(text) if ch == "\n"]
-
-    def offset(line, col):
-        return starts[line - 1] + col - 1
-
-    def build(whole: set[str]) -> str:
-        pieces = []
-        pos = 0
-        for p in sorted(shader.params, key=lambda q: (q.init_span.line, q.init_span.col)):
-            sp = p.init_span
-            a, b = offset(sp.line, sp.col), offset(sp.end_line, sp.end_col)
-            off = shader.layout.offsets[p.name]
-            values = vec[off:off + p.size]
-            init = text[a:b]
-            lits = None if p.name in whole else _literal_positions(init)
-            if lits is not None and len(lits) == p.size:
-                new, last = [], 0
-                for (s, e), v in zip(lits, values):
-                    new.append(init[last:s])
-                    new.append(glsl_float(v))
-                    last = e
-                new.append(init[last:])
-                replacement = "".join(new)
-            else:
-                replacement = _constructor_text(p, values)
-            pieces.append(text[pos:a])
-            pieces.append(replacement)
-            pos = b
-        pieces.append(text[pos:])
-        return "".join(pieces)
-
-    def mismatched(candidate: str) -> set[str]:
-        check = Shader.from_source(candidate, shader.source.path)
-        got = check.layout.init_vector()
-        bad = set()
-        for p in shader.params:
-            off = shader.layout.offsets[p.name]
-            if p.name not in check.layout.by_name or \
-                    not np.array_equal(got[off:off + p.size], vec[off:off + p.size]):
-                bad.add(p.name)
-        return bad
-
-    whole: set[str] = set()
-    out = build(whole)
-    bad = mismatched(out)
-    if bad:
-        whole |= bad
-        out = build(whole)
-        bad = mismatched(out)
-        if bad:
-            raise AdeltaError(f"internal error: could not write the fitted values of {', '.join(sorted(bad))} "
-                              "into the source")
-    return bom + out
-
-
 # ------------------------------------------------------------------ outputs
 
 def export_fitted_glsl(shader, vec, pruned=()) -> str:
     """Shadertoy GLSL of ``shader`` with the values ``vec``, without the
     ``@prunable`` blocks labelled in ``pruned``."""
-    from adelta.emit.glsl import export_glsl
+    from adelta.translate.glsl_export import export_glsl
     return export_glsl(shader, vec, pruned=tuple(pruned))
 
 

@@ -1,7 +1,7 @@
 """Rendering the exported GLSL through OpenGL (``render --backend gl``).
 
 ``render_gl(shader_or_glsl, size, vec, time)`` renders what a user would
-paste into Shadertoy: the Shadertoy GLSL from ``adelta.emit.glsl`` (or any
+paste into Shadertoy: the Shadertoy GLSL from ``adelta.translate.glsl_export`` (or any
 Shadertoy GLSL string) wrapped for desktop OpenGL:
 
     #version 330
@@ -343,7 +343,7 @@ def renderer() -> GLRenderer:
 
 
 def _export_for(shader, vec, uniforms: bool, pruned):
-    from adelta.emit.glsl import build_export
+    from adelta.translate.glsl_export import build_export
     values = np.asarray(shader.values(vec), dtype=np.float64)
     key = (id(shader), values.tobytes() if not uniforms else b"", uniforms, tuple(sorted(pruned)))
     hit = _EXPORTS.get(key)

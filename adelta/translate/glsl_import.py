@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from adelta.diagnostics import AdeltaError, FileError, SourceFile, Span
+from adelta.source import SourceText, glsl_float
 
 __all__ = ["import_glsl", "ImportResult", "parse_param_spec", "infer_range", "cmd_import"]
 
@@ -128,26 +129,10 @@ def _finite_ends(shader, base, p, lo: float, hi: float, why: str) -> tuple[float
             if candidate != end and finite_at(candidate):
                 bounds[k] = candidate
                 break
-        moved.append(f"{p.name} = {_fmt(end)} does not render finite values")
+        moved.append(f"{p.name} = {glsl_float(end)} does not render finite values")
     if bounds[0] >= bounds[1]:
         return lo, hi, why
     return bounds[0], bounds[1], why + "".join(f"; {m}" for m in moved)
-
-
-class _Lines:
-    def __init__(self, text: str):
-        self.text = text
-        self.starts = [0] + [i + 1 for i, ch in enumerate(text) if ch == "\n"]
-
-    def off(self, line: int, col: int) -> int:
-        return min(self.starts[line - 1] + col - 1, len(self.text))
-
-    def span(self, sp: Span) -> tuple[int, int]:
-        return self.off(sp.line, sp.col), self.off(sp.end_line, sp.end_col)
-
-    def line_of(self, off: int) -> int:
-        import bisect
-        return bisect.bisect_right(self.starts, off)
 
 
 @dataclass
@@ -166,7 +151,7 @@ _DEFINE_LINE = re.compile(r"^(?P<indent>[ \t]*)#[ \t]*define[ \t]+(?P<name>[A-Za
 
 def _defines(text: str) -> list[_Define]:
     out = []
-    lines = _Lines(text)
+    lines = SourceText(text)
     for m in _DEFINE_LINE.finditer(text):
         rest = m.group("rest")
         body = rest
@@ -180,11 +165,6 @@ def _defines(text: str) -> list[_Define]:
         out.append(_Define(m.group("name"), lines.line_of(m.start()), m.start("indent") + len(m.group("indent")),
                            end, bool(m.group("paren")), body.strip()))
     return out
-
-
-def _fmt(v: float) -> str:
-    from adelta.emit.glsl import glsl_float
-    return glsl_float(v)
 
 
 def _read(path) -> str:
@@ -228,7 +208,7 @@ def import_glsl(path, params, out_path=None) -> ImportResult:
     text = normalize_newlines(_read(path))
     source = SourceFile(path, text)
     Shader.from_source(text, path)            # every error of the shader, located in the input
-    lines = _Lines(text)
+    lines = SourceText(text)
 
     globals_ = {}
     for d in unit.decls:
@@ -333,17 +313,11 @@ def import_glsl(path, params, out_path=None) -> ImportResult:
             edits.append((ds, de, ("\n" + indent).join(parts)))
 
     def render(ranges: dict[str, tuple[float, float] | None]) -> str:
-        out, pos = [], 0
-        for s, e, t in sorted(edits, key=lambda x: (x[0], x[1])):
-            out.append(text[pos:s])
-            out.append(t)
-            pos = e
-        out.append(text[pos:])
-        joined = "".join(out)
+        joined = lines.splice(edits)
 
         def fill(m):
             r = ranges.get(m.group(1))
-            return "" if r is None else f" in [{_fmt(r[0])}, {_fmt(r[1])}]"
+            return "" if r is None else f" in [{glsl_float(r[0])}, {glsl_float(r[1])}]"
         return re.sub(r"\x00(\w+)\x00", fill, joined)
 
     out_name = str(out_path) if out_path is not None else path
@@ -362,7 +336,7 @@ def import_glsl(path, params, out_path=None) -> ImportResult:
                 lo, hi, why = _finite_ends(first, base, p, lo, hi, why)
             ranges[name] = (lo, hi)
             notes.append(f"{path}: note: parameter '{name}' gets the inferred range "
-                         f"[{_fmt(lo)}, {_fmt(hi)}] ({why}); choose another with "
+                         f"[{glsl_float(lo)}, {glsl_float(hi)}] ({why}); choose another with "
                          f"--param {name}=LO:HI")
     result = render(ranges)
     Shader.from_source(result, out_name)  # the result must compile

@@ -59,111 +59,21 @@ from adelta.ir.ops import Op
 from adelta.parser import ast as A
 from adelta.parser.preprocess import IDENT, NEWLINE, normalize_newlines, tokenize
 from adelta.sema.types import ArrayType, ScalarType, Type
+from adelta.source import SourceText, format_value, glsl_float, int_text_value
+from adelta.translate.values import value_edits
 
-__all__ = ["export_glsl", "build_export", "GlslExport", "glsl_float", "format_value",
-           "HEADER_MARK", "strip_header"]
+__all__ = ["export_glsl", "build_export", "GlslExport", "HEADER_MARK", "strip_header"]
 
 HEADER_MARK = "// Exported by adelta from "
 
 
 # ------------------------------------------------------------------ literals
 
-def glsl_float(v: float) -> str:
-    """A GLSL float literal for ``v``: repr-exact, always with a decimal
-    point or an exponent (``1.0``, ``0.21``, ``1.0e-06``, ``-2.5``)."""
-    v = float(v)
-    if not math.isfinite(v):
-        raise AdeltaError(f"cannot write the non-finite value {v} as a GLSL literal")
-    text = repr(v)
-    if "e" in text:
-        mant, exp = text.split("e")
-        if "." not in mant:
-            mant += ".0"
-        return f"{mant}e{exp}"
-    if "." not in text:
-        text += ".0"
-    return text
-
-
-def format_value(base: str, array_len: int | None, values) -> str:
-    """A GLSL constructor expression for a parameter value."""
-    vals = [float(v) for v in values]
-    n = {"float": 1, "vec2": 2, "vec3": 3, "vec4": 4}[base]
-
-    def one(chunk):
-        if n == 1:
-            return glsl_float(chunk[0])
-        if all(c == chunk[0] and math.copysign(1, c) == math.copysign(1, chunk[0]) for c in chunk):
-            return f"{base}({glsl_float(chunk[0])})"
-        return f"{base}({', '.join(glsl_float(c) for c in chunk)})"
-
-    if array_len is None:
-        return one(vals)
-    elems = [one(vals[i:i + n]) for i in range(0, len(vals), n)]
-    return f"{base}[{array_len}]({', '.join(elems)})"
-
-
 def _int_as_float(node: A.IntLit) -> str:
     return f"{int(node.value)}.0"
 
 
-def _int_text_value(lit: str) -> int:
-    """The value of a GLSL int literal spelling (decimal, 0x hex, 0 octal)."""
-    if lit[:2].lower() == "0x":
-        return int(lit, 16)
-    if len(lit) > 1 and lit.startswith("0"):
-        return int(lit, 8)
-    return int(lit)
-
-
-# ------------------------------------------------------------------ text positions
-
-class _Text:
-    """The source text with (line, col) <-> offset conversion."""
-
-    def __init__(self, text: str):
-        self.text = text
-        self.starts = [0]
-        for i, ch in enumerate(text):
-            if ch == "\n":
-                self.starts.append(i + 1)
-
-    def off(self, line: int, col: int) -> int:
-        if line < 1:
-            return 0
-        if line > len(self.starts):
-            return len(self.text)
-        return min(self.starts[line - 1] + col - 1, len(self.text))
-
-    def span(self, sp: Span) -> tuple[int, int]:
-        s = self.off(sp.line, sp.col)
-        e = self.off(sp.end_line, sp.end_col) if sp.end_line else s
-        return s, max(s, e)
-
-    def line_of(self, off: int) -> int:
-        import bisect
-        return bisect.bisect_right(self.starts, off)
-
-    def line_start(self, off: int) -> int:
-        return self.starts[self.line_of(off) - 1]
-
-    def line_end(self, off: int) -> int:
-        """Offset of the newline ending the line of ``off`` (or len)."""
-        e = self.text.find("\n", off)
-        return len(self.text) if e < 0 else e
-
-    def whole_lines(self, s: int, e: int) -> tuple[int, int]:
-        """Widen [s, e) to whole lines when only whitespace precedes it on
-        its first line and only whitespace or a // comment follows it on its
-        last line; otherwise return it unchanged."""
-        ls = self.line_start(s)
-        le = self.line_end(e)
-        before = self.text[ls:s]
-        after = self.text[e:le]
-        if before.strip() == "" and (after.strip() == "" or after.strip().startswith("//")):
-            return ls, min(le + 1, len(self.text))
-        return s, e
-
+# ------------------------------------------------------------------ edits
 
 @dataclass
 class _Edit:
@@ -208,7 +118,7 @@ def _macros(text: str) -> dict[str, _Macro]:
     return out
 
 
-def _macro_uses(source: SourceFile, name: str, tx: _Text) -> list[int]:
+def _macro_uses(source: SourceFile, name: str, tx: SourceText) -> list[int]:
     """Offsets of the uses of macro ``name`` outside directive lines."""
     uses = []
     at_line_start = True
@@ -311,26 +221,13 @@ def _annotation_label(a: A.Annotation, stmt_span: Span) -> str:
     return ""
 
 
-def _lit_value(e) -> float | None:
-    if isinstance(e, (A.FloatLit, A.IntLit)):
-        return float(e.value)
-    if isinstance(e, A.Unary) and e.op in ("-", "+") and isinstance(e.operand, (A.FloatLit, A.IntLit)):
-        v = float(e.operand.value)
-        return -v if e.op == "-" else v
-    return None
-
-
-def _same(a: float, b: float) -> bool:
-    return a == b and math.copysign(1.0, a) == math.copysign(1.0, b)
-
-
 class _Exporter:
     def __init__(self, shader, vec, uniforms, pruned):
         self.shader = shader
         raw = shader.source.text
         if raw.startswith("\ufeff"):
             raw = raw[1:]
-        self.tx = _Text(normalize_newlines(raw))
+        self.tx = SourceText(normalize_newlines(raw))
         self.source = SourceFile(shader.source.path, self.tx.text)
         self.vec = np.asarray(shader.values(vec), dtype=np.float64)
         if not np.all(np.isfinite(self.vec)):
@@ -615,68 +512,14 @@ class _Exporter:
             raise AdeltaError(f"cannot find the 'param' keyword of '{p.name}'", d.span)
         self.add(kw, kw + 5, "const", anchor=d.span.line)
         # drop precision qualifiers? they are valid on const too: keep them
-        edits = self.init_edits(d.init, p.base, p.array_len, vals)
-        is_, ie = self.tx.span(d.init.span)
-        if edits is None:
-            self.add(is_, ie, format_value(p.base, p.array_len, vals))
-        else:
-            for es, ee, t in edits:
-                self.add(es, ee, t)
+        for es, ee, t in value_edits(self.tx, d.init, p.base, p.array_len, vals):
+            self.add(es, ee, t)
+        _, ie = self.tx.span(d.init.span)
         last = d.init_hi if d.init_hi is not None else d.hi  # `in [..]`, `init in [..]`: dropped
         if last is not None:
             _, he = self.tx.span(last.span)
             close = text.find("]", he, e)
             self.add(ie, close + 1 if close >= 0 else he, "")
-
-    def init_edits(self, init, base, array_len, vals):
-        n = {"float": 1, "vec2": 2, "vec3": 3, "vec4": 4}[base]
-        if array_len is None:
-            return self.vector_edits(init, base, n, vals)
-        if not (isinstance(init, A.Call) and (init.callee.is_array or init.callee.array_size is not None)
-                and init.callee.name == base and len(init.args) == array_len):
-            return None
-        out = []
-        for k, arg in enumerate(init.args):
-            if arg.span == init.span:
-                return None
-            chunk = vals[k * n:(k + 1) * n]
-            sub = self.vector_edits(arg, base, n, chunk)
-            if sub is None:
-                s, e = self.tx.span(arg.span)
-                out.append((s, e, format_value(base, None, chunk)))
-            else:
-                out.extend(sub)
-        return out
-
-    def vector_edits(self, e, base, n, vals):
-        if n == 1:
-            return self.scalar_edit(e, vals[0])
-        if not (isinstance(e, A.Call) and e.callee.name == base and not e.callee.is_array
-                and e.callee.array_size is None):
-            return None
-        if any(a.span == e.span for a in e.args):
-            return None  # from a macro expansion
-        if len(e.args) == 1 and _lit_value(e.args[0]) is not None:
-            if all(_same(v, vals[0]) for v in vals):
-                return self.scalar_edit(e.args[0], vals[0])
-            return None
-        if len(e.args) == n and all(_lit_value(a) is not None for a in e.args):
-            out = []
-            for a, v in zip(e.args, vals):
-                out.extend(self.scalar_edit(a, v))
-            return out
-        return None
-
-    def scalar_edit(self, e, v):
-        lv = _lit_value(e)
-        if lv is None:
-            return None
-        s, end = self.tx.span(e.span)
-        if isinstance(e, A.FloatLit) or (isinstance(e, A.Unary) and isinstance(e.operand, A.FloatLit)):
-            lit = e if isinstance(e, A.FloatLit) else e.operand
-            if _same(lv, v) and self.src(lit.span) == lit.text:
-                return []
-        return [(s, end, glsl_float(v))]
 
     # -------------------------------------------------------------- conversions
 
@@ -732,7 +575,7 @@ class _Exporter:
                 body = text[m.body_start:m.body_end]
                 tok = _INT_TOKEN.search(body)
                 self.add(m.body_start + tok.start(), m.body_start + tok.end(),
-                         f"{_int_text_value(tok.group(1))}.0")
+                         f"{int_text_value(tok.group(1))}.0")
             else:
                 for s, e, node, target in uses:
                     self.wrap(s, e, target, node)
@@ -757,7 +600,7 @@ class _Exporter:
             in_body = [t for t in _INT_TOKEN.finditer(body) if t.group() == lit]
             if in_args and not in_body and len(nodes) == same_use.get((s, e, lit), 0):
                 for t in in_args:
-                    self.add(s + t.start(), s + t.end(), f"{_int_text_value(t.group(1))}.0")
+                    self.add(s + t.start(), s + t.end(), f"{int_text_value(t.group(1))}.0")
             elif in_body:
                 body_ints.setdefault(macro.name, set()).add(lit)
         for name, lits in body_ints.items():
@@ -766,7 +609,7 @@ class _Exporter:
             for tok in _INT_TOKEN.finditer(body):
                 if tok.group() in lits:
                     self.add(m.body_start + tok.start(), m.body_start + tok.end(),
-                             f"{_int_text_value(tok.group(1))}.0")
+                             f"{int_text_value(tok.group(1))}.0")
 
     # -------------------------------------------------------------- output
 
