@@ -118,7 +118,7 @@ def test_metric_one_sample_has_no_standard_error_and_says_so():
 def test_metric_defaults_are_the_documented_ones():
     """The command's defaults are the module's (not the paper's 100000 /
     10000, which run for many minutes with no result)."""
-    from adelta.cli import build_parser
+    from adelta.cli.parser import build_parser
     args = build_parser().parse_args(["metric", DISK, "--size", "8x8"])
     assert args.samples_rhs is None and args.samples_lhs is None
     assert (DEFAULT_SAMPLES_RHS, DEFAULT_SAMPLES_LHS) == (8000, 800)

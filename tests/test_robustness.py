@@ -285,7 +285,7 @@ def test_meaningless_option_value_is_an_error_naming_the_option(tmp_path, capsys
 def _numeric_options():
     """(command, option, rule) for every option of every command with a
     value rule: an option added later is covered without a new line here."""
-    from adelta.cli import build_parser
+    from adelta.cli.parser import build_parser
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     for command, parser in sub.choices.items():
         for action in parser._actions:
@@ -305,7 +305,7 @@ BAD_BY_RULE = {
 
 
 def test_every_numeric_option_has_a_rule():
-    from adelta.cli import build_parser
+    from adelta.cli.parser import build_parser
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     plain = [(c, a.option_strings[-1]) for c, p in sub.choices.items() for a in p._actions
              if a.type in (int, float)]
@@ -419,7 +419,7 @@ def test_grad_step_is_range_normalised(comp, width):
             - shader.render(size, down).astype(np.float64).sum(axis=2)) / (2 * h)
     got = shader.grad(size, comp, method="fd", step=step)
     np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-3)
-    from adelta.cli import build_parser
+    from adelta.cli.parser import build_parser
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     assert "range-normalised" in next(a for a in sub.choices["grad"]._actions if a.dest == "step").help
 
@@ -432,7 +432,7 @@ def test_fit_target_of_another_aspect_ratio_is_an_error_unless_resampled(tmp_pat
         code, err = run_cli(capsys, command, DISK, wide, "--size", "16x16", "-o", tmp_path / "out")
         assert code == 2, err
         assert err.startswith(f"{wide}: error: ") and "aspect ratio" in err and "--resample" in err, err
-    from adelta.cli import build_parser
+    from adelta.cli.parser import build_parser
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     for command in ("fit", "bench"):
         assert any(a.dest == "resample" for a in sub.choices[command]._actions), command

@@ -1,4 +1,4 @@
-"""``adelta import``: a Shadertoy shader to an ``.adsl`` file.
+"""Shadertoy GLSL to ``.adsl`` (the library side of ``adelta import``).
 
     adelta import shader.glsl --param radius=0.05:0.5 --param COLOR -o shader.adsl
 
@@ -35,14 +35,13 @@ from __future__ import annotations
 import difflib
 import math
 import re
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from adelta.diagnostics import AdeltaError, FileError, SourceFile, Span
 from adelta.source import SourceText, glsl_float
 
-__all__ = ["import_glsl", "ImportResult", "parse_param_spec", "infer_range", "cmd_import"]
+__all__ = ["import_glsl", "ImportResult", "parse_param_spec", "infer_range"]
 
 _NUMBER = r"(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?[fF]?"
 _DEFINE_NUMBER = re.compile(r"^\(?\s*(?P<num>[-+]?\s*" + _NUMBER + r")\s*\)?$")
@@ -344,14 +343,3 @@ def import_glsl(path, params, out_path=None) -> ImportResult:
         from adelta.io.atomic import atomic_write_text
         atomic_write_text(out_path, result)
     return ImportResult(result, [s.name for s in specs], notes)
-
-
-def cmd_import(args) -> int:
-    """The ``adelta import`` command (see adelta.cli)."""
-    result = import_glsl(args.file, args.param or [], args.output if args.output != "-" else None)
-    if args.output == "-":
-        sys.stdout.write(result.text)
-    if not getattr(args, "quiet", False):
-        for note in result.notes:
-            print(note, file=sys.stderr)
-    return 0

@@ -1,0 +1,26 @@
+"""``adelta render FILE --size WxH -o OUT``: an image on the OpenCL, numpy
+or GL backend, timed with ``--repeat``/``--timings``."""
+
+from __future__ import annotations
+
+from adelta.cli.common import load_shader, load_values, require_finite, run_timed
+
+__all__ = ["run"]
+
+
+def run(args) -> int:
+    from adelta.api import parse_size, default_backend
+    from adelta.io.atomic import check_output_path
+    from adelta.io.images import write_image
+    size = parse_size(args.size)
+    shader = load_shader(args.file)
+    check_output_path(args.output, [args.file] + ([args.params] if args.params else []))
+    vec = load_values(shader, args.params, [args.file])
+    backend = args.backend or default_backend()
+    # set up once, then the frames alone are timed (what the benchmarks time)
+    with shader.frames(size, vec, backend=backend, time=args.time, fp64=args.fp64) as frames:
+        img = run_timed(frames.render, args)
+    require_finite(img, "render", lambda v: shader.render(size, v, backend="numpy" if backend == "gl" else backend,
+                                                           time=args.time, fp64=args.fp64), shader, vec)
+    write_image(args.output, img)
+    return 0
