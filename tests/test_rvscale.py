@@ -151,3 +151,16 @@ def test_a_fit_that_converges_under_noise_polishes_without_it():
     assert stale_window(iters) <= noisy < iters // 2
     assert not any(seen[noisy:])   # ... and stays noise-free
     assert len(seen) - noisy >= stale_window(iters)   # converged again, without noise
+
+
+def test_plain_ad_fit_says_once_that_ad_ignores_discontinuities(tmp_path):
+    """--method ad leaves every edge without a gradient by design: one line
+    names the method that differentiates them, not a --rv-scale per component."""
+    target = tmp_path / "t.npy"
+    np.save(target, squares_target(24, 24))
+    err = io.StringIO()
+    fit(SQUARES, str(target), str(tmp_path / "out"), iters=10, backend="numpy", quiet=True, stream=err,
+        method="ad")
+    text = err.getvalue()
+    assert text.count("got no gradient") == 1
+    assert "plain AD (--method ad)" in text and "--rv-scale" not in text

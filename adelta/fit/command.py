@@ -413,13 +413,24 @@ def ciede2000(render, target) -> dict:
     return {"mean": float(np.mean(de)), "p95": float(np.percentile(de, 95))}
 
 
-def _warn_no_gradient(results: list[RestartResult], stream) -> None:
+def _warn_no_gradient(results: list[RestartResult], stream, method: str = "adelta") -> None:
     """One warning per Dirac component whose gradient was exactly 0 at
-    every iteration of some restart's first stage (``no_gradient``)."""
+    every iteration of some restart's first stage (``no_gradient``).
+
+    Under ``--method ad`` that is what plain AD does at a discontinuity,
+    not a sampling problem a larger random-variable scale could fix: one
+    line then says so and names the method that differentiates them."""
     silent: dict[str, list[int]] = {}
     for r in results:
         for name in r.no_gradient:
             silent.setdefault(name, []).append(r.restart)
+    if method == "ad" and silent:
+        names = list(silent)
+        shown = ", ".join(names[:6]) + (f" and {len(names) - 6} more" if len(names) > 6 else "")
+        stream.write(f"adelta fit: warning: {len(names)} parameter component(s) ({shown}) got no "
+                     f"gradient in the first stage: plain AD (--method ad) does not differentiate "
+                     f"where a discontinuity moves; --method adelta does\n")
+        return
     for name, which in silent.items():
         shown = ", ".join(str(k) for k in which[:8]) + (", ..." if len(which) > 8 else "")
         stream.write(f"adelta fit: warning: {name} got no gradient in the first stage of restart "
@@ -718,7 +729,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
                                             shader=shader)
     finally:
         printer.close()
-    _warn_no_gradient(results, stream)
+    _warn_no_gradient(results, stream, method)
     best = best_result(results)
     errors = [r.error for r in results if r.error]
     if best is None:
