@@ -18,7 +18,6 @@ vector in declaration order (``shader.layout``).
 
 from __future__ import annotations
 
-import os
 import time as _time
 from dataclasses import dataclass
 from functools import cached_property
@@ -33,9 +32,9 @@ from adelta.params import (ParamInfo, ParamLayout, count, finite_number, parse_r
                            seed_value)
 from adelta.sema.continuity import Continuity, analyse
 from adelta.ir.passes import rebuild
+from adelta.runtime.backend import EvalInputs, default_backend, get_backend
 
 if TYPE_CHECKING:  # imported where used: loading a shader needs neither
-    from adelta.emit.numpy import EvalInputs
     from adelta.transform.gradient import Wrt
 
 GRAD_METHODS = ("adelta", "ad", "fd", "spsa")
@@ -75,44 +74,6 @@ def as_size(size) -> tuple[int, int]:
     except (TypeError, ValueError):
         raise AdeltaError(f"bad size {size!r}: expected (width, height) or 'WxH'") from None
     return parse_size(f"{int(w)}x{int(h)}")
-
-
-class NumpyBackend:
-    name = "numpy"
-
-    def evaluate(self, program, width, height, inputs, dtype=np.float32, outputs=None, reduce=False):
-        from adelta.emit.numpy import evaluate
-        out = evaluate(program, width, height, inputs, dtype=dtype, outputs=outputs)
-        if reduce:
-            return {k: float(np.sum(v, dtype=np.float64)) for k, v in out.items()}
-        return out
-
-    @staticmethod
-    def input_array(shape, dtype=np.float32) -> np.ndarray:
-        """An uninitialised array to pass as an input (a seed plane)."""
-        return np.empty(shape, dtype=dtype)
-
-
-_BACKENDS: dict[str, object] = {}
-
-
-def get_backend(name: str):
-    """The evaluation backend by name: 'numpy' (reference) or 'opencl'."""
-    if name in _BACKENDS:
-        return _BACKENDS[name]
-    if name == "numpy":
-        backend = NumpyBackend()
-    elif name == "opencl":
-        from adelta.runtime.opencl import OpenCLRuntime
-        backend = OpenCLRuntime()
-    else:
-        raise AdeltaError(f"unknown backend '{name}' (choose opencl or numpy)")
-    _BACKENDS[name] = backend
-    return backend
-
-
-def default_backend() -> str:
-    return os.environ.get("ADELTA_BACKEND", "opencl")
 
 
 class Frames:
@@ -249,7 +210,6 @@ class Shader:
         return values(width, height, time)
 
     def _inputs(self, size, params, time, **kw) -> EvalInputs:
-        from adelta.emit.numpy import EvalInputs
         return EvalInputs(params=self.values(params), uniforms=self.uniforms(size[0], size[1], time), **kw)
 
     def render(self, size, params=None, backend: str = "numpy", time: float = 0.0,
@@ -397,7 +357,6 @@ class Shader:
         per parameter as ``fit`` takes it (``"0.05,ring_tilt=2"``, a dict);
         None (the default) chooses each scale from the program at these
         values and this size (``adelta.fit.rvscale``), as ``fit`` does."""
-        from adelta.emit.numpy import EvalInputs
         from adelta.transform.gradient import Wrt
         if method not in GRAD_METHODS:
             raise AdeltaError(f"unknown method '{method}' (choose {', '.join(GRAD_METHODS)})")

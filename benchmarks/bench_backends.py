@@ -71,7 +71,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from adelta.api import Shader, get_backend, parse_size  # noqa: E402
-from adelta.emit.numpy import EvalInputs  # noqa: E402
+from adelta.runtime.backend import EvalInputs  # noqa: E402
 from adelta.ir.ops import Op  # noqa: E402
 from adelta.transform.gradient import Wrt  # noqa: E402
 

@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from adelta.api import Shader
-from adelta.emit.numpy import EvalInputs
+from adelta.runtime.backend import EvalInputs
 from adelta.ir.ops import Op
 from adelta.transform.gradient import Wrt
 

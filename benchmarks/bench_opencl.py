@@ -25,7 +25,8 @@ import time
 
 import numpy as np
 
-from adelta.emit.numpy import EvalInputs, evaluate
+from adelta.runtime.backend import EvalInputs
+from adelta.runtime.numpy import evaluate
 from adelta.ir.ops import Op
 from adelta.ir.program import Builder, Program
 from adelta.runtime.opencl import OpenCLRuntime

@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from adelta.api import Shader, get_backend
-from adelta.emit.numpy import EvalInputs
+from adelta.runtime.backend import EvalInputs
 from adelta.ir.ops import Op
 from adelta.transform.gradient import Wrt
 

@@ -59,7 +59,8 @@ def _rhs_scale(r):
 
 def test_jitter_shifts_fragcoord():
     s = Shader.load(DISK)
-    from adelta.emit.numpy import EvalInputs, evaluate
+    from adelta.runtime.backend import EvalInputs
+    from adelta.runtime.numpy import evaluate
     prog = jittered(s.program)
     u = dict(s.uniforms(16, 16), adelta_metric_ox=1.0, adelta_metric_oy=0.0)
     shifted = evaluate(prog, 16, 16, EvalInputs(s.values(), u))["r"]
@@ -168,7 +169,8 @@ def test_bench_on_a_dask_local_cluster(tmp_path):
 
 
 def test_axis_program_matches_the_gradient_transform():
-    from adelta.emit.numpy import EvalInputs, evaluate
+    from adelta.runtime.backend import EvalInputs
+    from adelta.runtime.numpy import evaluate
     from adelta.evaluate.metric import adelta_program_with_axis
     from adelta.ir.ops import Op
     from adelta.transform.gradient import Wrt
@@ -192,7 +194,8 @@ def test_forced_axis_gradients_agree_with_the_chosen_axis_where_it_is_chosen():
     one, so the combination is the rule's map.  Alone a forced axis is
     worse (edges near-parallel to it): the disk's radius total is 6.7% low
     with x or y only at 64x64."""
-    from adelta.emit.numpy import EvalInputs, evaluate
+    from adelta.runtime.backend import EvalInputs
+    from adelta.runtime.numpy import evaluate
     from adelta.ir.ops import Op
     from adelta.transform.gradient import Wrt, gradient_program
     shader = Shader.load("corpus/disk.adsl")

@@ -36,7 +36,8 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 import strategies as S
 from adelta.api import Shader
 from adelta.cli import main
-from adelta.emit.numpy import EvalInputs, evaluate
+from adelta.runtime.backend import EvalInputs
+from adelta.runtime.numpy import evaluate
 from adelta.ir.ops import DISCONTINUOUS, Op
 from adelta.ir.program import Program
 from adelta.ir.verify import verify

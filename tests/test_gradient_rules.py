@@ -4,7 +4,8 @@
 import numpy as np
 import pytest
 
-from adelta.emit.numpy import EvalInputs, evaluate
+from adelta.runtime.backend import EvalInputs
+from adelta.runtime.numpy import evaluate
 from adelta.ir.ops import Op, OPS
 from adelta.ir.program import Builder
 from adelta.ir.verify import verify

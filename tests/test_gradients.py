@@ -219,7 +219,8 @@ def test_axis_specialised_program_equals_the_full_one_where_jumps_lie_along_one_
     its axis choice fixed to that axis (``axis_specialised``: the other
     axis's flip tests and neighbours folded away) gives the full program's
     gradient bit for bit; elsewhere it may not."""
-    from adelta.emit.numpy import EvalInputs, evaluate
+    from adelta.runtime.backend import EvalInputs
+    from adelta.runtime.numpy import evaluate
     from adelta.emit.opencl import lazy_selects
     from adelta.ir.ops import Op
     from adelta.ir.passes import eliminate_dead_code

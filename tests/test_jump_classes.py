@@ -13,7 +13,8 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 import strategies as S
 
 from adelta.api import Shader
-from adelta.emit.numpy import EvalInputs, evaluate
+from adelta.runtime.backend import EvalInputs
+from adelta.runtime.numpy import evaluate
 from adelta.emit.opencl import lazy_selects
 from adelta.ir.ops import Op
 from adelta.ir.passes import FORWARD_VALUES, eliminate_dead_code, rebuild

@@ -27,7 +27,8 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from adelta.diagnostics import AdeltaError, SourceFile, Span
 from adelta.emit.clike import EmitError
-from adelta.emit.numpy import EvalInputs, evaluate
+from adelta.runtime.backend import EvalInputs
+from adelta.runtime.numpy import evaluate
 from adelta.emit.opencl import OpenCLEmitter, emit_source
 from adelta.ir.ops import LEAVES, OPS, Op
 from adelta.ir.program import Builder, Program, const_attr_value

@@ -20,7 +20,7 @@ import pyopencl as cl
 import pytest
 
 from adelta.api import Shader
-from adelta.emit.numpy import EvalInputs
+from adelta.runtime.backend import EvalInputs
 from adelta.emit.opencl import OpenCLEmitter
 from adelta.emit.opencl.abi import COMPACT_ARGUMENTS, PARTS, kernel_arguments, sum_arguments
 from adelta.emit.opencl.prelude import compact_source, sum_source

@@ -136,7 +136,7 @@ def test_pruning_during_a_fit_drops_the_spare_rings_first_and_keeps_the_fitted_o
 
 
 def test_a_switchable_shader_drops_a_block_by_its_uniform_as_pruning_does():
-    from adelta.emit.numpy import EvalInputs
+    from adelta.runtime.backend import EvalInputs
     from adelta.sema.lower import PRUNED_UNIFORM
     from adelta.api import get_backend
     s = Shader.load(PATH, switchable=True)

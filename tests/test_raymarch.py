@@ -260,7 +260,7 @@ def test_random_variable_gradient_of_a_ray_marched_shader():
     which takes no random variable, keeps its noise-free gradient where the
     scale is small."""
     from adelta.api import get_backend
-    from adelta.emit.numpy import EvalInputs
+    from adelta.runtime.backend import EvalInputs
     s = Shader.from_source(SPOT_MARCH, "spot_march.adsl")
     spot, radius = s.layout.component("spot"), s.layout.component("radius")
     assert s.program.meta["raymarch_params"] == [0, 1, 2, 3] and spot in s.dirac_components

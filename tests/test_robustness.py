@@ -34,7 +34,7 @@ import pytest
 
 from adelta.api import Shader, get_backend
 from adelta.cli import main
-from adelta.emit.numpy import EvalInputs
+from adelta.runtime.backend import EvalInputs
 from adelta.ir.ops import Op
 from adelta.transform.gradient import Wrt
 

@@ -3,7 +3,8 @@ alone, and the AD side of a lazy gradient guarded by it."""
 
 import numpy as np
 
-from adelta.emit.numpy import EvalInputs, evaluate
+from adelta.runtime.backend import EvalInputs
+from adelta.runtime.numpy import evaluate
 from adelta.ir.ops import Op
 from adelta.ir.program import LAZY, Builder, Program
 from adelta.transform.sparsity import FALSE, TRUE, nonzero_condition, nonzero_conditions

@@ -80,7 +80,7 @@ def test_commands_import_no_plotting_colour_or_unused_device_modules(tmp_path, a
 
 # Imported by ``info`` before, used only to evaluate, differentiate, time or
 # suggest a name in an error: each is imported where it is used.
-NOT_FOR_INFO = ("adelta.emit.numpy", "adelta.transform.gradient", "adelta.transform.jump_classes",
+NOT_FOR_INFO = ("adelta.runtime.numpy", "adelta.transform.gradient", "adelta.transform.jump_classes",
                 "adelta.transform.sparsity", "adelta.parser.syntax_errors", "statistics", "difflib")
 
 

@@ -10,7 +10,8 @@ __all__ = ["run"]
 
 
 def run(args) -> int:
-    from adelta.api import parse_size, default_backend
+    from adelta.api import parse_size
+    from adelta.runtime.backend import default_backend
     from adelta.io.atomic import check_output_path
     size = parse_size(args.size)
     shader = load_shader(args.file)

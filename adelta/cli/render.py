@@ -9,7 +9,8 @@ __all__ = ["run"]
 
 
 def run(args) -> int:
-    from adelta.api import parse_size, default_backend
+    from adelta.api import parse_size
+    from adelta.runtime.backend import default_backend
     from adelta.io.atomic import check_output_path
     from adelta.io.images import write_image
     size = parse_size(args.size)

@@ -378,7 +378,8 @@ def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4
     """Run the benchmark (the module docstring) and write OUTDIR (``None``:
     nothing).  A KeyboardInterrupt (Ctrl-C) while the restarts run ends
     them: the result holds the finished ones, ``interrupted`` set."""
-    from adelta.api import Shader, default_backend
+    from adelta.api import Shader
+    from adelta.runtime.backend import default_backend
     from adelta.fit.command import _parse_size
     from adelta.fit.optimize import FitConfig
     from adelta.fit.restarts import initial_vectors

@@ -95,7 +95,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from adelta.diagnostics import AdeltaError
-from adelta.emit.numpy import EvalInputs
+from adelta.runtime.backend import EvalInputs
 from adelta.ir.ops import Op
 from adelta.ir.program import Builder, Instr, Program
 from adelta.params import parse_rv_scale
@@ -179,7 +179,7 @@ def adelta_program_with_axis(forward: Program, wrt) -> Program:
 
 class _Evaluator:
     def __init__(self, shader, size, backend: str, fp64: bool, time: float, random_vars: bool = False):
-        from adelta.api import get_backend
+        from adelta.runtime.backend import get_backend
         self.shader = shader
         self.w, self.h = size
         self.backend = get_backend(backend)
@@ -319,7 +319,8 @@ def gradient_error(shader_path_or_shader, size, params=None, method: str = "adel
     ``progress(phase, done, total)``, if given, is called after each sample
     (phase ``"rhs"`` or ``"lhs"``).  Non-finite parameters, or renders or
     gradients that make the metric non-finite, raise ``AdeltaError``."""
-    from adelta.api import Shader, default_backend
+    from adelta.api import Shader
+    from adelta.runtime.backend import default_backend
     if method not in METHODS:
         raise AdeltaError(f"--method: unknown method '{method}' (choose {', '.join(METHODS)})")
     if samples_rhs < 1 or samples_lhs < 1:

@@ -522,7 +522,8 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
     gradient steps per restart.  ``history`` (``read_loss_csv`` of an
     earlier run, as ``--resume`` passes it): loss.csv and convergence.png
     continue it."""
-    from adelta.api import Shader, default_backend
+    from adelta.api import Shader
+    from adelta.runtime.backend import default_backend
     from adelta.io.images import read_image
     t_start = _time.monotonic()
     stream = sys.stderr if stream is None else stream

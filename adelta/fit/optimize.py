@@ -128,7 +128,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from adelta.diagnostics import AdeltaError
-from adelta.emit.numpy import EvalInputs
+from adelta.runtime.backend import EvalInputs
 from adelta.fit.loss import L2Loss, make_loss, l2
 from adelta.ir.ops import Op
 from adelta.transform.gradient import Wrt
@@ -300,7 +300,8 @@ class Problem:
     process (each pool worker builds its own)."""
 
     def __init__(self, config: FitConfig, target: np.ndarray, shader=None):
-        from adelta.api import DEFAULT_RV_SCALE, Shader, get_backend
+        from adelta.api import DEFAULT_RV_SCALE, Shader
+        from adelta.runtime.backend import get_backend
         if config.method not in METHODS:
             raise AdeltaError(f"unknown method '{config.method}' (choose {', '.join(METHODS)})")
         self.config = config

@@ -64,7 +64,7 @@ def candidates(shader, components=None) -> list[int]:
 
 
 def _uniform_inputs(shader, size, theta, time, **kw):
-    from adelta.emit.numpy import EvalInputs
+    from adelta.runtime.backend import EvalInputs
     w, h = size
     return EvalInputs(params=np.asarray(theta, dtype=np.float64), uniforms=shader.uniforms(w, h, time), **kw)
 
@@ -73,7 +73,7 @@ def sampled_components(shader, size, theta, components=None, backend: str = "num
                        time: float = 0.0) -> dict[int, bool]:
     """For each candidate component: does the image grid sample its
     discontinuities at ``theta`` (see the module docstring)?"""
-    from adelta.api import get_backend
+    from adelta.runtime.backend import get_backend
     from adelta.ir.ops import Op
     from adelta.transform.gradient import Wrt
     comps = candidates(shader, components)
@@ -109,7 +109,7 @@ def needed_move(shader, size, theta, component: int, backend: str = "numpy", tim
     that first change each pixel's colour, from renders along ``LADDER``
     (at ``ladder_size(size)``); None when no move in reach changes any
     pixel."""
-    from adelta.api import get_backend
+    from adelta.runtime.backend import get_backend
     size = ladder_size(size)
     w, h = size
     be = get_backend(backend)

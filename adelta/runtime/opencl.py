@@ -1,7 +1,7 @@
 """Running IR programs as OpenCL kernels on PoCL (the CPU).
 
 ``OpenCLRuntime.evaluate`` has exactly the contract of the numpy reference
-``adelta.emit.numpy.evaluate`` (same ``EvalInputs``, same ``{name: [H, W]
+``adelta.runtime.numpy.evaluate`` (same ``EvalInputs``, same ``{name: [H, W]
 array}`` result, bottom row first), plus ``reduce=True`` for the fitting
 loop, which only needs each output's sum over the image.
 
@@ -69,7 +69,7 @@ import numpy as np
 
 from adelta.cache import writable_cache_dir
 from adelta.diagnostics import AdeltaError, Diagnostic
-from adelta.emit.numpy import EvalInputs
+from adelta.runtime.backend import EvalInputs
 from adelta.emit.opencl import OpenCLEmitter
 from adelta.emit.opencl.abi import COMPACT_ARGUMENTS, EDGE_TAGS, MAX_EDGE_LIST_SIDE, KernelSource, bind, \
     sum_arguments
@@ -309,7 +309,7 @@ class OpenCLRuntime:
     def evaluate(self, program: Program, width: int, height: int, inputs: EvalInputs,
                  dtype=np.float32, outputs: list[str] | None = None,
                  reduce: bool = False) -> dict:
-        """Same semantics as ``adelta.emit.numpy.evaluate``; with
+        """Same semantics as ``adelta.runtime.numpy.evaluate``; with
         ``reduce=True`` returns ``{name: float}``, each output summed over
         the image (in float64 on the host, over per-work-group sums).
         Running out of device or host memory is a plain AdeltaError."""

@@ -1,4 +1,5 @@
-"""The numpy reference backend: an interpreter of the IR vectorised over pixels.
+"""The numpy reference backend: an interpreter of the IR vectorised over pixels
+(``NumpyBackend``, the protocol of ``adelta.runtime.backend``).
 
 It is the semantic baseline every faster backend is compared with, so it is
 deliberately plain: each instruction is one numpy call from the op table
@@ -9,31 +10,17 @@ to bound memory.  Gradient programs (which read neighbour values through
 pixel has both neighbours on each axis.
 
 Arrays are indexed ``[y, x]`` with ``y = 0`` the bottom row (Shadertoy's
-convention); ``adelta.api`` flips images to top-row-first for files.
+convention, as every backend); ``adelta.api`` flips images to top-row-first.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from adelta.ir.noise import hash_uniform
 from adelta.ir.ops import Op, OPS
 from adelta.ir.program import Program, const_attr_value
-
-
-@dataclass
-class EvalInputs:
-    """Everything a program reads besides pixel coordinates."""
-
-    params: np.ndarray
-    uniforms: dict[str, float] = field(default_factory=dict)
-    scales: np.ndarray | None = None  # random-variable scale per component
-    seed: int = 0
-    iteration: int = 0
-    # dL/d(output channel) per image pixel, [y, x] bottom row first.
-    seeds: dict[str, np.ndarray] = field(default_factory=dict)
+from adelta.runtime.backend import EvalInputs
 
 
 def _needs_margin(program: Program) -> bool:
@@ -137,3 +124,20 @@ def _evaluate_band(program, width, y0, y1, margin, inputs, types, wanted):
         arr = np.broadcast_to(values[v], shape)
         out[n] = arr[margin:shape[0] - margin, margin:shape[1] - margin]
     return out
+
+
+class NumpyBackend:
+    """The reference backend (``adelta.runtime.backend.Backend``)."""
+
+    name = "numpy"
+
+    def evaluate(self, program, width, height, inputs, dtype=np.float32, outputs=None, reduce=False):
+        out = evaluate(program, width, height, inputs, dtype=dtype, outputs=outputs)
+        if reduce:
+            return {k: float(np.sum(v, dtype=np.float64)) for k, v in out.items()}
+        return out
+
+    @staticmethod
+    def input_array(shape, dtype=np.float32) -> np.ndarray:
+        """An uninitialised array to pass as an input (a seed plane)."""
+        return np.empty(shape, dtype=dtype)
