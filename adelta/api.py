@@ -30,7 +30,7 @@ from adelta.ir.ops import Op
 from adelta.ir.program import Program
 from adelta.params import (ParamInfo, ParamLayout, count, finite_number, parse_rv_scale, positive_number,
                            seed_value)
-from adelta.sema.continuity import Continuity, analyse
+from adelta.ir.continuity import Continuity, analyse
 from adelta.ir.passes import rebuild
 from adelta.runtime.backend import EvalInputs, default_backend, get_backend
 

@@ -10,7 +10,8 @@ from adelta.ir.ops import Op, OPS
 from adelta.ir.program import Builder
 from adelta.ir.verify import verify
 from adelta.transform.gradient import Wrt, gradient_program
-from adelta.transform.rules import GRAD_RULES, PARTIALS
+from adelta.ir.ad import PARTIALS
+from adelta.transform.rules import GRAD_RULES
 
 W, H = 24, 3
 T = 0.3  # edge at x = 10 - t: between the pixel centres 9.5 and 10.5

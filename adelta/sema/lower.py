@@ -452,7 +452,7 @@ class Elaborator:
         from adelta.ir.passes import eliminate_dead_code
         marched = set()
         if self.raymarch_roots:
-            from adelta.sema.continuity import analyse
+            from adelta.ir.continuity import analyse
             pdep = analyse(b.program).pdep
             for root in self.raymarch_roots:
                 marched.update(i for i in range(pdep[root].bit_length()) if pdep[root] >> i & 1)

@@ -74,7 +74,7 @@ from adelta.ir.program import Instr, stop_gradient, tag
 from adelta.parser import ast as A
 from adelta.sema.types import BOOL, FLOAT, INT, ScalarType, StructType, VectorType
 from adelta.sema.values import Val
-from adelta.transform.rules import CREASE, NO_DIRAC, RAYMARCH_HIT as HIT, dot, reverse_ad
+from adelta.ir.ad import CREASE, NO_DIRAC, RAYMARCH_HIT as HIT, dot, reverse_ad
 
 VEC3 = VectorType("float", 3)
 HIT_TYPE = StructType("RaymarchHit", (("hit", BOOL), ("t", FLOAT), ("pos", VEC3), ("normal", VEC3)))

@@ -52,12 +52,12 @@ from dataclasses import dataclass
 from adelta.ir.ops import NEIGHBOURS, OPS, Op
 from adelta.ir.passes import FORWARD_VALUES, eliminate_dead_code, instantiate, rebuild, specialise
 from adelta.ir.program import LAZY, STOPGRAD, Builder, Instr, Program, const_attr_value, stop_gradient
-from adelta.sema.continuity import DISCONTINUITY_SOURCES, Continuity, analyse
+from adelta.ir.continuity import DISCONTINUITY_SOURCES, Continuity, analyse
 from adelta.transform.jump_classes import MAX_UNITS, axis_changes, pack_units, units_of
 from adelta.transform.occlusion import approach_to_front, hit_flags, occlusion_flip, occlusion_terms, virtual_flip
 from adelta.transform.sparsity import nonzero_condition
-from adelta.transform.rules import FLIP_RULES, GRAD_RULES, PARTIALS, RAYMARCH_HIT, MissingGradientRule, dot, \
-    live_operands, reads_neighbours, reverse_ad
+from adelta.ir.ad import PARTIALS, RAYMARCH_HIT, dot, reverse_ad
+from adelta.transform.rules import FLIP_RULES, GRAD_RULES, MissingGradientRule, live_operands, reads_neighbours
 
 TANGENT = 0.1  # a ray is tangent to a surface where |cos(ray, normal)| <= TANGENT (appendix D.3)
 CREASE_DEPTH_SLOPE = 20.0  # most depth change per lateral distance across a crease (tangent rays excluded)
@@ -287,7 +287,7 @@ class KernelContext:
     def copy_partials(self, root: int) -> list[tuple[int, int]]:
         """[(forward value, ∂root/∂value)] of a value built in the gradient
         program from forward values (an SDF copy): reverse AD over the new
-        instructions (``rules.reverse_ad``; through ``nb`` as if the
+        instructions (``adelta.ir.ad.reverse_ad``; through ``nb`` as if the
         neighbour's value moved as this pixel's does)."""
         n, b = self.n_forward, self.b
         return list(reverse_ad(b, root, lambda k: k >= n, lambda x: not b.is_const(x),

@@ -38,7 +38,8 @@ from adelta.ir.ops import Op
 from adelta.ir.passes import instantiate
 from adelta.ir.program import Program, stop_gradient
 from adelta.sema.raymarch import CLOSEST_REFINE, HIT_MARGIN, golden_section
-from adelta.transform.rules import HEAVISIDE_GUARD, RAYMARCH_HIT
+from adelta.ir.ad import RAYMARCH_HIT
+from adelta.transform.rules import HEAVISIDE_GUARD
 
 OCCLUSION_DEPTH_SLOPE = 2.0  # least depth change per lateral distance across an occluding contour
 BRACKET_MARGIN = 0.02  # the search bracket's widening beyond the front ray's chord, as a fraction of its depth
