@@ -33,6 +33,7 @@ from adelta.params import (ParamInfo, ParamLayout, count, finite_number, parse_r
 from adelta.ir.continuity import Continuity, analyse
 from adelta.ir.passes import rebuild
 from adelta.runtime.backend import EvalInputs, default_backend, get_backend
+from adelta.sampling import DEFAULT_RV_SCALE
 
 if TYPE_CHECKING:  # imported where used: loading a shader needs neither
     from adelta.transform.gradient import Wrt
@@ -40,7 +41,6 @@ if TYPE_CHECKING:  # imported where used: loading a shader needs neither
 GRAD_METHODS = ("adelta", "ad", "fd", "spsa")
 DEFAULT_FD_STEP = 1e-3
 DEFAULT_SPSA_STEP = 1e-2
-DEFAULT_RV_SCALE = 0.05  # random-variable scale as a fraction of the range width
 
 
 def checked(rule, what: str, value):
@@ -356,7 +356,7 @@ class Shader:
         ``rv_scale`` is a fraction of each Dirac parameter's range, or
         per parameter as ``fit`` takes it (``"0.05,ring_tilt=2"``, a dict);
         None (the default) chooses each scale from the program at these
-        values and this size (``adelta.fit.rvscale``), as ``fit`` does."""
+        values and this size (``adelta.sampling``), as ``fit`` does."""
         from adelta.transform.gradient import Wrt
         if method not in GRAD_METHODS:
             raise AdeltaError(f"unknown method '{method}' (choose {', '.join(GRAD_METHODS)})")
@@ -376,7 +376,7 @@ class Shader:
         be = get_backend(backend)
         scales = None
         if random_vars:
-            from adelta.fit.rvscale import initial_scales
+            from adelta.sampling import initial_scales
             scales = initial_scales(self, size, vec, rv_default, rv_overrides, backend=backend, time=time)
         if method in ("adelta", "ad"):
             if seeds is None:  # d(R+G+B): seeds of one folded into the program, nothing to upload

@@ -660,7 +660,7 @@ def test_time_budget_excludes_kernel_builds(disk, monkeypatch):
 
 
 def test_time_budget_excludes_the_random_variable_analysis_builds(disk, monkeypatch):
-    # adelta.fit.rvscale builds unit-seed gradient programs at a restart's start:
+    # adelta.sampling builds unit-seed gradient programs at a restart's start:
     # on celtic-sized shaders that took longer than a whole --time-budget
     rr = _budgeted_fit_with_a_slow(disk, monkeypatch, "initial_scales")
     assert rr.stopped == "time budget" and rr.iterations >= 5

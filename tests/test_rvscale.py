@@ -1,5 +1,5 @@
 """Issue 21, deliverable 1: every Dirac parameter's discontinuities are
-sampled by default (adelta.fit.rvscale).  Shaders written for these tests
+sampled by default (adelta.sampling).  Shaders written for these tests
 (tests/data/two_squares_depth.adsl), targets drawn by a rasteriser here;
 numpy backend, small sizes, counts not timings."""
 
@@ -14,7 +14,7 @@ import numpy as np
 from adelta.api import DEFAULT_RV_SCALE, Shader
 from adelta.cli import main
 from adelta.fit import fit
-from adelta.fit.rvscale import initial_scales, sampled_components
+from adelta.sampling import initial_scales, sampled_components
 
 ROOT = Path(__file__).resolve().parent.parent
 SQUARES = str(ROOT / "tests" / "data" / "two_squares_depth.adsl")

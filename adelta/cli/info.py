@@ -45,8 +45,8 @@ def _add_sampled(shader, rows, size):
     """``rows`` (``Shader.info()``) gain "sampled": true when the image grid
     samples the discontinuities of every random-variable component of the
     parameter at the file's values, false when not, null for a parameter
-    with none (not Dirac, or ray-marched); ``adelta.fit.rvscale``."""
-    from adelta.fit.rvscale import sampled_components
+    with none (not Dirac, or ray-marched); ``adelta.sampling``."""
+    from adelta.sampling import sampled_components
     found = sampled_components(shader, size, shader.values(None))
     for r in rows:
         off = shader.layout.offsets[r["name"]]

@@ -510,7 +510,7 @@ def table_markdown(table: dict) -> str:
              f"Scale: {w}x{h}, {table.get('restarts')} restarts per variant, {table.get('iters')} iterations per "
              f"restart (SPSA {table.get('spsa_iters')}), time budget per restart "
              f"{table.get('time_budget') or 'none'}, backend {table.get('backend')}, "
-             f"random-variable scale {table.get('rv_scale') or 'automatic (adelta.fit.rvscale)'}, "
+             f"random-variable scale {table.get('rv_scale') or 'automatic (adelta.sampling)'}, "
              f"{table.get('cpu_cores')} CPU cores; seconds of wall time per restart. "
              + ("Partial: the restarts that finished before the interrupt only (a restart it cut short is "
                 "left out). " if table.get("partial") else "") +

@@ -44,7 +44,7 @@ The image is the sum over channels R+G+B.  Error = pixel mean of
 |LHS - RHS|.  By default the metric is evaluated without random variables:
 it measures the gradient of the pre-filtered image itself.  With
 ``random_vars`` (``--random-vars``, scales as ``grad`` and ``fit`` take
-them: ``rv_scale``, default chosen per parameter by ``adelta.fit.rvscale``
+them: ``rv_scale``, default chosen per parameter by ``adelta.sampling``
 at the line's centre) it measures the gradient the fit follows, that of
 the image averaged over the random variables' noise as well: every RHS
 sample draws the noise anew (its own noise iteration), the same at both
@@ -349,7 +349,7 @@ def gradient_error(shader_path_or_shader, size, params=None, method: str = "adel
         raise AdeltaError(f"the parameters are not finite: {', '.join(bad[:5])}"
                           + (f" and {len(bad) - 5} more" if len(bad) > 5 else ""))
     if random_vars:
-        from adelta.fit.rvscale import initial_scales
+        from adelta.sampling import initial_scales
         ev.scales = initial_scales(shader, size, theta0, rv_default, rv_overrides, backend=backend, time=time)
     report = progress or (lambda phase, done, total: None)
     rng = np.random.default_rng([int(seed), 0x4D45])

@@ -18,7 +18,7 @@ Random variables (paper section 7.2)
     draw per iteration (``EvalInputs.iteration``) from the restart's noise
     seed.  The scales are extra Adam variables, normalised the same way
     (``scale_i / w_i``), start at ``Problem.initial_scales(theta0)``
-    (``adelta.fit.rvscale``, at each restart's starting values: 5% of the
+    (``adelta.sampling``, at each restart's starting values: 5% of the
     range where the image grid samples the component's edges, enough to
     reach a flip where it does not, such as a depth order; ``rv_scale`` /
     ``rv_overrides`` replace that) and are kept >= 0 after each step.
@@ -255,7 +255,7 @@ class FitConfig:
     deadline: float | None = None  # time.monotonic() value; None: no time budget
     time_budget: float | None = None  # seconds, counted from the end of this process's kernel builds
     early_stop: bool = True         # stage patience and the "converged" rule
-    rv_scale: float | None = None   # None: chosen per component (adelta.fit.rvscale)
+    rv_scale: float | None = None   # None: chosen per component (adelta.sampling)
     rv_overrides: tuple = ()        # ((parameter or component name, fraction), ...)
 
     @property
@@ -430,12 +430,12 @@ class Problem:
 
     def initial_scales(self, theta) -> np.ndarray:
         """The random-variable scales a restart from ``theta`` starts with
-        (``adelta.fit.rvscale.initial_scales`` on the free Dirac components,
+        (``adelta.sampling.initial_scales`` on the free Dirac components,
         evaluated on this problem's backend)."""
         self.plateau = np.zeros(0, dtype=int)
         if not self.random_vars:
             return self.scales0.copy()
-        from adelta.fit.rvscale import initial_scales, sampled_components
+        from adelta.sampling import initial_scales, sampled_components
         size = (self.width, self.height)
         sampled = sampled_components(self.shader, size, theta, self.rv, self.config.backend, self.config.time)
         # components the grid does not sample: the noiseless loss is flat along them until a flip
@@ -583,7 +583,7 @@ class Problem:
     def start_budget(self) -> None:
         """Start this process's time budget (once): after ``warm_up`` and the
         first restart's ``initial_scales``, whose analysis builds programs of
-        its own (the unit-seed gradients of ``adelta.fit.rvscale``)."""
+        its own (the unit-seed gradients of ``adelta.sampling``)."""
         if self._budget_end is None:
             self._budget_end = _time.monotonic()
 

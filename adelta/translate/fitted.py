@@ -13,7 +13,9 @@ from __future__ import annotations
 import numpy as np
 
 from adelta.diagnostics import AdeltaError
-from adelta.parser import ast as A
+from adelta.params import ParamLayout
+from adelta.parser import ast as A, parse
+from adelta.sema.lower import elaborate
 from adelta.source import SourceText, format_value
 from adelta.translate.values import value_edits
 
@@ -21,9 +23,9 @@ __all__ = ["fitted_source"]
 
 
 def fitted_source(shader, vec) -> str:
-    """The source of ``shader`` (an :class:`adelta.api.Shader`) with each
+    """The source of ``shader`` (an :class:`adelta.api.Shader`: its ``source``,
+    ``unit``, ``params`` and ``layout``) with each
     parameter's initial value replaced by its value in ``vec``."""
-    from adelta.api import Shader
     text = shader.source.text
     bom = "\ufeff" if getattr(shader, "byte_order_mark", False) else ""
     if text.startswith("\ufeff"):  # the parser's columns do not count a byte-order mark
@@ -48,10 +50,10 @@ def fitted_source(shader, vec) -> str:
         return tx.splice(edits)
 
     def mismatched(candidate: str) -> set[str]:
-        check = Shader.from_source(candidate, shader.source.path)
-        got = check.layout.init_vector()
+        layout = ParamLayout(elaborate(parse(candidate, shader.source.path)).params)
+        got = layout.init_vector()
         return {p.name for p in shader.params
-                if p.name not in check.layout.by_name
+                if p.name not in layout.by_name
                 or not np.array_equal(got[shader.layout.offsets[p.name]:][:p.size], values(p))}
 
     whole: set[str] = set()

@@ -44,6 +44,8 @@ from __future__ import annotations
 
 import numpy as np
 
+DEFAULT_RV_SCALE = 0.05  # random-variable scale as a fraction of the range width (where the grid samples)
+
 SAMPLED_FRACTION = 1e-2
 LADDER = (0.02, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0)
 CHANGE_TOL = 1e-3
@@ -145,7 +147,6 @@ def automatic_scales(shader, size, theta, components=None, backend: str = "numpy
                      sampled: dict[int, bool] | None = None) -> np.ndarray:
     """Initial random-variable scale of every component (parameter units):
     the module docstring's rule on the candidate components, 0 elsewhere."""
-    from adelta.api import DEFAULT_RV_SCALE
     theta = np.asarray(theta, dtype=np.float64)
     width = shader.range_widths()
     scales = np.zeros(shader.layout.size)
