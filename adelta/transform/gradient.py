@@ -54,7 +54,7 @@ from adelta.ir.passes import FORWARD_VALUES, eliminate_dead_code, instantiate, r
 from adelta.ir.program import LAZY, STOPGRAD, Builder, Instr, Program, const_attr_value, stop_gradient
 from adelta.sema.continuity import DISCONTINUITY_SOURCES, Continuity, analyse
 from adelta.transform.jump_classes import MAX_UNITS, axis_changes, pack_units, units_of
-from adelta.transform.occlusion import approach_to_front, hit_flags, occlusion_flip, occlusion_terms, virtual_flip
+from adelta.transform.occlusion import approach_to_front, hit_flags, outward_step, occlusion_flip, occlusion_terms, virtual_flip
 from adelta.transform.sparsity import nonzero_condition
 from adelta.transform.rules import FLIP_RULES, GRAD_RULES, PARTIALS, RAYMARCH_HIT, MissingGradientRule, dot, \
     live_operands, reads_neighbours, reverse_ad
@@ -142,8 +142,9 @@ class KernelContext:
         ok = self.march_gate(k)
         return n if ok is None else self.b.select(ok, n, k)
 
-    def pairwise(self, k: int) -> tuple[int, int, int, int]:
-        """(Δg, g here, g of the neighbour at its own depth, near) of a
+    def pairwise(self, k: int) -> tuple[int, int, int, int, int]:
+        """(Δg, g here, g of the neighbour at its own depth, near, g of
+        this pixel at its own depth) of a
         ray-marched hit flag ``g < 0`` (appendix D.1): Δg is the SDF at both
         rays of the pair at their common depth max(T, T_n) (the hitting
         ray's deepest point, near which the missing ray passes closest),
@@ -178,7 +179,20 @@ class KernelContext:
             own = [b.add(self.nb(o), b.mul(self.nb(parts["T"]), self.nb(d)))
                    for o, d in zip(parts["ro"], parts["rd"])]
             g_own = instantiate(b, parts["g"], parts["p"], own)
-            cache[key] = (b.sub(g_there, g_here), g_here, g_own, near)
+            # and this pixel's, as a copy: dg/dθ must be the plain derivative
+            # at the point (the envelope theorem's), not the forward g's
+            # under the kernel's rules, whose difference quotients pair
+            # the point with the neighbour's (elsewhere on its own ray: at a
+            # box's edge, max(q, 0) across the pair took half the motion)
+            mine = [b.add(o, b.mul(stop_gradient(b, parts["T"]), d)) for o, d in zip(parts["ro"], parts["rd"])]
+            g_mine = instantiate(b, parts["g"], parts["p"], mine)
+            # Δg to first order at the missing ray's point where dg/dθ is
+            # taken (``occlusion.outward_step``)
+            t_miss = b.select(k, self.nb(parts["T"]), parts["T"])
+            t_far = approach_to_front(self, parts, k, depth=True)[1]
+            delta = outward_step(self, parts, b.not_(k), stop_gradient(b, b.select(near, t_miss, t_far)),
+                                 b.sub(g_there, g_here))
+            cache[key] = (delta, g_here, g_own, near, g_mine)
         return cache[key]
 
     def crease_gate(self, label) -> int:

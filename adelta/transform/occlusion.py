@@ -41,6 +41,8 @@ from adelta.sema.raymarch import CLOSEST_REFINE, HIT_MARGIN, golden_section
 from adelta.transform.rules import HEAVISIDE_GUARD, RAYMARCH_HIT
 
 OCCLUSION_DEPTH_SLOPE = 2.0  # least depth change per lateral distance across an occluding contour
+OUTWARD_EPS = 1.0 / 64.0  # the outward difference's step, as a fraction of the rays' offset
+OUTWARD_RATIO = 4.0  # most ratio between a silhouette's first-order Δg and its samples' difference
 BRACKET_MARGIN = 0.02  # the search bracket's widening beyond the front ray's chord, as a fraction of its depth
 
 
@@ -151,7 +153,7 @@ def occlusion_terms(ctx, k: int, seeds: dict[int, int]) -> list[tuple[int, int]]
     return [(v, b.select(valid, b.mul(dl_dg, p), zero)) for v, p in ctx.copy_partials(g_back)]
 
 
-def approach_to_front(ctx, parts, front_here, limit=None) -> int:
+def approach_to_front(ctx, parts, front_here, limit=None, depth: bool = False):
     """The SDF at the back ray's closest approach to the surface the front
     ray enters (the envelope theorem's point for dg/dθ), as a copy of the
     SDF's computation with a gradient-stopped point: golden-section search
@@ -161,7 +163,9 @@ def approach_to_front(ctx, parts, front_here, limit=None) -> int:
     hits another part of the scene, if given).  ``front_here``: this
     pixel's ray is the front (hitting) one.  The silhouette rule takes it
     too (``rules.rule_compare``): a missing ray's own closest approach may
-    be to another part of the scene than the one its neighbour hits."""
+    be to another part of the scene than the one its neighbour hits.
+    With ``depth``: (that value, the gradient-stopped depth of the
+    approach)."""
     b = ctx.b
     zero = b.f(0.0)
 
@@ -184,4 +188,42 @@ def approach_to_front(ctx, parts, front_here, limit=None) -> int:
         return instantiate(b, parts["g"], parts["p"], [b.add(o, b.mul(t, d)) for o, d in zip(ro, rd)])
 
     t_close, _ = golden_section(b, at, lo, hi, CLOSEST_REFINE)
-    return at(stop_gradient(b, t_close))
+    t_close = stop_gradient(b, t_close)
+    return (at(t_close), t_close) if depth else at(t_close)
+
+
+def outward_step(ctx, parts, miss_here, t, sampled) -> int:
+    """Δg = g_there - g_here of a silhouette pair to first order, from the
+    missing (or back) ray's side: the SDF's change between the two rays,
+    taken as its slope at the missing ray's point at depth ``t`` (where
+    dg/dθ is taken: its closest approach to the surface the other ray
+    enters) times the rays' offset at that depth.  This is eq. 16's
+    denominator <∂f/∂p, ∂p/∂x_d> for the pair, so that ΔL/Δg · dg/dθ is
+    the jump times the edge's own motion (D.1).  The difference of the two
+    rays' samples at one depth is not: where the surface has an edge (a
+    box's side seen face on) g is kinked across the silhouette, and at the
+    hitting ray's deepest point, deeper than the edge, the diverging
+    missing ray is further out; measured on a flat box, its width's total
+    0.85x of a supersampled render's derivative.  The slope is a one-sided
+    difference outward (away from the other ray, where the distance is the
+    smooth Euclidean one), a sixty-fourth of the offset.  ``sampled``, the
+    samples' difference, is kept where the two disagree in sign or by more
+    than a factor of OUTWARD_RATIO (a point that is no closest approach)."""
+    b = ctx.b
+
+    def pick(v, miss):
+        return b.select(miss_here, v, ctx.nb(v)) if miss else b.select(miss_here, ctx.nb(v), v)
+
+    p_miss = [b.add(pick(o, True), b.mul(t, pick(d, True))) for o, d in zip(parts["ro"], parts["rd"])]
+    out = [b.add(b.sub(pick(o, True), pick(o, False)), b.mul(t, b.sub(pick(d, True), pick(d, False))))
+           for o, d in zip(parts["ro"], parts["rd"])]
+    eps = b.f(OUTWARD_EPS)
+    f0 = instantiate(b, parts["g"], parts["p"], p_miss)
+    f1 = instantiate(b, parts["g"], parts["p"], [b.add(p, b.mul(eps, q)) for p, q in zip(p_miss, out)])
+    slope = b.div(b.sub(f1, f0), eps)
+    step = b.select(miss_here, b.neg(slope), slope)
+    ratio = b.f(OUTWARD_RATIO)
+    agrees = b.and_(b.op(Op.GT, b.mul(step, sampled), b.f(0.0)),
+                    b.and_(b.op(Op.LT, b.op(Op.ABS, sampled), b.mul(ratio, b.op(Op.ABS, step))),
+                           b.op(Op.LT, b.op(Op.ABS, step), b.mul(ratio, b.op(Op.ABS, sampled)))))
+    return b.select(agrees, step, sampled)

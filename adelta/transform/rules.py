@@ -439,12 +439,12 @@ def rule_compare(ctx, k, adj):
         # ``near``), at its closest approach to the surface the hitting
         # ray enters
         zero = b.f(0.0)
-        near = ctx.pairwise(k)[3]
+        _, _, g_own, near, g_mine = ctx.pairwise(k)
         g_near, g_far = b.select(near, g, zero), b.select(near, zero, g)
-        g_miss = b.select(k, zero, g_near)
-        own = ctx.copy_partials(ctx.pairwise(k)[2])
+        mine = ctx.copy_partials(g_mine)
+        own = ctx.copy_partials(g_own)
         front = ctx.copy_partials(ctx.silhouette_approach(k))
-        return [(a, g_miss), (c, b.neg(g_miss))] + \
+        return [(v, b.mul(b.select(k, zero, g_near), p)) for v, p in mine] + \
             [(v, b.mul(b.select(k, g_near, zero), p)) for v, p in own] + \
             [(v, b.mul(g_far, p)) for v, p in front]
     return [(a, g), (c, b.neg(g))]
