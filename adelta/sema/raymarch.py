@@ -24,7 +24,12 @@ silhouettes):
   Heaviside rule samples it pairwise (appendix D.1: both rays of a pair at
   the common depth max(T, T_n)), for smooth silhouettes and creases
   between sub-surfaces (D.2) alike; dg/dθ is the missing ray's, at its
-  closest approach, refined by golden-section search.  Where g does not
+  closest approach, refined by golden-section search, from a plain copy
+  of the SDF there (the envelope theorem's derivative, not the forward
+  g's under the kernel's rules); Δg is taken to first order from the
+  missing side, the SDF's slope there times the rays' offset (eq. 16's
+  denominator, ``occlusion.outward_step``), the samples' difference only
+  where the two disagree (across a box's edge g is kinked).  Where g does not
   change sign between the rays at that depth (the missing ray passes
   closest to another part of the scene, further on), both are taken near
   the hitting ray's depth instead: Δg at its deepest point, dg/dθ at the

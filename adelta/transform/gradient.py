@@ -155,7 +155,10 @@ class KernelContext:
         ray passes too: Δg would be tiny and dg/dθ another part's), the
         common depth is the hitting ray's deepest point, and ``near`` is
         false: dg/dθ is then taken at the missing ray's closest approach to
-        the surface the hitting ray enters (``silhouette_approach``)."""
+        the surface the hitting ray enters (``silhouette_approach``).
+        The Δg returned is the first-order one at the missing ray's point
+        where dg/dθ is taken (``occlusion.outward_step``), the samples'
+        difference where the two disagree."""
         b = self.b
         cache = b.__dict__.setdefault("_pairwise", {})
         key = (k, self.direction)

@@ -433,8 +433,9 @@ def rule_compare(ctx, k, adj):
     g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
     if _is_raymarch_hit(ctx.ins(k)):
         # dg/dθ on the missing ray's side, at its closest approach (the
-        # envelope theorem's point; inside a CSG shape g has creases): this
-        # pixel's own g where it misses, the neighbour's where it hits;
+        # envelope theorem's point; inside a CSG shape g has creases),
+        # from plain copies of the SDF: this pixel's own where it misses,
+        # the neighbour's where it hits;
         # where that approach is to another part of the scene (not
         # ``near``), at its closest approach to the surface the hitting
         # ray enters
