@@ -651,7 +651,7 @@ def live_operands(ctx, k, live):
             x_seen = ctx.nb_value(x)  # rule_mul
         else:
             x_seen = x
-        return [(x, _and_nonzero(ctx, live, y)), (y, _and_nonzero(ctx, live, x_seen))]
+        return [(x, _and_nonzero(ctx, live, y)), (y, _and_nonzero(ctx, live, x_seen, x))]
     if kind == "c0" and ctx.adelta and any(_composed_operands(ctx, ins)):
         return [(a, live) for a in ins.args]  # difference quotients (rule_composition)
     if ins.op is Op.ABS:  # d|x|/dx = sign(x) is 0 at 0 (an axis-aligned normal's x)
@@ -664,13 +664,18 @@ def live_operands(ctx, k, live):
     return [(a, live) for a in ins.args]
 
 
-def _and_nonzero(ctx, live, factor):
+def _and_nonzero(ctx, live, factor, of=None):
     """live, and the factor non-zero where it is piecewise (it may be 0
-    over a region: a 0/1 mask, a colour of 0)."""
+    over a region: a 0/1 mask, a colour of 0).  ``of``: the forward value
+    whose sample ``factor`` is (its neighbour's, ``nb_value``), which says
+    whether it is piecewise; a value read at the neighbour is none of the
+    forward program's, and was taken for continuous, so that a factor of 0
+    on both rays (a ray-marched normal's untaken min() branch) left the
+    other operand's flips live."""
     b = ctx.b
     if b.is_const(factor):
         return live if b.const_value(factor) != 0 else b.b(False)
-    if not ctx.disc(factor):
+    if not ctx.disc(factor if of is None else of):
         return live
     return b.and_(live, b.op(Op.NE, fl(b, factor), b.f(0.0)))
 
