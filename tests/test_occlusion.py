@@ -227,12 +227,22 @@ def test_occluding_contour_of_a_sphere_over_a_box_gets_its_silhouette_gradient()
 def test_front_box_position_over_a_back_box_overlapping_in_depth():
     """Moving the front box sideways moves its occluding contour over the
     back box (before the rule 1.50x, the back box's face choice and
-    difference quotients firing across the depth jump).  Measured 0.87x,
-    corr 0.82 against the lattice reference: short where a flip of the
-    back box's untaken branch in the normal (the sign of its local y at the
-    front box's hit point) takes the pixel's axis choice from the edge."""
+    difference quotients firing across the depth jump).  Measured 0.95x,
+    corr 0.90 against the lattice reference."""
     g, fd, _ = _against_supersampled(TWO_BOXES, "front_center.x")
-    assert abs(g.sum() - fd.sum()) <= 0.2 * abs(fd.sum()), (g.sum(), fd.sum())
+    assert abs(g.sum() - fd.sum()) <= 0.1 * abs(fd.sum()), (g.sum(), fd.sum())
+
+
+def test_untaken_min_branch_of_the_normal_does_not_take_the_axis_choice():
+    """At the front box's hit points the normal's computation evaluates the
+    back box's branch of the min() too; the sign of its local y flips
+    between two rows there with a factor of 0 on both rays.  Counted as a
+    flip (the factor, read at the neighbour, was taken for continuous by
+    the liveness pass), it took those pixels' axis choice from the front
+    box's edge: front_half.x 0.69x, corr 0.81; measured now 0.91x, 0.90."""
+    g, fd, corr = _against_supersampled(TWO_BOXES, "front_half.x")
+    assert abs(g.sum() - fd.sum()) <= 0.1 * abs(fd.sum()), (g.sum(), fd.sum())
+    assert corr > 0.85, corr
 
 
 def test_opencl_kernels_sample_the_occluding_contour_as_numpy_does():
