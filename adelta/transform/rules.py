@@ -250,18 +250,19 @@ def rule_compare(ctx, k, adj):
     g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
     if _is_raymarch_hit(ctx.ins(k)):
         # dg/dθ on the missing ray's side, at its closest approach (the
-        # envelope theorem's point; inside a CSG shape g has creases): this
-        # pixel's own g where it misses, the neighbour's where it hits;
+        # envelope theorem's point; inside a CSG shape g has creases),
+        # from plain copies of the SDF: this pixel's own where it misses,
+        # the neighbour's where it hits;
         # where that approach is to another part of the scene (not
         # ``near``), at its closest approach to the surface the hitting
         # ray enters
         zero = b.f(0.0)
-        near = ctx.pairwise(k)[3]
+        _, _, g_own, near, g_mine = ctx.pairwise(k)
         g_near, g_far = b.select(near, g, zero), b.select(near, zero, g)
-        g_miss = b.select(k, zero, g_near)
-        own = ctx.copy_partials(ctx.pairwise(k)[2])
+        mine = ctx.copy_partials(g_mine)
+        own = ctx.copy_partials(g_own)
         front = ctx.copy_partials(ctx.silhouette_approach(k))
-        return [(a, g_miss), (c, b.neg(g_miss))] + \
+        return [(v, b.mul(b.select(k, zero, g_near), p)) for v, p in mine] + \
             [(v, b.mul(b.select(k, g_near, zero), p)) for v, p in own] + \
             [(v, b.mul(g_far, p)) for v, p in front]
     return [(a, g), (c, b.neg(g))]
@@ -464,7 +465,7 @@ def live_operands(ctx, k, live):
             x_seen = ctx.nb_value(x)  # rule_mul
         else:
             x_seen = x
-        return [(x, _and_nonzero(ctx, live, y)), (y, _and_nonzero(ctx, live, x_seen))]
+        return [(x, _and_nonzero(ctx, live, y)), (y, _and_nonzero(ctx, live, x_seen, x))]
     if kind == "c0" and ctx.adelta and any(_composed_operands(ctx, ins)):
         return [(a, live) for a in ins.args]  # difference quotients (rule_composition)
     if ins.op is Op.ABS:  # d|x|/dx = sign(x) is 0 at 0 (an axis-aligned normal's x)
@@ -477,12 +478,17 @@ def live_operands(ctx, k, live):
     return [(a, live) for a in ins.args]
 
 
-def _and_nonzero(ctx, live, factor):
+def _and_nonzero(ctx, live, factor, of=None):
     """live, and the factor non-zero where it is piecewise (it may be 0
-    over a region: a 0/1 mask, a colour of 0)."""
+    over a region: a 0/1 mask, a colour of 0).  ``of``: the forward value
+    whose sample ``factor`` is (its neighbour's, ``nb_value``), which says
+    whether it is piecewise; a value read at the neighbour is none of the
+    forward program's, and was taken for continuous, so that a factor of 0
+    on both rays (a ray-marched normal's untaken min() branch) left the
+    other operand's flips live."""
     b = ctx.b
     if b.is_const(factor):
         return live if b.const_value(factor) != 0 else b.b(False)
-    if not ctx.disc(factor):
+    if not ctx.disc(factor if of is None else of):
         return live
     return b.and_(live, b.op(Op.NE, fl(b, factor), b.f(0.0)))
