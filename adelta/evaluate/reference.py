@@ -29,8 +29,7 @@ def supersampled_difference(shader, comp: str, size, k: int = 8, h: float = 2e-2
     difference of a plain k x k render is quantised: off by up to
     1/(2 k v h) of the edge's term for an edge moving v pixels per unit
     (with k = 6 and a move of 0.2 px, 40%); the lattice divides that by M."""
-    from adelta.api import get_backend
-    from adelta.emit.numpy import EvalInputs
+    from adelta.runtime.backend import EvalInputs, get_backend
     from adelta.evaluate.metric import OX, OY, jittered
 
     base = shader.layout.init_vector()

@@ -49,14 +49,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from adelta.ir.ad import PARTIALS, RAYMARCH_HIT, dot, reverse_ad
+from adelta.ir.continuity import DISCONTINUITY_SOURCES, Continuity, analyse
 from adelta.ir.ops import NEIGHBOURS, OPS, Op
 from adelta.ir.passes import FORWARD_VALUES, eliminate_dead_code, instantiate, rebuild, specialise
 from adelta.ir.program import LAZY, STOPGRAD, Builder, Instr, Program, const_attr_value, stop_gradient
-from adelta.ir.continuity import DISCONTINUITY_SOURCES, Continuity, analyse
 from adelta.transform.jump_classes import MAX_UNITS, axis_changes, pack_units, units_of
 from adelta.transform.occlusion import approach_to_front, hit_flags, outward_step, occlusion_flip, occlusion_terms, virtual_flip
 from adelta.transform.sparsity import nonzero_condition
-from adelta.ir.ad import PARTIALS, RAYMARCH_HIT, dot, reverse_ad
 from adelta.transform.rules import FLIP_RULES, GRAD_RULES, MissingGradientRule, live_operands, reads_neighbours
 
 TANGENT = 0.1  # a ray is tangent to a surface where |cos(ray, normal)| <= TANGENT (appendix D.3)

@@ -34,11 +34,11 @@ flag includes it (``gradient.sampled_anything``).
 
 from __future__ import annotations
 
+from adelta.ir.ad import RAYMARCH_HIT
 from adelta.ir.ops import Op
 from adelta.ir.passes import instantiate
 from adelta.ir.program import Program, stop_gradient
 from adelta.sema.raymarch import CLOSEST_REFINE, HIT_MARGIN, golden_section
-from adelta.ir.ad import RAYMARCH_HIT
 from adelta.transform.rules import HEAVISIDE_GUARD
 
 OCCLUSION_DEPTH_SLOPE = 2.0  # least depth change per lateral distance across an occluding contour
