@@ -186,12 +186,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="output directory (created)")
     p.add_argument("--size", default=None, help="fitting size WIDTHxHEIGHT (default: the target's)")
     p.add_argument("--resample", action="store_true", help=_RESAMPLE_HELP)
-    p.add_argument("--iters", type=int, default=400,
-                   help="iterations per restart, all stages together (default 400); a restart "
+    p.add_argument("--iters", type=int, default=None,
+                   help="iterations per restart, all stages together (default 400, or with "
+                        "--time-budget as many as each restart's share of it allows); a restart "
                         "stops sooner only when its best L2 fell by less than 0.1%% in the last "
-                        "max(50, 20%% of --iters) iterations")
+                        "max(50, 20%% of its iterations) iterations")
     p.add_argument("--no-early-stop", action="store_true",
-                   help="run exactly --iters gradient steps per restart (no convergence stop)")
+                   help="run exactly --iters gradient steps (or the whole share of --time-budget) "
+                        "per restart (no convergence stop)")
     p.add_argument("--restarts", type=int, default=1,
                    help="restarts, run in parallel (default 1): restart 0 starts from the file's values "
                         "(or --init), the others near them (within 15%% of each range), or from a "
@@ -202,8 +204,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-random-vars", action="store_true",
                    help="do not add optimised random variables to the Dirac parameters")
     p.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
-                   help="stop after this many seconds of wall time, counted once the kernels are "
-                        "built; a fit that ran no iteration is an error")
+                   help="seconds of wall time, counted once the kernels are built; without --iters "
+                        "the restarts share it (each runs until its share of the time left, or "
+                        "until it converges); with --iters it only stops them; a fit that ran no "
+                        "iteration is an error")
     p.add_argument("--init", default=None, metavar="P.json",
                    help="starting parameters of restart 0 (later restarts draw around them)")
     p.add_argument("--resume", action="store_true",

@@ -764,3 +764,68 @@ def test_convergence_lines_are_labelled(disk):
     fig = convergence_figure(r.restarts, "t")
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert labels == ["restart 0", "restart 1", "median of 2 restarts"]
+
+
+# ------------------------------------------------------------------ issue 21: the iterations follow a time budget
+
+class _WorkClock:
+    """``time`` for adelta.fit.optimize that stands still except where the
+    test advances it (``tick`` seconds per gradient): time counted in work."""
+
+    def __init__(self, tick):
+        self.now, self.tick = 0.0, tick
+
+    def monotonic(self):
+        return self.now
+
+    def perf_counter(self):
+        return self.now
+
+
+def _fit_on_a_work_clock(disk, monkeypatch, **options):
+    import adelta.fit.optimize as optimize
+    clock = _WorkClock(tick=0.01)
+    gradient = optimize.Problem.gradient
+
+    def counted(self, *args, **kwargs):
+        clock.now += clock.tick
+        return gradient(self, *args, **kwargs)
+
+    monkeypatch.setattr(optimize, "_time", clock)
+    monkeypatch.setattr(optimize.Problem, "gradient", counted)
+    return fit(DISK, disk_target(disk, (16, 16)), None, init=POOR_START, loss="l2", backend="numpy",
+               quiet=True, jobs=1, **options)
+
+
+def test_without_iters_each_restart_runs_its_share_of_the_time_budget(disk, monkeypatch):
+    # 3 restarts, one process, 12 s of budget at 0.01 s a gradient: about 400 steps each, and
+    # together the whole budget (before issue 21 every restart stopped at the default 400... or
+    # the budget's first 400 steps were all restart 0 got, here 1200 in all)
+    r = _fit_on_a_work_clock(disk, monkeypatch, restarts=3, time_budget=12.0, early_stop=False)
+    its = [x.iterations for x in r.restarts]
+    assert all(x.stopped == "time budget" for x in r.restarts)
+    assert all(395 <= n <= 401 for n in its), its
+    assert sum(its) >= 1190
+    r = _fit_on_a_work_clock(disk, monkeypatch, restarts=2, time_budget=30.0, early_stop=False)
+    assert [x.iterations for x in r.restarts] == [pytest.approx(1500, abs=5)] * 2
+    assert r.summary["iters"] is None
+
+
+def test_an_explicit_iters_keeps_its_meaning_under_a_time_budget(disk, monkeypatch):
+    r = _fit_on_a_work_clock(disk, monkeypatch, restarts=2, iters=30, time_budget=100.0, early_stop=False)
+    assert [x.iterations for x in r.restarts] == [30, 30]
+    assert all(x.stopped == "iterations" for x in r.restarts)
+
+
+def test_a_budget_share_spreads_the_time_left_over_the_rounds_to_come():
+    from adelta.fit.optimize import budget_share, planned_iterations, stale_window
+    # 8 restarts on 2 processes: rounds of 2; the first pair gets a quarter each
+    assert budget_share(0, 8, 2, 0.0, 900.0) == 225.0
+    assert budget_share(1, 8, 2, 0.0, 900.0) == 225.0
+    # restart 2 starts early (restart 0 converged at 100 s): the time it left goes on
+    assert budget_share(2, 8, 2, 100.0, 900.0) == pytest.approx(100.0 + 800.0 / 3)
+    assert budget_share(7, 8, 1, 890.0, 900.0) == 900.0
+    assert budget_share(3, 4, 2, 950.0, 900.0) == 950.0   # past the deadline: nothing
+    # "converged" waits 20% of the restart's whole (estimated) length, not of 400
+    assert planned_iterations(100, 10.0, 90.0) == 1000
+    assert stale_window(planned_iterations(100, 10.0, 90.0)) == 200

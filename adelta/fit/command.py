@@ -41,9 +41,15 @@ written from the best finite parameters, and then ``NonFiniteError`` (exit
 (``error.result`` holds the ``FitResult``).
 
 ``--time-budget`` counts wall time from the moment each process has
-built its kernels (loading and compiling are not counted); restarts stop
-at their next iteration after it, and a restart that starts later only
-evaluates its starting point.  A fit in which no restart ran an iteration
+built its kernels (loading and compiling are not counted).  Without
+``--iters`` the iterations follow it: the restarts share the budget (each
+process runs its restarts one after the other; restart k runs until the
+time its process has left, spread over the rounds of restarts still to
+come there, or until it converges: ``optimize.budget_share``), so the
+budget is used rather than a fixed count.  With ``--iters`` (or without
+a budget: 400) each restart runs that many iterations, and the budget
+only stops restarts at their next iteration after it; a restart that
+starts later only evaluates its starting point.  A fit in which no restart ran an iteration
 is an error (exit 2) and writes nothing: the starting values are never
 presented as a fit.  A fit with nothing to fit (no parameters, or every
 one frozen) is an error too.
@@ -217,9 +223,12 @@ class ProgressPrinter:
         self.width = 0
 
     def fraction(self) -> float:
-        total = self.restarts * self.iters
-        done = sum(self.iters if k in self.finished else min(v, self.iters) for k, v in self.done.items())
-        frac = done / total if total else 1.0
+        if self.iters is None:   # the iterations follow the time budget
+            frac = len(self.finished) / self.restarts if self.restarts else 1.0
+        else:
+            total = self.restarts * self.iters
+            done = sum(self.iters if k in self.finished else min(v, self.iters) for k, v in self.done.items())
+            frac = done / total if total else 1.0
         if self.budget and self.clock is not None:
             frac = max(frac, (_time.monotonic() - self.clock) / self.budget)
         if len(self.finished) < self.restarts:
@@ -607,7 +616,7 @@ def _finite_or_none(x):
 
 # ------------------------------------------------------------------ fit
 
-def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAULT_ITERS,
+def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None = None,
         restarts: int = 1, seed: int = 0, method: str = "adelta", random_vars: bool = True,
         time_budget: float | None = None, init=None, backend: str | None = None, freeze=None,
         time: float = 0.0, step: float | None = None, lr: float = DEFAULT_LR, loss: str = "multiscale",
@@ -624,8 +633,10 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
     ``callback(progress)`` receives ``adelta.fit.restarts.Progress``
     messages in this process; raising KeyboardInterrupt from it stops the
     fit like Ctrl-C.  ``stream`` is where progress goes (stderr).
+    ``iters=None`` (the default) runs 400 iterations per restart, or with a
+    ``time_budget`` lets each restart run for its share of it.
     ``early_stop=False`` (``--no-early-stop``) runs exactly ``iters``
-    gradient steps per restart.  ``history`` (``read_loss_csv`` of an
+    gradient steps per restart (or its whole share of the budget).  ``history`` (``read_loss_csv`` of an
     earlier run, as ``--resume`` passes it): loss.csv and convergence.png
     continue it."""
     from adelta.api import Shader, default_backend
@@ -634,7 +645,8 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
     stream = sys.stderr if stream is None else stream
 
     # ---- options
-    iters = _check_positive_int("--iters", iters)
+    if iters is not None:
+        iters = _check_positive_int("--iters", iters)
     restarts = _check_positive_int("--restarts", restarts)
     seed = _check_positive_int("--seed", seed, minimum=0)
     if jobs is not None:
@@ -652,6 +664,8 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
         step = _check_positive_float("--step", step)
     if time_budget is not None:
         time_budget = _check_positive_float("--time-budget", time_budget)
+    if iters is None and time_budget is None:
+        iters = DEFAULT_ITERS   # without a budget; with one, the iterations follow it
     from adelta.api import checked
     time = checked(finite_number, "--time", time)
     size = _parse_size(size)
@@ -710,8 +724,9 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int = DEFAUL
     inits = initial_vectors(shader.layout, base, restarts, seed, frozen)
     printer = ProgressPrinter(stream, restarts, iters, time_budget, quiet, callback)
     if not quiet:
+        length = f"of {iters} iterations" if iters is not None else f"sharing {time_budget:g} s"
         stream.write(f"adelta fit: {Path(shader_path).name} to {size[0]}x{size[1]}, method {method}, "
-                     f"{restarts} restart(s) of {iters} iterations, backend {backend}\n")
+                     f"{restarts} restart(s) {length}, backend {backend}\n")
         stream.flush()
     try:
         results, interrupted = run_restarts(config, target, inits, jobs=jobs, on_progress=printer,
@@ -837,6 +852,8 @@ def _resume_point(args):
     if not isinstance(values, dict):
         raise FileError(params, "the earlier fit's parameters are not a JSON object")
     iters = args.iters
+    if iters is None and args.time_budget is None:
+        iters = DEFAULT_ITERS
     summary_path = os.path.join(args.output, "summary.json")
     if os.path.isfile(summary_path):
         try:
@@ -845,7 +862,7 @@ def _resume_point(args):
         except (OSError, ValueError) as e:
             raise FileError(summary_path, f"cannot read the earlier fit's summary: {e}") from None
         done = summary.get("iterations", 0) if summary.get("interrupted") else 0
-        if isinstance(done, int) and done > 0:
+        if isinstance(done, int) and done > 0 and iters is not None:
             iters = max(1, iters - done)
     history_path = os.path.join(args.output, "loss.csv")
     history = read_loss_csv(history_path) if os.path.isfile(history_path) else None

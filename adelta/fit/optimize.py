@@ -85,7 +85,12 @@ Stopping
     its best L2 fell by less than ``IMPROVE_TOL`` (0.1%) over the last
     ``stale_window(N) = max(50, 20% of N)`` iterations ("converged"), a
     time budget ends ("time budget"), Ctrl-C ("interrupted") or a
-    non-finite value ("non-finite").  ``RestartResult.stop_rule`` says
+    non-finite value ("non-finite").  Without ``iters`` (None, the
+    iterations follow the time budget) N is the restart's own estimate of
+    its length, ``planned_iterations``: the steps so far plus those that
+    fit in the rest of its share at the rate so far, recomputed at every
+    stage (the stage plan and the "converged" window with it), so that a
+    restart still improving over the last 20% of its share runs on.  ``RestartResult.stop_rule`` says
     which, in words.  ``FitConfig.early_stop=False`` (``--no-early-stop``)
     turns off the stage patience and "converged": exactly N steps run.
 
@@ -96,6 +101,12 @@ Time budget
     analysis (``Problem.initial_scales``, which builds unit-seed gradient
     programs of its own), so compilation is never part of it;
     ``FitConfig.deadline`` is an absolute ``time.monotonic()`` limit.
+    With ``iters`` the budget only stops a restart; without, restart k of
+    ``FitConfig.restarts`` (run by ``FitConfig.jobs`` processes in index
+    order) runs until ``budget_share``: the time its process has left
+    spread evenly over the rounds of restarts still to come there, this
+    one included, so time that a converged restart leaves goes to the
+    later ones; its noise decays over that share.
 
 Iterations
     One iteration is one gradient step followed by a noiseless render at
@@ -233,6 +244,29 @@ def stale_window(iters: int) -> int:
     return max(MIN_STALE_ITERS, math.ceil(STALE_FRACTION * int(iters)))
 
 
+BUDGET_PLAN_ITERS = MIN_STAGE_ITERS * 9 * CYCLES   # the provisional length of a budget-following restart
+
+
+def budget_share(restart: int, restarts: int, jobs: int, now: float, deadline: float) -> float:
+    """When restart ``restart`` (of ``restarts``, run by ``jobs`` processes
+    in index order) must stop, starting at ``now``: the time left to
+    ``deadline`` spread evenly over the rounds of restarts still to run in
+    this process, this one included (``ceil((restarts - restart) / jobs)``),
+    so that a restart that stops early passes its time on."""
+    rounds = max(1, -(-(int(restarts) - int(restart)) // max(1, int(jobs))))
+    return now + max(0.0, deadline - now) / rounds
+
+
+def planned_iterations(steps: int, elapsed: float, left: float) -> int:
+    """A budget-following restart's estimate of its whole length: the
+    ``steps`` done in ``elapsed`` seconds plus as many more as fit in the
+    ``left`` seconds of its share at the rate so far (calibration and
+    pruning included); ``BUDGET_PLAN_ITERS`` before the first step."""
+    if steps <= 0 or elapsed <= 0.0:
+        return BUDGET_PLAN_ITERS
+    return int(steps + max(0.0, left) * steps / elapsed)
+
+
 # ------------------------------------------------------------------ config
 
 @dataclass(frozen=True)
@@ -241,7 +275,7 @@ class FitConfig:
 
     shader_path: str
     size: tuple[int, int]
-    iters: int = 400
+    iters: int | None = 400         # None: each restart runs for its share of ``time_budget``
     method: str = "adelta"
     random_vars: bool = True
     lr: float = DEFAULT_LR
@@ -257,6 +291,13 @@ class FitConfig:
     early_stop: bool = True         # stage patience and the "converged" rule
     rv_scale: float | None = None   # None: chosen per component (adelta.fit.rvscale)
     rv_overrides: tuple = ()        # ((parameter or component name, fraction), ...)
+    restarts: int = 1               # restarts of the fit and ...
+    jobs: int = 1                   # ... processes running them: how a time budget is shared
+
+    @property
+    def follows_budget(self) -> bool:
+        """True when the iterations follow the time budget (no ``iters``)."""
+        return self.iters is None
 
     @property
     def dtype(self):
@@ -690,7 +731,10 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
     stopped, rule = "iterations", f"iterations: all {cfg.iters} done"
     error = None
     init_loss = math.inf
-    window = stale_window(cfg.iters)
+    by_budget = cfg.follows_budget
+    share_end = None   # by_budget: when this restart's share of the time budget ends
+    total = cfg.iters if not by_budget else BUDGET_PLAN_ITERS   # planned iterations (by_budget: an estimate)
+    window = stale_window(total)
 
     def log(it, loss):
         log_it.append(it)
@@ -700,9 +744,15 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
     def halted() -> str | None:
         if control.should_stop():
             return "interrupted"
-        if problem.deadline is not None and _time.monotonic() >= problem.deadline:
+        end = share_end if share_end is not None else problem.deadline
+        if end is not None and _time.monotonic() >= end:
             return "time budget"
         return None
+
+    def more() -> bool:
+        """Whether the restart may take another step by the iteration count
+        (a budget-following one runs until its share ends or it converges)."""
+        return by_budget or steps < cfg.iters
 
     noise_off = False   # the noise-free polish: set by the schedule's end or by convergence under noise
     nf = problem.free.size
@@ -712,9 +762,12 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
         the start, 0 from ``NOISE_END`` of the run (iterations or time)."""
         if noise_off:
             return 0.0
-        p = steps / cfg.iters
-        if problem.deadline is not None and problem.deadline > m0:
-            p = max(p, (_time.monotonic() - m0) / (problem.deadline - m0))
+        if by_budget:
+            p = (_time.monotonic() - m0) / (share_end - m0) if share_end > m0 else 1.0
+        else:
+            p = steps / cfg.iters
+            if problem.deadline is not None and problem.deadline > m0:
+                p = max(p, (_time.monotonic() - m0) / (problem.deadline - m0))
         return max(0.0, 1.0 - p / NOISE_END)
 
     def capped(z):
@@ -732,27 +785,36 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
         problem.start_budget()
         t0 = _time.perf_counter()
         m0 = _time.monotonic()
+        if by_budget:
+            if problem.deadline is None:
+                raise AdeltaError("a fit without --iters needs a time budget")
+            share_end = budget_share(restart, cfg.restarts, cfg.jobs, m0, problem.deadline)
         img = problem.render(theta0, ctx=(restart, 0))
         init_loss = problem.l2.value(img)
         state.update(loss=init_loss, image=img)
         log(0, init_loss)
         control.report(restart, 0, log_s[-1], init_loss, init_loss)
-        plan = stage_plan(cfg.iters, problem.loss.n_stages)
+        plan = stage_plan(total, problem.loss.n_stages)
         per_cycle = min(len(plan), problem.loss.n_stages)
         adam = Adam(problem.n_vars, lr=cfg.lr)
         caps = np.full(problem.n_vars, cfg.lr)
         progress_best, progress_step = init_loss, 0   # the "converged" rule's reference
         trust = 1.0   # the step's factor (REJECT_RISE), kept from stage to stage
         k = 0
-        while steps < cfg.iters:
+        while more():
             if (reason := halted()) is not None:
                 stopped = reason
                 break
+            if by_budget and steps > 0:   # the length of the rest, at the rate so far
+                now = _time.monotonic()
+                total = max(steps + 1, planned_iterations(steps, now - m0, share_end - now))
+                plan = stage_plan(total, problem.loss.n_stages)
+                window = stale_window(total)
             if k < len(plan):   # the plan, then (iterations left after early stage ends) full stages
                 stage, stages_left = plan[k], len(plan) - k
             else:
                 stage, stages_left = problem.loss.n_stages - 1, 1
-            budget = min(stage_budget(cfg.iters - steps, stages_left), cfg.iters - steps)
+            budget = min(stage_budget(total - steps, stages_left), max(1, total - steps))
             if k > 0 and k % per_cycle == 0 and problem.shader.prunable:
                 # between cycles: blocks whose removal raises neither the L2 nor the multi-scale loss go
                 if problem.prune(state["theta"]):
@@ -826,7 +888,7 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
             if k == 1:
                 names = problem.layout.component_names
                 no_gradient = tuple(names[problem.free[j]] for j in problem.dirac_free[silent])
-            if cfg.early_stop and steps - progress_step >= window and steps < cfg.iters:
+            if cfg.early_stop and steps - progress_step >= window and more():
                 if problem.random_vars and noise_factor() > 0:
                     noise_off, progress_step = True, steps   # converged under noise: polish without it
                     continue
@@ -834,17 +896,19 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                 rule = (f"converged: the best L2 fell by less than {IMPROVE_TOL:.1%} in the last "
                         f"{window} iterations")
                 break
-        if stopped == "iterations" and steps < cfg.iters and (reason := halted()) is not None:
+        if stopped == "iterations" and (by_budget or steps < cfg.iters) and (reason := halted()) is not None:
             stopped = reason
     except KeyboardInterrupt:
         stopped = "interrupted"
     except NonFiniteError as exc:
         stopped = "non-finite"
         error = exc.message
+    of = "" if by_budget else f" of {cfg.iters}"
     if stopped == "time budget":
-        rule = f"time budget: {steps} of {cfg.iters} iterations in the time given"
+        rule = (f"time budget: {steps} iterations in this restart's share of it" if by_budget else
+                f"time budget: {steps}{of} iterations in the time given")
     elif stopped == "interrupted":
-        rule = f"interrupted after {steps} of {cfg.iters} iterations"
+        rule = f"interrupted after {steps}{of} iterations"
     elif stopped == "non-finite":
         rule = f"non-finite value after {steps} iterations"
     seconds = _time.perf_counter() - t0
@@ -852,7 +916,7 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
         control.report(restart, steps, seconds, log_l[-1] if log_l else math.inf, state["loss"], done=True)
     except KeyboardInterrupt:
         stopped = "interrupted"
-        rule = f"interrupted after {steps} of {cfg.iters} iterations"
+        rule = f"interrupted after {steps}{of} iterations"
     return RestartResult(restart=restart, theta=state["theta"], scales=state["scales"], loss=state["loss"],
                          init_loss=init_loss, iterations=steps, seconds=seconds,
                          log_iteration=np.array(log_it, dtype=np.int64), log_seconds=np.array(log_s),

@@ -43,7 +43,13 @@ cancelled, and the caller gets the finished results with
 ``interrupted=True``.  A time budget (``FitConfig.time_budget``, counted
 from the end of each process's kernel builds) is checked by each restart:
 a restart that starts after it only evaluates its starting point, so every
-restart has a result.  Workers send throttled progress messages (at most
+restart has a result.  Without ``iters`` (``FitConfig.iters`` None: the
+iterations follow the budget) the restarts share it: each process runs
+its restarts one after the other, in index order, and restart k runs until
+the time its process has left, spread evenly over the
+``ceil((N - k) / jobs)`` rounds of restarts still to come there
+(``optimize.budget_share``), or until it converges; so time a restart
+leaves unused goes to the later ones.  Workers send throttled progress messages (at most
 about four a second each, plus the first and last) through a queue.
 """
 
@@ -57,7 +63,7 @@ import signal
 import time as _time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -252,6 +258,7 @@ def run_restarts(config: FitConfig, target: np.ndarray, inits: list[np.ndarray],
     already loaded shader."""
     n = len(inits)
     jobs = min(n, available_cores()) if jobs is None else max(1, min(int(jobs), n))
+    config = replace(config, restarts=n, jobs=jobs)   # how a budget-following fit shares its time
     if jobs <= 1:
         results, interrupted = _run_local(config, target, inits, on_progress, shader)
     else:
