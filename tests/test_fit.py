@@ -829,3 +829,22 @@ def test_a_budget_share_spreads_the_time_left_over_the_rounds_to_come():
     # "converged" waits 20% of the restart's whole (estimated) length, not of 400
     assert planned_iterations(100, 10.0, 90.0) == 1000
     assert stale_window(planned_iterations(100, 10.0, 90.0)) == 200
+
+
+def test_pruning_after_a_fit_worse_than_no_block_keeps_the_fit(tmp_path, capsys):
+    # the disk drawn where the target (a white canvas) has nothing: every removal lowers the L2,
+    # and the old rule ended at an empty picture (FD and SPSA on a knot: a blank "fit")
+    path = tmp_path / "pr.adsl"
+    path.write_text(PRUNABLE)
+    shader = Shader.load(str(path))
+    vec = shader.layout.init_vector()
+    target = np.ones((24, 24, 3), dtype=np.float32)
+    pr = prune_blocks(shader, vec, target, (24, 24))
+    assert pr.declined and pr.pruned == []
+    assert pr.empty_loss == 0.0 < pr.base_loss == pr.loss
+    r = fit(str(path), target, None, iters=1, freeze="center,radius", backend="numpy", stream=sys.stderr)
+    assert r.pruned == [] and r.loss > 0.0
+    assert "is worse than the empty picture" in capsys.readouterr().err
+    # a fit better than the empty picture is still pruned as before
+    pr = prune_blocks(shader, vec, shader.render((24, 24), vec), (24, 24))
+    assert not pr.declined and pr.pruned == ["offscreen"]

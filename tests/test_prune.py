@@ -113,6 +113,11 @@ def test_a_spare_block_leaves_the_fit_during_it_not_only_after(tmp_path):
     full = Shader.load(str(path))
     from adelta.fit.loss import l2
     assert r.loss < l2(full.render((32, 32), r.theta), target)   # its loss is the pruned shader's
+    # the log holds the point pruning made (the best may be that point): loss.csv and
+    # convergence.png reach the restart's best
+    assert r.log_loss.min() == r.loss
+    dropped = int(np.nonzero(np.diff(r.log_iteration) == 0)[0][0]) + 1   # the pruned point's row
+    assert 0 < r.log_iteration[dropped] < iters
     res = fit(str(path), target, tmp_path / "out", iters=iters, backend="numpy", quiet=True)
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["pruned_during_fit"] == ["spare_disk"] and res.pruned == ["spare_disk"]

@@ -21,7 +21,9 @@ the optimiser of ``optimize.py``, prunes ``@prunable`` blocks
 ``render.png``        the final (pruned) shader rendered at the fitting size
 ``loss.csv``          ``restart,iteration,seconds,loss``: full-resolution L2
                       without noise; iteration 0 is the starting point,
-                      iteration i the point after i gradient steps; seconds
+                      iteration i the point after i gradient steps (a second
+                      row for i: the best point after pruning or a plateau
+                      carry between stages, which a restart goes on from); seconds
                       since the restart's kernels were built.  ``--resume``
                       appends (iterations and seconds count on)
 ``convergence.png``   best-so-far L2 against seconds, log y, a labelled thin
@@ -59,7 +61,9 @@ Pruning (``@prunable`` blocks, ``prune.py``) happens during the restarts
 nor the multi-scale loss is
 dropped and later stages fit the pruned shader; ``pruned_during_fit`` in
 summary.json) and after them (from the best restart's pruned shader, a
-block goes when the L2 rises by at most 1%); ``render.png``, ``loss`` (and
+block goes when the L2 rises by at most 1%; not at all, with a warning,
+when the fit is worse than the picture without any block, which pruning
+would otherwise leave); ``render.png``, ``loss`` (and
 ``FitResult.loss``), ciede2000 and ``fitted.glsl`` all describe the final
 pruned shader; ``fitted.adsl`` keeps every block (see above; its L2 at the
 fitted values is ``unpruned_loss``).
@@ -758,6 +762,10 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
             pr = prune_blocks(shader, vec, target, size, backend=backend, time=time, fp64=fp64,
                               already=pruned_labels)
             pruned_labels, final_shader = pr.pruned, pr.shader
+            if pr.declined and not quiet:
+                stream.write(f"adelta fit: warning: the fit (L2 {pr.base_loss:.4e}) is worse than the "
+                             f"empty picture (every @prunable block removed: L2 {pr.empty_loss:.4e}); "
+                             "nothing pruned after the fit\n")
         except KeyboardInterrupt:
             interrupted = True
     # every output describes the final (pruned) shader: fitted.glsl draws it

@@ -112,7 +112,9 @@ Iterations
     One iteration is one gradient step followed by a noiseless render at
     the new parameters whose full-resolution L2 is logged.  The log of a
     restart has a row for iteration 0 (the starting point, no step) and
-    one per step; "best" is always the lowest logged L2.
+    one per step, and a further row at the same iteration where pruning
+    or the plateau carry replaced the best point between stages (its L2);
+    "best" is always the lowest logged L2.
 
 Gradient methods
     ``adelta`` / ``ad``: one gradient program over every free component
@@ -825,6 +827,7 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                                  scales=np.where(np.isin(np.arange(state["scales"].size), gone), 0.0,
                                                  state["scales"]))
                     problem.plateau = np.setdiff1d(problem.plateau, gone)
+                    log(steps, state["loss"])   # the pruned best: a row of its own at this iteration
             theta_base, scales_base = state["theta"], state["scales"]
             if k % per_cycle == 0 or k >= len(plan):
                 caps = problem.step_caps(theta_base, cfg.lr, (restart, steps))
@@ -885,6 +888,7 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                         if moved.max() >= cfg.lr:   # a move towards a flip is progress ("converged" waits)
                             progress_step = steps
                         state = {"theta": carried, "scales": carried_scales, "loss": loss, "image": img}
+                        log(steps, loss)   # the carried best: a row of its own at this iteration
             if k == 1:
                 names = problem.layout.component_names
                 no_gradient = tuple(names[problem.free[j]] for j in problem.dirac_free[silent])

@@ -31,11 +31,20 @@ after-fit pruning); the two measures dropped four rings in restart 0
 target ring by a fraction of a band width when a cycle ends can go too
 (its removal lowers both measures on thin strokes).
 ``prune_blocks`` after the fit starts from the blocks the best
-restart dropped (``already``).
+restart dropped (``already``).  It declines (prunes nothing further,
+``PruneResult.declined``; ``fit`` warns) when the fit's L2 is above that
+of the empty picture: every block removed, where that leaves no Dirac
+parameter read (nothing fitted drawn).  Then each removal lowers the L2
+down to the empty picture, which would replace the fit's result by
+nothing (a failed FD or SPSA fit of ``corpus/celtic_knot.adsl`` to a
+knot ended as a blank canvas).  Where the blocks sit on a fitted
+picture of their own (a spare block over a non-prunable shape) the rule
+is the usual one.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,6 +60,8 @@ class PruneResult:
     shader: object         # the shader compiled without them
     loss: float            # its L2
     base_loss: float       # the unpruned shader's L2
+    empty_loss: float = float("nan")   # the L2 with every block removed, where that draws nothing fitted
+    declined: bool = False  # nothing tried: the fit is worse than that empty picture
 
 
 def greedy_prune(shader, loss_of, base: float, tolerance: float = TOLERANCE, already=(),
@@ -134,5 +145,17 @@ def prune_blocks(shader, vec, target: np.ndarray, size, backend: str = "numpy", 
     if already:
         start = Shader.load(shader.source.path, pruned=frozenset(already))
     base = loss_of(start)
+    empty = math.nan
+    try:
+        nothing = Shader.load(shader.source.path, pruned=frozenset(label for label, _ in shader.prunable))
+        # "empty": no block left and nothing geometric drawn (no Dirac parameter read)
+        if nothing.layout.component_names == shader.layout.component_names and not nothing.dirac_components:
+            empty = loss_of(nothing)
+    except AdeltaError:
+        pass
+    if math.isfinite(empty) and empty < base - ABSOLUTE:
+        # the fit is worse than drawing no block at all: every removal would "improve" it,
+        # down to the empty picture, which says nothing about which blocks the fit uses
+        return PruneResult(list(already), start, float(base), base, empty, declined=True)
     labels, current, loss = greedy_prune(shader, loss_of, base, tolerance, already)
-    return PruneResult(labels, current if current is not None else start, float(loss), base)
+    return PruneResult(labels, current if current is not None else start, float(loss), base, empty)
