@@ -137,8 +137,12 @@ def test_default_restarts_stay_in_range_and_near_the_start(steered):
     free = [layout.index_of[n] for n in ("edge", "fill.x", "fill.y", "fill.z")]
     width = (hi - lo)[free]
     assert np.all(vs[:, free] >= lo[free]) and np.all(vs[:, free] <= hi[free])
-    assert np.all(np.abs(vs[:, free] - base[free]) <= RESTART_SPREAD * width + 1e-12)
+    fill = free[1:]   # ranges from 0: within the spread of the range
+    assert np.all(np.abs(vs[:, fill] - base[fill]) <= RESTART_SPREAD * (hi - lo)[fill] + 1e-12)
     assert np.all(vs[:, free].std(axis=0) > 0.2 * RESTART_SPREAD * width)  # they do move
+    # a size (range inside (0, inf)) within a factor: the spread of log(hi / lo) in its logarithm
+    e, factor = layout.index_of["edge"], np.exp(RESTART_SPREAD * np.log(hi[free[0]] / lo[free[0]]))
+    assert vs[:, e].min() >= base[e] / factor - 1e-12 and vs[:, e].max() <= hi[e]
     back = [layout.index_of[f"back.{c}"] for c in "xyz"]
     assert np.all(vs[:, back] == base[back])  # unbounded: the start value
     assert np.array_equal(initial_vectors(layout, base, 3, seed=5)[0], base)
@@ -185,3 +189,16 @@ def test_fitted_adsl_keeps_init_in(tmp_path):
     again = Shader.load(str(tmp_path / "out" / "fitted.adsl"))
     assert again.layout.by_name["radius"].init_range == (0.2, 0.3)
     assert np.array_equal(again.layout.init_vector(), result.vector)
+
+
+def test_a_size_spanning_decades_is_drawn_within_a_factor_not_near_its_bottom():
+    # issue 21: celtic_knot's stroke width 0.008 in [0.001, 0.05], drawn within 15% of the range,
+    # fell below 0.004 (sub-pixel at 320x320: a near-blank picture) in 4 of 8 restarts
+    layout = Shader.load("corpus/celtic_knot.adsl").layout
+    base = layout.init_vector()
+    vs = np.array(initial_vectors(layout, base, 400, seed=0)[1:])
+    stroke = vs[:, layout.component("stroke_width")]
+    assert stroke.min() > 0.004 and stroke.max() < 0.016
+    assert stroke.min() < 0.005 and stroke.max() > 0.013   # still spread over the factor
+    centre = vs[:, layout.component("ring_center[0].x")]   # a range from 0: as before
+    assert np.abs(centre - base[layout.component("ring_center[0].x")]).max() <= RESTART_SPREAD + 1e-12

@@ -7,7 +7,19 @@ k, ...])``, each free component of a parameter declared with ``init in
 component uniformly within ``spread`` x its range width of the given value,
 inside the range (``RESTART_SPREAD`` = 0.15 for ``adelta fit``), or from
 the whole range with ``spread=None`` (``adelta bench``: the paper's
-protocol).  Unbounded and frozen components keep the given value.
+protocol).  A size (a range inside (0, inf), such as a radius or a stroke
+width) is drawn the same way in its logarithm (within ``spread`` x
+``log(hi / lo)`` of ``log(value)``): within a factor of the given value,
+never near the bottom of a range that spans decades.  Unbounded and frozen
+components keep the given value.
+
+Why sizes by a factor: ``corpus/celtic_knot.adsl``'s stroke width is
+0.008 in [0.001, 0.05]; drawn within 15% of the range (0.0074) it fell to
+0.0015-0.004 in four of eight restarts, sub-pixel strokes at 320x320 that
+draw almost nothing and give the fit no edge to move: exactly the four
+restarts of the knot6 check that never improved on their start (0.19,
+about a blank canvas).  Drawn in its logarithm it stays within 0.55x-1.8x
+of 0.008.
 
 Why draw near the start by default: a range says what a value may be, not
 where a good image is, and most points of a wide box are images with
@@ -16,7 +28,8 @@ its radius anywhere from 0.03 to 0.4); the file's values (or ``--init``)
 are the author's layout.  Draws within 15% of each range keep a restart's
 picture recognisably that layout while moving every edge by many pixels
 (0.15 of a [0, 1] centre range is 15% of the image), so restarts explore
-near it instead of far from it.  Measured on ``corpus/ring.adsl`` and
+near it instead of far from it.  Measured (before sizes were drawn in
+their logarithm) on ``corpus/ring.adsl`` and
 ``corpus/ellipse_ring.adsl`` against their generated targets (the
 constant was chosen before either run; 96x96, 200 iterations, 15
 restarts k >= 1 over seeds 0-4), median final L2 drawn from the ranges
@@ -92,8 +105,10 @@ def initial_vectors(layout, base: np.ndarray, restarts: int, seed: int, frozen=(
     """The starting vector of each restart (see the module docstring):
     restart 0 is ``base``; later ones draw each free component from its
     ``init in`` interval when the file gives one, else (bounded
-    components) uniformly within ``spread`` x its range width of ``base``,
-    inside the range, or from the whole range when ``spread`` is None."""
+    components) uniformly within ``spread`` x its range width of ``base``
+    (a size, a range inside (0, inf): uniformly in its logarithm, within
+    ``spread`` x ``log(hi / lo)``), inside the range, or from the whole
+    range when ``spread`` is None."""
     base = np.asarray(base, dtype=np.float64)
     lo, hi = layout.lo_hi()
     ilo, ihi = layout.init_lo_hi()
@@ -109,12 +124,20 @@ def initial_vectors(layout, base: np.ndarray, restarts: int, seed: int, frozen=(
         centre = np.clip(base[bounded], lo[bounded], hi[bounded])
         dlo[bounded] = np.maximum(lo[bounded], centre - half)
         dhi[bounded] = np.minimum(hi[bounded], centre + half)
+    # a size (a range inside (0, inf)) is drawn within a factor: uniformly in its logarithm
+    scale = bounded & (lo > 0) if spread is not None else np.zeros(layout.size, dtype=bool)
+    if scale.any():
+        half = float(spread) * np.log(hi[scale] / lo[scale])
+        centre = np.log(np.clip(base[scale], lo[scale], hi[scale]))
+        dlo[scale] = np.maximum(np.log(lo[scale]), centre - half)
+        dhi[scale] = np.minimum(np.log(hi[scale]), centre + half)
     mask = steered | bounded
     out = [base.copy()]
     for k in range(1, restarts):
         u = np.random.default_rng([int(seed), k, 0x494E4954]).random(layout.size)
         v = base.copy()
         v[mask] = dlo[mask] + u[mask] * (dhi[mask] - dlo[mask])
+        v[scale] = np.clip(np.exp(v[scale]), lo[scale], hi[scale])
         out.append(v)
     return out
 
