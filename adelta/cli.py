@@ -196,7 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "per restart (no convergence stop)")
     p.add_argument("--restarts", type=int, default=1,
                    help="restarts, run in parallel (default 1): restart 0 starts from the file's values "
-                        "(or --init), the others near them (within 15%% of each range), or from a "
+                        "(or --init), the others near them (within 15%% of each range; a size, a range "
+                        "inside (0, inf), within 15%% of its logarithm), or from a "
                         "parameter's 'init in [LO, HI]' interval")
     p.add_argument("--seed", type=int, default=0, help="seed of restarts, noise and spsa (default 0)")
     p.add_argument("--method", choices=("adelta", "ad", "fd", "spsa"), default="adelta",
