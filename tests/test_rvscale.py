@@ -164,3 +164,14 @@ def test_plain_ad_fit_says_once_that_ad_ignores_discontinuities(tmp_path):
     text = err.getvalue()
     assert text.count("got no gradient") == 1
     assert "plain AD (--method ad)" in text and "--rv-scale" not in text
+
+
+def test_fd_fit_warning_speaks_of_its_step_not_of_branches(tmp_path):
+    target = tmp_path / "t.npy"
+    np.save(target, squares_target(24, 24))
+    err = io.StringIO()
+    fit(SQUARES, str(target), str(tmp_path / "out"), iters=6, backend="numpy", quiet=True, stream=err,
+        method="fd", rv_scale=0.05)
+    text = err.getvalue()
+    assert "warning: z1 got no gradient" in text
+    assert "try a larger --step" in text and "branch changed" not in text

@@ -315,7 +315,9 @@ def _warn_no_gradient(results: list[RestartResult], stream, method: str = "adelt
 
     Under ``--method ad`` that is what plain AD does at a discontinuity,
     not a sampling problem a larger random-variable scale could fix: one
-    line then says so and names the method that differentiates them."""
+    line then says so and names the method that differentiates them.  Under
+    ``fd``/``spsa`` the gradient is a difference of renders: the warning
+    says the step moved no pixel."""
     silent: dict[str, list[int]] = {}
     for r in results:
         for name in r.no_gradient:
@@ -329,9 +331,14 @@ def _warn_no_gradient(results: list[RestartResult], stream, method: str = "adelt
         return
     for name, which in silent.items():
         shown = ", ".join(str(k) for k in which[:8]) + (", ..." if len(which) > 8 else "")
+        if method in ("fd", "spsa"):  # differences of renders: the step moved no pixel
+            why = (f"a step of --step moved no pixel's value (its edges did not cross a pixel "
+                   f"centre); try a larger --step, a larger --rv-scale {name}=S, or freeze it")
+        else:
+            why = (f"no pixel's branch changed when it moved (its discontinuities are not sampled "
+                   f"there); try a larger --rv-scale {name}=S, or freeze it")
         stream.write(f"adelta fit: warning: {name} got no gradient in the first stage of restart "
-                     f"{shown}: no pixel's branch changed when it moved (its discontinuities are "
-                     f"not sampled there); try a larger --rv-scale {name}=S, or freeze it\n")
+                     f"{shown}: {why}\n")
 
 
 def _loss_csv(results: list[RestartResult]) -> str:
