@@ -849,3 +849,19 @@ def test_pruning_after_a_fit_worse_than_no_block_keeps_the_fit(tmp_path, capsys)
     # a fit better than the empty picture is still pruned as before
     pr = prune_blocks(shader, vec, shader.render((24, 24), vec), (24, 24))
     assert not pr.declined and pr.pruned == ["offscreen"]
+
+
+def test_an_exact_fit_counts_as_converged(tmp_path):
+    """A target the shader draws exactly: the L2 keeps halving towards 1e-15,
+    which the 0.1% rule alone counts as progress to the end of --iters."""
+    shader = Shader.load(DISK)
+    target = tmp_path / "t.npy"
+    np.save(target, shader.render((32, 32), backend="numpy"))
+    vec = shader.layout.init_vector()
+    vec[shader.layout.component("radius")] *= 1.1
+    init = tmp_path / "init.json"
+    init.write_text(json.dumps({"radius": float(vec[shader.layout.component("radius")])}))
+    result = fit(DISK, str(target), str(tmp_path / "out"), iters=1000, backend="numpy", quiet=True,
+                 init=str(init))
+    r = result.restarts[0]
+    assert r.loss < 1e-10 and r.stopped == "converged" and r.iterations < 1000

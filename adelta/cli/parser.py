@@ -181,8 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--iters", type=int, default=None,
                    help="iterations per restart, all stages together (default 400, or with "
                         "--time-budget as many as each restart's share of it allows); a restart "
-                        "stops sooner only when its best L2 fell by less than 0.1%% in the last "
-                        "max(50, 20%% of its iterations) iterations")
+                        "stops sooner only when its best L2 fell by less than 0.1%% (or was below 1e-10, "
+                        "an exact fit) in the last max(50, 20%% of its iterations) iterations")
     p.add_argument("--no-early-stop", action="store_true",
                    help="run exactly --iters gradient steps (or the whole share of --time-budget) "
                         "per restart (no convergence stop)")

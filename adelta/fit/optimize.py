@@ -83,7 +83,8 @@ Schedule
 Stopping
     A restart runs its N = ``iters`` gradient steps ("iterations") unless
     its best L2 fell by less than ``IMPROVE_TOL`` (0.1%) over the last
-    ``stale_window(N) = max(50, 20% of N)`` iterations ("converged"), a
+    ``stale_window(N) = max(50, 20% of N)`` iterations, or has been below
+    ``EXACT_L2`` (1e-10, an exact fit) for as long ("converged"), a
     time budget ends ("time budget"), Ctrl-C ("interrupted") or a
     non-finite value ("non-finite").  Without ``iters`` (None, the
     iterations follow the time budget) N is the restart's own estimate of
@@ -192,7 +193,9 @@ class Adam:
 MIN_STAGE_ITERS = 8      # a stage shorter than this is mostly Adam's warm-up
 STALE_FRACTION = 0.2     # the reference's 9 stale stages of 44 iterations, of 2000
 MIN_STALE_ITERS = 50
-IMPROVE_TOL = 1e-3       # a new best counts as progress when 0.1% lower
+IMPROVE_TOL = 1e-3       # a new best counts as progress when 0.1% lower ...
+EXACT_L2 = 1e-10         # ... and above this L2 (an RMS error of 1e-5, 400x below an 8-bit step):
+                         # an exact fit has nothing left to converge to
 REJECT_RISE = 0.25       # a step that raises the stage objective by more is taken back ...
 SHRINK = 0.5             # ... and the steps shrink by this factor,
 CALIBRATION_TRIES = 3    # renders per Dirac component to find its one-pixel step
@@ -865,7 +868,7 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                     if loss < state["loss"]:
                         state = {"theta": theta, "scales": scales, "loss": loss, "image": img}
                 log(steps, loss)
-                if state["loss"] < progress_best * (1.0 - IMPROVE_TOL):
+                if state["loss"] < progress_best * (1.0 - IMPROVE_TOL) and progress_best > EXACT_L2:
                     progress_best, progress_step = state["loss"], steps
                 control.report(restart, steps, log_s[-1], loss, state["loss"])
                 if objective < stage_best:
