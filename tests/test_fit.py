@@ -760,7 +760,7 @@ def test_progress_says_100_percent_only_when_every_restart_is_done():
 
 
 def test_convergence_lines_are_labelled(disk):
-    from adelta.fit.command import convergence_figure
+    from adelta.fit.outputs import convergence_figure
     r = fit(DISK, disk_target(disk, (16, 16)), None, iters=5, restarts=2, jobs=1, backend="numpy", quiet=True)
     fig = convergence_figure(r.restarts, "t")
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]

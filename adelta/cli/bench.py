@@ -28,10 +28,10 @@ def run(args) -> int:
     writing the restarts that finished (the tables marked partial)."""
     import signal
     import threading
-    from adelta.fit.command import _raise_interrupt
+    from adelta.cli.common import raise_interrupt
     previous = None
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+        previous = signal.signal(signal.SIGTERM, raise_interrupt)
     try:
         r = bench(args.file, args.target, args.output, size=args.size, restarts=args.restarts, iters=args.iters,
                   variants=args.variants, fd_steps=_steps(args.fd_steps), spsa_steps=_steps(args.spsa_steps),

@@ -10,7 +10,8 @@ import sys
 
 from adelta.diagnostics import AdeltaError, FileError
 
-__all__ = ["load_shader", "load_values", "write_stdout_or_file", "run_timed", "require_finite", "all_finite"]
+__all__ = ["load_shader", "load_values", "write_stdout_or_file", "run_timed", "require_finite", "all_finite",
+           "raise_interrupt"]
 
 
 def load_shader(path):
@@ -73,3 +74,9 @@ def require_finite(image, what, render, shader, vec, hint=None):
         raise AdeltaError(shader.non_finite_message(vec, what, render) + (hint or ""))
     print(f"adelta: warning: {int(bad.sum())} of {bad.size} pixels of the {what} are NaN or infinite",
           file=sys.stderr)
+
+
+def raise_interrupt(signum, frame):
+    """A SIGTERM handler: stop as Ctrl-C does (the commands then write what
+    they finished and exit with status 130)."""
+    raise KeyboardInterrupt

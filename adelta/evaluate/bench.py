@@ -424,8 +424,8 @@ def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4
         results, interrupted = _submit_all(tasks, jobs, dask, progress)
     finally:
         progress.close()
-    from adelta.fit.command import _signals_deferred
-    with _signals_deferred() as got:  # from here a Ctrl-C waits for the tables
+    from adelta.fit.outputs import signals_deferred
+    with signals_deferred() as got:  # from here a Ctrl-C waits for the tables
         runs = {v.name: [results[(v.name, k)] for k in range(len(inits)) if (v.name, k) in results]
                 for v in vlist}
         table = summarise(runs, vlist, resamples=resamples, seed=seed)

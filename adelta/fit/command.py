@@ -80,12 +80,9 @@ taken back on a comparison, can amplify that into a different path.
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import os
-import signal
 import sys
-import threading
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -97,10 +94,8 @@ from adelta.fit.loss import LOSSES, l2
 from adelta.fit.optimize import DEFAULT_LR, METHODS, FitConfig, NonFiniteError, RestartResult
 from adelta.fit.restarts import Progress, best_result, initial_vectors, run_restarts
 from adelta.params import finite_number, integer, parse_rv_scale, positive_number
-from adelta.translate.fitted import fitted_source
+from adelta.fit.outputs import OUTPUT_FILES, ciede2000, signals_deferred, with_history, write_outputs  # noqa: F401
 
-OUTPUT_FILES = ("params.json", "fitted.adsl", "fitted.glsl", "render.png", "loss.csv",
-                "convergence.png", "summary.json")
 DEFAULT_ITERS = 400
 
 
@@ -286,29 +281,6 @@ class ProgressPrinter:
 
 # ------------------------------------------------------------------ outputs
 
-def export_fitted_glsl(shader, vec, pruned=()) -> str:
-    """Shadertoy GLSL of ``shader`` with the values ``vec``, without the
-    ``@prunable`` blocks labelled in ``pruned``."""
-    from adelta.translate.glsl_export import export_glsl
-    return export_glsl(shader, vec, pruned=tuple(pruned))
-
-
-def ciede2000(render, target) -> dict:
-    """Mean and 95th percentile of CIEDE2000 between two sRGB images
-    (display values clipped to [0, 1]; sRGB -> XYZ -> L*a*b*, D65)."""
-    import warnings
-    import matplotlib  # noqa: F401  (before colour: see docs/platform.md)
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*related API features are not available.*")
-        import colour
-    a = np.clip(np.asarray(render, dtype=np.float64), 0.0, 1.0).reshape(-1, 3)
-    b = np.clip(np.asarray(target, dtype=np.float64), 0.0, 1.0).reshape(-1, 3)
-    lab_a = colour.XYZ_to_Lab(colour.sRGB_to_XYZ(a))
-    lab_b = colour.XYZ_to_Lab(colour.sRGB_to_XYZ(b))
-    de = np.asarray(colour.delta_E(lab_a, lab_b, method="CIE 2000"), dtype=np.float64)
-    return {"mean": float(np.mean(de)), "p95": float(np.percentile(de, 95))}
-
-
 def _warn_no_gradient(results: list[RestartResult], stream, method: str = "adelta") -> None:
     """One warning per Dirac component whose gradient was exactly 0 at
     every iteration of some restart's first stage (``no_gradient``).
@@ -339,161 +311,6 @@ def _warn_no_gradient(results: list[RestartResult], stream, method: str = "adelt
                    f"there); try a larger --rv-scale {name}=S, or freeze it")
         stream.write(f"adelta fit: warning: {name} got no gradient in the first stage of restart "
                      f"{shown}: {why}\n")
-
-
-def _loss_csv(results: list[RestartResult]) -> str:
-    lines = ["restart,iteration,seconds,loss"]
-    for r in results:
-        for it, s, loss in zip(r.log_iteration, r.log_seconds, r.log_loss):
-            lines.append(f"{r.restart},{int(it)},{float(s):.6f},{float(loss)!r}")
-    return "\n".join(lines) + "\n"
-
-
-def read_loss_csv(path) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """An earlier fit's ``loss.csv``: {restart: (iterations, seconds, losses)}."""
-    rows: dict[int, list[tuple[int, float, float]]] = {}
-    try:
-        with open(path, encoding="utf-8") as fh:
-            lines = fh.read().splitlines()
-    except OSError as e:
-        raise FileError(str(path), f"cannot read the earlier fit's loss history: {e.strerror or e}") from None
-    if not lines or lines[0].strip() != "restart,iteration,seconds,loss":
-        raise FileError(str(path), "not a loss history (expected the header restart,iteration,seconds,loss)")
-    for n, line in enumerate(lines[1:], start=2):
-        if not line.strip():
-            continue
-        try:
-            r, it, sec, loss = line.split(",")
-            rows.setdefault(int(r), []).append((int(it), float(sec), float(loss)))
-        except ValueError:
-            raise FileError(f"{path}:{n}", f"bad loss history row {line!r}") from None
-    return {r: tuple(np.array(col) for col in zip(*v)) for r, v in rows.items()}
-
-
-def with_history(results: list[RestartResult], history) -> list[RestartResult]:
-    """The restarts' logs continued from an earlier run's (``--resume``):
-    restart k's new rows follow its old ones, iterations and seconds
-    counting on from the old last row; the new starting row (the old best,
-    evaluated again) is left out.  Restarts only in ``history`` are kept."""
-    from dataclasses import replace
-    if not history:
-        return results
-    out, seen = [], set()
-    for r in results:
-        seen.add(r.restart)
-        if r.restart not in history:
-            out.append(r)
-            continue
-        it0, s0, l0 = history[r.restart]
-        keep = r.log_iteration > 0
-        out.append(replace(r, log_iteration=np.concatenate([it0, r.log_iteration[keep] + it0[-1]]).astype(np.int64),
-                           log_seconds=np.concatenate([s0, r.log_seconds[keep] + s0[-1]]),
-                           log_loss=np.concatenate([l0, r.log_loss[keep]])))
-    for k in sorted(set(history) - seen):
-        it0, s0, l0 = history[k]
-        out.append(RestartResult(restart=k, theta=np.zeros(0), scales=np.zeros(0), loss=float(np.min(l0)),
-                                 init_loss=float(l0[0]), iterations=int(it0[-1]), seconds=float(s0[-1]),
-                                 log_iteration=it0.astype(np.int64), log_seconds=s0, log_loss=l0,
-                                 stopped="earlier run"))
-    return sorted(out, key=lambda r: r.restart)
-
-
-def _running_min(values: np.ndarray) -> np.ndarray:
-    return np.minimum.accumulate(values) if values.size else values
-
-
-LABELLED_RESTARTS = 10  # more restarts share one legend entry
-
-
-def convergence_figure(results: list[RestartResult], title: str):
-    """The matplotlib Figure of ``convergence.png``: a labelled thin line
-    per restart ("restart k"; one "each restart" entry beyond
-    ``LABELLED_RESTARTS``) and the median across restarts in bold."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=(6.4, 4.0), dpi=100)
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
-    curves = []
-    many = len(results) > LABELLED_RESTARTS
-    for r in results:
-        if r.log_loss.size == 0:
-            continue
-        t = r.log_seconds
-        y = _running_min(r.log_loss)
-        ok = np.isfinite(y) & (y > 0)
-        if ok.any():
-            label = ("each restart" if not curves else None) if many else f"restart {r.restart}"
-            ax.step(t[ok], y[ok], where="post", linewidth=0.7, alpha=0.6, label=label)
-            curves.append((t, y))
-    if curves:
-        t_end = max(float(t[-1]) for t, _ in curves)
-        grid = np.linspace(0.0, t_end, 200) if t_end > 0 else np.array([0.0])
-        stack = []
-        for t, y in curves:
-            idx = np.searchsorted(t, grid, side="right") - 1
-            stack.append(np.where(idx >= 0, y[np.clip(idx, 0, None)], np.nan))
-        with np.errstate(all="ignore"), contextlib.suppress(Exception):
-            import warnings
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                med = np.nanmedian(np.array(stack), axis=0)
-            ok = np.isfinite(med) & (med > 0)
-            if ok.any() and len(curves) > 1:
-                ax.plot(grid[ok], med[ok], color="black", linewidth=2.2,
-                        label=f"median of {len(curves)} restarts")
-        if any(np.any(y > 0) for _, y in curves):
-            ax.set_yscale("log")
-        ax.legend(loc="upper right", fontsize=8)
-    ax.set_xlabel("seconds (kernel builds excluded)")
-    ax.set_ylabel("L2 (best so far)")
-    ax.set_title(title, fontsize=9)
-    ax.grid(True, which="both", linewidth=0.3, alpha=0.5)
-    fig.tight_layout()
-    return fig
-
-
-def _convergence_png(path: Path, results: list[RestartResult], title: str) -> None:
-    from adelta.io.atomic import atomic_path
-    fig = convergence_figure(results, title)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", metadata={"Software": None})
-
-
-@contextlib.contextmanager
-def _signals_deferred():
-    """Hold SIGINT/SIGTERM while the outputs are written; yields a list that
-    records any that arrived."""
-    got: list[int] = []
-    if threading.current_thread() is not threading.main_thread():
-        yield got
-        return
-    old = {}
-
-    def handler(signum, frame):
-        got.append(signum)
-
-    for s in (signal.SIGINT, signal.SIGTERM):
-        old[s] = signal.signal(s, handler)
-    try:
-        yield got
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-
-def _write_outputs(out: Path, shader, pruned, vec, render_img, results, summary) -> None:
-    from adelta.io.atomic import atomic_write_text
-    from adelta.io.images import write_image
-    from adelta.io.paramfile import save_params
-    save_params(out / "params.json", shader.layout, vec)
-    write_image(out / "render.png", render_img)
-    atomic_write_text(out / "fitted.adsl", fitted_source(shader, vec))
-    atomic_write_text(out / "loss.csv", _loss_csv(results))
-    _convergence_png(out / "convergence.png", results,
-                     f"{Path(shader.source.path).name}: {summary['method']}, {len(results)} restart(s)")
-    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
-    atomic_write_text(out / "fitted.glsl", export_fitted_glsl(shader, vec, pruned))
 
 
 def _project_start(layout, base, frozen, stream, quiet) -> np.ndarray:
@@ -718,8 +535,8 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
                        restarts=results, pruned=pruned_labels, interrupted=interrupted, errors=errors,
                        render=render_img, summary=summary, outdir=None if out is None else str(out))
     if out is not None:
-        with _signals_deferred() as got:
-            _write_outputs(out, shader, pruned_labels, vec, render_img, logs, summary)
+        with signals_deferred() as got:
+            write_outputs(out, shader, pruned_labels, vec, render_img, logs, summary)
         if got:
             result.interrupted = True
     if not quiet:
@@ -736,68 +553,3 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
         err.result = result
         raise err
     return result
-
-
-# ------------------------------------------------------------------ the command
-
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
-def _resume_point(args):
-    """``--resume``: the best parameters an earlier (interrupted) fit left in
-    OUTDIR, the iterations it had left of ``--iters``, and its loss history
-    (OUTDIR/loss.csv, which the resumed fit's loss.csv and convergence.png
-    continue)."""
-    params = os.path.join(args.output, "params.json")
-    if args.init is not None:
-        raise AdeltaError("--resume starts from OUTDIR/params.json; it cannot be combined with --init")
-    if not os.path.isfile(params):
-        raise FileError(params, "nothing to resume: no params.json in the output directory")
-    try:
-        with open(params, encoding="utf-8") as fh:
-            values = json.load(fh)  # read now: the fit writes a new params.json there
-    except (OSError, ValueError) as e:
-        raise FileError(params, f"cannot read the earlier fit's parameters: {e}") from None
-    if not isinstance(values, dict):
-        raise FileError(params, "the earlier fit's parameters are not a JSON object")
-    iters = args.iters
-    if iters is None and args.time_budget is None:
-        iters = DEFAULT_ITERS
-    summary_path = os.path.join(args.output, "summary.json")
-    if os.path.isfile(summary_path):
-        try:
-            with open(summary_path, encoding="utf-8") as fh:
-                summary = json.load(fh)
-        except (OSError, ValueError) as e:
-            raise FileError(summary_path, f"cannot read the earlier fit's summary: {e}") from None
-        done = summary.get("iterations", 0) if summary.get("interrupted") else 0
-        if isinstance(done, int) and done > 0 and iters is not None:
-            iters = max(1, iters - done)
-    history_path = os.path.join(args.output, "loss.csv")
-    history = read_loss_csv(history_path) if os.path.isfile(history_path) else None
-    return values, iters, history
-
-
-def cmd_fit(args) -> int:
-    """``adelta fit FILE TARGET -o OUTDIR [options]``: 0, or 130 when
-    interrupted (Ctrl-C / SIGTERM) after writing the outputs."""
-    history = None
-    if getattr(args, "resume", False):
-        args.init, args.iters, history = _resume_point(args)
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
-    try:
-        result = fit(args.file, args.target, args.output, size=args.size, iters=args.iters,
-                     restarts=args.restarts, seed=args.seed, method=args.method,
-                     random_vars=not args.no_random_vars, time_budget=args.time_budget, init=args.init,
-                     backend=args.backend, freeze=args.freeze, time=args.time, step=args.step, lr=args.lr,
-                     rv_scale=args.rv_scale, loss=args.loss, fp64=args.fp64, quiet=args.quiet, jobs=args.jobs,
-                     early_stop=not getattr(args, "no_early_stop", False), history=history,
-                     resample=args.resample)
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-    return 130 if result.interrupted else 0
-
