@@ -646,6 +646,7 @@ def _budgeted_fit_with_a_slow(disk, monkeypatch, method: str):
         return original(self, theta)
 
     monkeypatch.setattr(optimize, "_time", clock)
+    monkeypatch.setattr("adelta.fit.problem._time", clock)
     monkeypatch.setattr(optimize.Problem, method, slow)
     monkeypatch.setattr("adelta.fit.command._time", clock)
     r = fit(DISK, disk_target(disk, (16, 16)), None, iters=10**6, loss="l2", time_budget=2.0,
@@ -668,7 +669,9 @@ def test_time_budget_excludes_the_random_variable_analysis_builds(disk, monkeypa
 
 def test_a_fit_that_ran_no_iteration_fails_and_writes_nothing(disk, monkeypatch, tmp_path, capsys):
     import adelta.fit.optimize as optimize
-    monkeypatch.setattr(optimize, "_time", _FakeClock(tick=1000.0, build=0.0))
+    clock = _FakeClock(tick=1000.0, build=0.0)
+    monkeypatch.setattr(optimize, "_time", clock)
+    monkeypatch.setattr("adelta.fit.problem._time", clock)
     out = tmp_path / "out"
     with pytest.raises(AdeltaError, match="no iteration ran within --time-budget 5 s"):
         fit(DISK, disk_target(disk, (16, 16)), out, iters=100, time_budget=5.0, backend="numpy", quiet=True)
@@ -793,6 +796,7 @@ def _fit_on_a_work_clock(disk, monkeypatch, **options):
         return gradient(self, *args, **kwargs)
 
     monkeypatch.setattr(optimize, "_time", clock)
+    monkeypatch.setattr("adelta.fit.problem._time", clock)
     monkeypatch.setattr(optimize.Problem, "gradient", counted)
     return fit(DISK, disk_target(disk, (16, 16)), None, init=POOR_START, loss="l2", backend="numpy",
                quiet=True, jobs=1, **options)

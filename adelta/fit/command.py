@@ -47,7 +47,7 @@ built its kernels (loading and compiling are not counted).  Without
 ``--iters`` the iterations follow it: the restarts share the budget (each
 process runs its restarts one after the other; restart k runs until the
 time its process has left, spread over the rounds of restarts still to
-come there, or until it converges: ``optimize.budget_share``), so the
+come there, or until it converges: ``adelta.fit.schedule.budget_share``), so the
 budget is used rather than a fixed count.  With ``--iters`` (or without
 a budget: 400) each restart runs that many iterations, and the budget
 only stops restarts at their next iteration after it; a restart that

@@ -61,7 +61,7 @@ iterations follow the budget) the restarts share it: each process runs
 its restarts one after the other, in index order, and restart k runs until
 the time its process has left, spread evenly over the
 ``ceil((N - k) / jobs)`` rounds of restarts still to come there
-(``optimize.budget_share``), or until it converges; so time a restart
+(``adelta.fit.schedule.budget_share``), or until it converges; so time a restart
 leaves unused goes to the later ones.  Workers send throttled progress messages (at most
 about four a second each, plus the first and last) through a queue.
 """

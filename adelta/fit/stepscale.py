@@ -5,7 +5,7 @@ range-normalised units), whatever the image: a ring centre with range
 [0, 2] at 120 pixels of height moves 2.4 pixels per step, more than half
 of a 3.3-pixel half-width.  ``edge_motion`` measures, from two noiseless
 renders, how many pixels the edges moved between them; the optimiser
-(``optimize.Problem.step_caps``) renders each free Dirac component moved by
+(``adelta.fit.problem.Problem.step_caps``) renders each free Dirac component moved by
 one nominal step and caps that component's step so that no edge moves
 more than ``MAX_EDGE_PX`` pixels per iteration.
 

@@ -22,7 +22,7 @@ MAX_VALUE_COMPONENTS = 1 << 16  # scalar components of one variable
 # With ``elaborate(..., switchable=True)`` a ``@prunable(L)`` block runs only
 # where the uniform ``PRUNED_UNIFORM + L`` is below 0.5 (backends read a
 # missing uniform as 0: every block runs): a fit drops blocks without
-# compiling new programs (``adelta.fit.optimize.Problem.use_pruned``).
+# compiling new programs (``adelta.fit.problem.Problem.use_pruned``).
 PRUNED_UNIFORM = "__pruned."
 
 KNOWN_ANNOTATIONS = {"prunable", "animate"}
