@@ -239,7 +239,7 @@ def _hit_flag(el, sdf, ro: Val, rd: Val, t_hit, hit, t_close, e) -> int:
     that the gradient transform samples it pairwise: across a silhouette
     both rays are evaluated at one common depth, so that Δg is the change
     of one continuous function of the pixel position
-    (``adelta.transform.gradient.KernelContext.pairwise``); by the envelope
+    (``adelta.transform.context.KernelContext.pairwise``); by the envelope
     theorem dg/dθ is ∂f/∂θ at the compared point (taken on the missing
     ray's side, where the distance is smooth: inside a CSG shape it has
     creases)."""
@@ -280,7 +280,7 @@ def _mark_creases(b, start: int, hit_label) -> None:
     point (instructions from ``start`` on: the normal's masks) as interior
     creases of march ``hit_label``: the gradient transform gives them the
     ordinary Heaviside rule only where the crease gate holds
-    (``adelta.transform.gradient.KernelContext.crease_gate``)."""
+    (``adelta.transform.context.KernelContext.crease_gate``)."""
     instrs = b.program.instrs
     for k in range(start, len(instrs)):
         ins = instrs[k]

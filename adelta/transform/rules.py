@@ -7,7 +7,7 @@ fallback of the composition rule) and local reverse-mode AD live in
 
 ``GRAD_RULES`` maps every operation to a rule ``rule(ctx, k, adj)`` that
 returns ``[(operand, contribution), ...]``: the reverse-mode contributions
-of value ``k``'s adjoint to its operands.  ``ctx`` (``transform.gradient.
+of value ``k``'s adjoint to its operands.  ``ctx`` (``transform.context.
 KernelContext``) supplies the builder, the continuity facts, the neighbour
 sample of a value for the current pre-filtering kernel (``ctx.nb``).  In
 AD mode ``ctx.adelta`` is false and the rules reduce to ordinary AD: the
