@@ -66,3 +66,12 @@ def test_the_check_sees_function_level_imports():
     found = {(m, t) for m, _, t, _ in _imports()}
     assert ("adelta.translate.glsl_import", "api") in found  # imported inside import_glsl
     assert re.search(r"\| adelta\.translate\.glsl_import \| api \|", DOC.read_text())
+
+
+MAX_MODULE_LINES = 800  # docs/architecture.md: a module is one idea
+
+
+def test_no_module_is_over_800_lines():
+    long = [f"{p.relative_to(ROOT)}: {n} lines" for p in sorted((ROOT / "adelta").rglob("*.py"))
+            if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES]
+    assert not long, "split these modules:\n" + "\n".join(long)
