@@ -10,7 +10,7 @@ import sys
 
 from adelta.diagnostics import AdeltaError, FileError
 
-__all__ = ["load_shader", "load_values", "write_stdout_or_file", "run_timed", "require_finite", "all_finite",
+__all__ = ["load_shader", "load_values", "load_inputs", "write_stdout_or_file", "run_timed", "require_finite", "all_finite",
            "raise_interrupt"]
 
 
@@ -23,7 +23,7 @@ def load_shader(path):
     return Shader.load(path)
 
 
-def load_values(shader, params_path, inputs):
+def load_values(shader, params_path):
     from adelta.io.paramfile import load_params
     if params_path is None:
         return shader.layout.init_vector()
@@ -31,6 +31,16 @@ def load_values(shader, params_path, inputs):
     for w in warnings:
         print(f"{params_path}: warning: {w}", file=sys.stderr)
     return vec
+
+
+def load_inputs(args):
+    """The shader of ``args.file`` and its values (``args.params``, else the
+    file's), once ``args.output`` (where given) is checked not to be an input."""
+    shader = load_shader(args.file)
+    if args.output:
+        from adelta.io.atomic import check_output_path
+        check_output_path(args.output, [args.file] + ([args.params] if args.params else []))
+    return shader, load_values(shader, args.params)
 
 
 def write_stdout_or_file(text, out):

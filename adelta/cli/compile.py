@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import sys
 
-from adelta.cli.common import load_shader, load_values, write_stdout_or_file
+from adelta.cli.common import load_inputs, write_stdout_or_file
 
 __all__ = ["run"]
 
@@ -14,11 +14,7 @@ def run(args) -> int:
     if args.verify:
         from adelta.ir import verify
         verify.set_checking(True)
-    shader = load_shader(args.file)
-    if args.output:
-        from adelta.io.atomic import check_output_path
-        check_output_path(args.output, [args.file] + ([args.params] if args.params else []))
-    vec = load_values(shader, args.params, [args.file])
+    shader, vec = load_inputs(args)
     if args.emit == "ir":
         text = shader.emit_ir()
     elif args.emit == "opencl":

@@ -3,7 +3,7 @@ gradient map of R+G+B with respect to one parameter component."""
 
 from __future__ import annotations
 
-from adelta.cli.common import all_finite, load_shader, load_values, require_finite, run_timed
+from adelta.cli.common import all_finite, load_inputs, require_finite, run_timed
 from adelta.diagnostics import AdeltaError, FileError
 
 __all__ = ["run"]
@@ -12,11 +12,8 @@ __all__ = ["run"]
 def run(args) -> int:
     from adelta.api import parse_size
     from adelta.runtime.backend import default_backend
-    from adelta.io.atomic import check_output_path
     size = parse_size(args.size)
-    shader = load_shader(args.file)
-    check_output_path(args.output, [args.file] + ([args.params] if args.params else []))
-    vec = load_values(shader, args.params, [args.file])
+    shader, vec = load_inputs(args)
     backend = args.backend or default_backend()
     try:
         shader.layout.component(args.param)

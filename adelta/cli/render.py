@@ -3,7 +3,7 @@ or GL backend, timed with ``--repeat``/``--timings``."""
 
 from __future__ import annotations
 
-from adelta.cli.common import load_shader, load_values, require_finite, run_timed
+from adelta.cli.common import load_inputs, require_finite, run_timed
 
 __all__ = ["run"]
 
@@ -11,12 +11,9 @@ __all__ = ["run"]
 def run(args) -> int:
     from adelta.api import parse_size
     from adelta.runtime.backend import default_backend
-    from adelta.io.atomic import check_output_path
     from adelta.io.images import write_image
     size = parse_size(args.size)
-    shader = load_shader(args.file)
-    check_output_path(args.output, [args.file] + ([args.params] if args.params else []))
-    vec = load_values(shader, args.params, [args.file])
+    shader, vec = load_inputs(args)
     backend = args.backend or default_backend()
     # set up once, then the frames alone are timed (what the benchmarks time)
     with shader.frames(size, vec, backend=backend, time=args.time, fp64=args.fp64) as frames:

@@ -54,7 +54,7 @@ def fitted_source(shader, vec) -> str:
         got = layout.init_vector()
         return {p.name for p in shader.params
                 if p.name not in layout.by_name
-                or not np.array_equal(got[shader.layout.offsets[p.name]:][:p.size], values(p))}
+                or not np.array_equal(got[layout.offsets[p.name]:layout.offsets[p.name] + p.size], values(p))}
 
     whole: set[str] = set()
     out = build(whole)
