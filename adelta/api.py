@@ -7,9 +7,10 @@
     >>> shader.info()                                      # parameters and Dirac flags
 
 The command line (``adelta.cli``) is a thin layer over this module.  Images
-are numpy arrays with the top row first, as files store them; internally
-backends work bottom row first (Shadertoy's ``fragCoord``), and this
-module flips at the boundary.
+are numpy arrays with the top row first, as files store them; backends
+work bottom row first (Shadertoy's ``fragCoord``), and every evaluation
+goes through ``Shader.evaluator`` (``adelta.runtime.evaluator``), which
+converts between the two (``adelta.runtime.backend.to_image``/``from_image``).
 
 Parameter values may be given as ``None`` (the file's initial values), a
 dict in the parameter-file shape (``{"center": [0.5, 0.5]}``), or a flat
@@ -32,7 +33,8 @@ from adelta.params import (ParamInfo, ParamLayout, count, finite_number, parse_r
                            seed_value)
 from adelta.ir.continuity import Continuity, analyse
 from adelta.ir.passes import rebuild
-from adelta.runtime.backend import EvalInputs, default_backend, get_backend
+from adelta.runtime.backend import default_backend, get_backend
+from adelta.runtime.evaluator import Evaluator
 from adelta.sampling import DEFAULT_RV_SCALE
 
 if TYPE_CHECKING:  # imported where used: loading a shader needs neither
@@ -77,13 +79,11 @@ def as_size(size) -> tuple[int, int]:
 
 
 class Frames:
-    """``Shader.frames`` of the numpy and OpenCL backends."""
+    """``Shader.frames`` of the numpy and OpenCL backends: one evaluator,
+    one parameter vector."""
 
-    def __init__(self, program: Program, size, inputs: EvalInputs, backend, fp64: bool = False):
-        self.program, self.inputs, self.backend = program, inputs, backend
-        self.width, self.height = size
-        self.dtype = np.float64 if fp64 else np.float32
-        self._view = not fp64 and hasattr(backend, "image")
+    def __init__(self, evaluator, theta):
+        self.evaluator, self.theta = evaluator, theta
 
     def __enter__(self) -> "Frames":
         return self
@@ -92,14 +92,7 @@ class Frames:
         pass
 
     def render(self) -> np.ndarray:
-        w, h = self.width, self.height
-        if self._view:
-            return self.backend.image(self.program, w, h, self.inputs, dtype=self.dtype)  # the kernel's planes
-        out = self.backend.evaluate(self.program, w, h, self.inputs, dtype=self.dtype)
-        img = np.empty((h, w, 3), dtype=np.float32)  # one allocation: the flip and interleave in one copy
-        for k, c in enumerate("rgb"):
-            img[:, :, k] = out[c][::-1]
-        return img
+        return self.evaluator.render(self.theta)
 
 
 @dataclass
@@ -209,8 +202,18 @@ class Shader:
         from adelta.ir.uniforms import values
         return values(width, height, time)
 
-    def _inputs(self, size, params, time, **kw) -> EvalInputs:
-        return EvalInputs(params=self.values(params), uniforms=self.uniforms(size[0], size[1], time), **kw)
+    def evaluator(self, size, backend: str = "numpy", time: float = 0.0, fp64: bool = False,
+                  program: Program | None = None) -> Evaluator:
+        """The one way to evaluate this shader's programs at ``size`` on
+        ``backend`` (numpy or opencl; ImportError where that backend's
+        library is missing): renders, gradient maps and totals, with the
+        Shadertoy uniforms of this size and ``time``, in fp32 (or
+        ``fp64``), pictures top row first (``adelta.runtime.evaluator``).
+        ``program``: the forward program ``render`` evaluates (default the
+        shader's)."""
+        size = as_size(size)
+        return Evaluator(get_backend(backend), self.program if program is None else program, size,
+                         self.uniforms(size[0], size[1], time), np.float64 if fp64 else np.float32)
 
     def render(self, size, params=None, backend: str = "numpy", time: float = 0.0,
                fp64: bool = False) -> np.ndarray:
@@ -233,7 +236,7 @@ class Shader:
         if backend == "gl":
             from adelta.runtime.gl import gl_frames
             return gl_frames(self, size, params, time)
-        return Frames(self.program, size, self._inputs(size, params, time), get_backend(backend), fp64)
+        return Frames(self.evaluator(size, backend, time, fp64), self.values(params))
 
     def gradient_program(self, wrt: list[Wrt], method: str = "adelta", random_vars: bool = False) -> Program:
         key = (tuple(wrt), method, random_vars)
@@ -372,32 +375,25 @@ class Shader:
         rv_default, rv_overrides = checked(lambda _, v: parse_rv_scale(v), "rv_scale", rv_scale)
         w, h = size = as_size(size)
         vec = self.values(params)
-        dtype = np.float64 if fp64 else np.float32
-        be = get_backend(backend)
+        ev = self.evaluator(size, backend, time, fp64)
         scales = None
         if random_vars:
             from adelta.sampling import initial_scales
             scales = initial_scales(self, size, vec, rv_default, rv_overrides, backend=backend, time=time)
         if method in ("adelta", "ad"):
+            wrt = Wrt(Op.PARAM, comp)
             if seeds is None:  # d(R+G+B): seeds of one folded into the program, nothing to upload
-                prog = self._unit_seed_program(Wrt(Op.PARAM, comp), method, random_vars)
-                seed_arrays = None
+                prog = self._unit_seed_program(wrt, method, random_vars)
             else:
-                prog = self.gradient_program([Wrt(Op.PARAM, comp)], method, random_vars)
-                seed_arrays = {c: np.ascontiguousarray(seeds[c][::-1]).astype(dtype) for c in "rgb"}
-            inputs = EvalInputs(vec, self.uniforms(w, h, time), scales=scales, seed=seed,
-                                iteration=0, seeds=seed_arrays)
-            out = be.evaluate(prog, w, h, inputs, dtype=dtype)[Wrt(Op.PARAM, comp).name]
-            return out[::-1] if out.dtype == np.float32 else out[::-1].astype(np.float32)
+                prog = self.gradient_program([wrt], method, random_vars)
+            out = ev.gradient(prog, vec, seeds, [wrt.name], scales=scales, seed=seed, reduce=False)[wrt.name]
+            return out.astype(np.float32, copy=False)
         forward = self.forward_program(random_vars)
-        weights = np.ones((h, w, 3), dtype) if seeds is None else \
-            np.stack([np.ascontiguousarray(seeds[c][::-1]).astype(dtype) for c in "rgb"], axis=-1)
+        weights = None if seeds is None else np.stack([np.asarray(seeds[c]) for c in "rgb"], axis=-1).astype(ev.dtype)
 
         def colour_sum(v):
-            inputs = EvalInputs(v, self.uniforms(w, h, time), scales=scales, seed=seed)
-            out = be.evaluate(forward, w, h, inputs, dtype=dtype)
-            img = np.stack([out["r"], out["g"], out["b"]], axis=-1).astype(np.float64)
-            return np.sum(img * weights, axis=-1)
+            img = ev.render(v, forward, scales=scales, seed=seed, image_dtype=np.float64)
+            return np.sum(img, axis=-1) if weights is None else np.sum(img * weights, axis=-1)
 
         width = self.range_widths()  # steps are range-normalised: parameter units = step * width
         if method == "fd":
@@ -414,7 +410,7 @@ class Shader:
                 diff = colour_sum(vec + hstep * width * delta) - colour_sum(vec - hstep * width * delta)
                 g += diff / (2 * hstep * width[comp]) * delta[comp]
             g /= samples
-        return np.ascontiguousarray(g[::-1]).astype(np.float32)
+        return g.astype(np.float32)
 
     # ------------------------------------------------------------ export
 

@@ -95,7 +95,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from adelta.diagnostics import AdeltaError
-from adelta.runtime.backend import EvalInputs
 from adelta.ir.ops import Op
 from adelta.ir.program import Builder, Instr, Program
 from adelta.params import parse_rv_scale
@@ -178,14 +177,15 @@ def adelta_program_with_axis(forward: Program, wrt) -> Program:
 # ------------------------------------------------------------------ the metric
 
 class _Evaluator:
+    """The metric's evaluations: the shader's evaluator (``Shader.evaluator``)
+    on the jittered programs, at range-normalised points ``x``; images and
+    maps R+G+B, HxW float64, top row first."""
+
     def __init__(self, shader, size, backend: str, fp64: bool, time: float, random_vars: bool = False):
-        from adelta.runtime.backend import get_backend
         self.shader = shader
         self.w, self.h = size
-        self.backend = get_backend(backend)
-        self.dtype = np.float64 if fp64 else np.float32
-        self.uniforms = shader.uniforms(self.w, self.h, time)
         self.forward = jittered(shader.forward_program(random_vars))
+        self.evaluator = shader.evaluator(size, backend, time, fp64, program=self.forward)
         self.scales = None  # random-variable scales (parameter units), with random_vars
         lo, hi = shader.layout.lo_hi()
         bounded = np.isfinite(lo) & np.isfinite(hi)
@@ -193,7 +193,7 @@ class _Evaluator:
         self.width = np.where(bounded, hi - lo, 1.0)
         self.n = shader.layout.size
         self._programs: dict = {}
-        self.ones = {c: np.ones((self.h, self.w), self.dtype) for c in "rgb"}
+        self.ones = np.ones((self.h, self.w, 3))
 
     def theta(self, x):
         return self.lo + self.width * np.asarray(x, dtype=np.float64)
@@ -201,20 +201,13 @@ class _Evaluator:
     def x_of(self, theta):
         return (np.asarray(theta, dtype=np.float64) - self.lo) / self.width
 
-    def _uni(self, ox, oy):
-        u = dict(self.uniforms)
-        u[OX], u[OY] = float(ox), float(oy)
-        return u
-
-    def _inputs(self, x, ox, oy, noise: int, **extra) -> EvalInputs:
-        return EvalInputs(self.theta(x), self._uni(ox, oy), scales=self.scales, iteration=noise, **extra)
-
     def image(self, x, ox, oy, noise: int = 0) -> np.ndarray:
-        """R+G+B, [H, W] bottom row first, float64; ``noise``: the random
-        variables' draw (their iteration), where there are any."""
-        out = self.backend.evaluate(self.forward, self.w, self.h, self._inputs(x, ox, oy, noise),
-                                    dtype=self.dtype)
-        return out["r"].astype(np.float64) + out["g"] + out["b"]
+        """R+G+B, [H, W] top row first, float64, the pixels offset by (ox,
+        oy); ``noise``: the random variables' draw (their iteration), where
+        there are any."""
+        img = self.evaluator.render(self.theta(x), scales=self.scales, iteration=noise,
+                                    uniforms={OX: float(ox), OY: float(oy)}, image_dtype=np.float64)
+        return img.sum(axis=-1)
 
     def grad_program(self, method):
         prog = self._programs.get(method)
@@ -233,8 +226,9 @@ class _Evaluator:
     def directional(self, method, x, d_theta, ox, oy, noise: int = 0):
         """(grad_theta(R+G+B) . d_theta per pixel, axis map or None)."""
         prog, names = self.grad_program(method)
-        inputs = self._inputs(x, ox, oy, noise, seeds=self.ones)
-        out = self.backend.evaluate(prog, self.w, self.h, inputs, dtype=self.dtype)
+        axis = ["axis"] if any(n == "axis" for n, _ in prog.outputs) else []
+        out = self.evaluator.gradient(prog, self.theta(x), self.ones, names + axis, scales=self.scales,
+                                      iteration=noise, uniforms={OX: float(ox), OY: float(oy)}, reduce=False)
         acc = np.zeros((self.h, self.w))
         for name, di in zip(names, d_theta):
             if di != 0.0:
@@ -451,7 +445,6 @@ def gradient_error(shader_path_or_shader, size, params=None, method: str = "adel
                         samples_lhs=samples_lhs, size=(ev.w, ev.h), half_length=half_length,
                         step=best_step, errors_by_step=errors_by_step,
                         standard_errors_by_step=ses_by_step, non_finite_steps=problems,
-                        rhs=np.ascontiguousarray(rhs[::-1]) if keep_maps else None,
-                        lhs=np.ascontiguousarray(lhs[::-1]) if keep_maps else None,
+                        rhs=rhs if keep_maps else None, lhs=lhs if keep_maps else None,
                         rv_scales=None if ev.scales is None else {
                             name: float(v) for name, v in zip(shader.layout.component_names, ev.scales) if v})

@@ -29,7 +29,6 @@ def supersampled_difference(shader, comp: str, size, k: int = 8, h: float = 2e-2
     difference of a plain k x k render is quantised: off by up to
     1/(2 k v h) of the edge's term for an edge moving v pixels per unit
     (with k = 6 and a move of 0.2 px, 40%); the lattice divides that by M."""
-    from adelta.runtime.backend import EvalInputs, get_backend
     from adelta.evaluate.metric import OX, OY, jittered
 
     base = shader.layout.init_vector()
@@ -37,9 +36,7 @@ def supersampled_difference(shader, comp: str, size, k: int = 8, h: float = 2e-2
     e[shader.layout.component(comp)] = h
     w, hh = size[0] * k, size[1] * k
     if jitter > 1:
-        program = jittered(shader.program)
-        uniforms = shader.uniforms(w, hh, 0.0)
-        runner = get_backend(backend)
+        evaluator = shader.evaluator((w, hh), backend, program=jittered(shader.program))
 
     def image(v):
         if jitter <= 1:
@@ -47,9 +44,7 @@ def supersampled_difference(shader, comp: str, size, k: int = 8, h: float = 2e-2
         else:
             im = 0.0
             for ox, oy in lattice_offsets(jitter):
-                inputs = EvalInputs(params=shader.values(v), uniforms={**uniforms, OX: ox, OY: oy})
-                out = runner.evaluate(program, w, hh, inputs)
-                im = im + np.stack([np.asarray(out[c], np.float64)[::-1] for c in "rgb"], -1)
+                im = im + evaluator.render(shader.values(v), uniforms={OX: ox, OY: oy}, image_dtype=np.float64)
             im = im / jitter
         return im.reshape(size[1], k, size[0], k, -1).mean(axis=(1, 3)).sum(-1)
     return (image(base + e) - image(base - e)) / (2 * h)

@@ -15,7 +15,6 @@ from adelta.fit.config import METHODS, FitConfig, NonFiniteError
 from adelta.fit.loss import L2Loss, make_loss
 from adelta.fit.schedule import CALIBRATION_TRIES
 from adelta.ir.ops import Op
-from adelta.runtime.backend import EvalInputs
 from adelta.transform.gradient import Wrt
 
 __all__ = ["Problem"]
@@ -27,7 +26,6 @@ class Problem:
 
     def __init__(self, config: FitConfig, target: np.ndarray, shader=None):
         from adelta.api import DEFAULT_RV_SCALE, Shader
-        from adelta.runtime.backend import get_backend
         if config.method not in METHODS:
             raise AdeltaError(f"unknown method '{config.method}' (choose {', '.join(METHODS)})")
         self.config = config
@@ -38,19 +36,17 @@ class Problem:
         target = np.asarray(target, dtype=np.float64)
         if target.shape != (self.height, self.width, 3):
             raise ValueError(f"target shape {target.shape} does not match size {config.size}")
-        # Backends work bottom row first; so does every array in here.
-        self.target = np.ascontiguousarray(target[::-1])
+        # Every image in here is a picture, top row first, as the evaluator gives them.
+        self.target = target
         self.loss = make_loss(config.loss, self.target)
         self.l2 = self.loss if isinstance(self.loss, L2Loss) else L2Loss(self.target)
         try:
-            self.backend = get_backend(config.backend)
+            self.evaluator = self.shader.evaluator(config.size, config.backend, config.time,
+                                                   config.dtype == np.float64)
         except ImportError as exc:
             raise AdeltaError(f"the {config.backend} backend is not available ({exc}); "
                               "try --backend numpy") from None
-        self.dtype = config.dtype
-        self._seeds = None   # ``_seed_planes``
-        self._base_uniforms = self.shader.uniforms(self.width, self.height, config.time)
-        self.uniforms = dict(self._base_uniforms)
+        self.switches: dict = {}   # the pruning switches' uniforms (``use_pruned``)
 
         layout = self.shader.layout
         self.layout = layout
@@ -104,8 +100,7 @@ class Problem:
         switches on (the programs are built once, ``switchable``)."""
         from adelta.sema.lower import PRUNED_UNIFORM
         self.pruned = frozenset(labels)
-        self.uniforms = dict(self._base_uniforms)
-        self.uniforms.update({PRUNED_UNIFORM + label: 1.0 for label in self.pruned})
+        self.switches = {PRUNED_UNIFORM + label: 1.0 for label in self.pruned}
         self._cached = None
 
     def prune(self, theta) -> list[str]:
@@ -257,7 +252,7 @@ class Problem:
 
     def render(self, theta, scales=None, noise_seed: int = 0, iteration: int = 0,
                ctx: tuple[int, int] = (0, 0)) -> np.ndarray:
-        """HxWx3 float64, bottom row first; noise when ``scales`` is given."""
+        """HxWx3 float64, top row first; noise when ``scales`` is given."""
         noisy = scales is not None and self.random_vars
         key = np.asarray(theta, dtype=np.float64).tobytes()
         if not noisy and self._cached is not None and self._cached[0] == key:
@@ -270,22 +265,18 @@ class Problem:
 
     def _evaluate(self, program, theta, scales=None, noise_seed: int = 0, iteration: int = 0,
                   ctx: tuple[int, int] = (0, 0)) -> np.ndarray:
-        """``program``'s image at ``theta`` (HxWx3 float64, bottom row first);
+        """``program``'s image at ``theta`` (HxWx3 float64, top row first);
         ``NonFiniteError`` on NaN/Inf."""
         noisy = scales is not None
-        inputs = EvalInputs(params=np.asarray(theta, dtype=np.float64), uniforms=self.uniforms,
-                            scales=np.asarray(scales, dtype=np.float64) if noisy else None,
-                            seed=noise_seed, iteration=iteration)
-        out = self.backend.evaluate(program, self.width, self.height, inputs, dtype=self.dtype)
-        img = np.stack([out["r"], out["g"], out["b"]], axis=-1).astype(np.float64)
+        img = np.ascontiguousarray(self.evaluator.render(theta, program, scales, noise_seed, iteration,
+                                                         self.switches, image_dtype=np.float64))
         if not np.isfinite(img).all():
             bad = ~np.isfinite(img).all(axis=-1)
-            ys, xs = np.nonzero(bad)
-            y_top = self.height - 1 - int(ys[0])
+            ys, xs = np.nonzero(bad)   # the first in reading order
             raise NonFiniteError(
                 f"{self._where(ctx)}: the {'noisy ' if noisy else ''}render has NaN or infinite "
                 f"values at {int(bad.sum())} of {bad.size} pixels (first at x={int(xs[0])}, "
-                f"y={y_top} from the top) with parameters {self.describe(theta)}")
+                f"y={int(ys[0])} from the top) with parameters {self.describe(theta)}")
         return img
 
     def warm_up(self, theta) -> None:
@@ -324,13 +315,6 @@ class Problem:
         ends = [e for e in ends if e is not None]
         return min(ends) if ends else None
 
-    def _seed_planes(self) -> dict[str, np.ndarray]:
-        """dL/d(colour) planes, kept across iterations and allocated as the
-        backend reads them in place (``input_array``)."""
-        if self._seeds is None:
-            self._seeds = {c: self.backend.input_array((self.height, self.width), self.dtype) for c in "rgb"}
-        return self._seeds
-
     def gradient(self, theta, scales, stage: int, noise_seed: int, iteration: int,
                  rng: np.random.Generator, ctx) -> np.ndarray:
         """dLoss_stage / dz for the Adam variables z at (theta, scales)."""
@@ -340,14 +324,8 @@ class Problem:
         if method in ("adelta", "ad"):
             img = self.render(theta, scales, noise_seed, iteration, ctx)
             _, gimg = self.loss.value_and_grad(img, stage)
-            seeds = self._seed_planes()
-            for k, c in enumerate("rgb"):
-                np.copyto(seeds[c], gimg[:, :, k], casting="same_kind")
-            inputs = EvalInputs(params=np.asarray(theta, dtype=np.float64), uniforms=self.uniforms,
-                                scales=np.asarray(scales, dtype=np.float64), seed=noise_seed,
-                                iteration=iteration, seeds=seeds)
-            out = self.backend.evaluate(self.grad_program, self.width, self.height, inputs,
-                                        dtype=self.dtype, reduce=True)
+            out = self.evaluator.gradient(self.grad_program, theta, gimg, self.grad_names, scales,
+                                          noise_seed, iteration, self.switches)
             g = np.array([out[name] for name in self.grad_names], dtype=np.float64)
             if not np.isfinite(g).all():
                 names = self.var_names()

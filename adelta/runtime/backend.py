@@ -10,8 +10,14 @@ Arrays are ``[y, x]`` with ``y = 0`` the bottom row (Shadertoy's
 ``inputs.seeds`` as much as the outputs); ``reduce=True`` returns each
 output summed over the image instead (a float).  ``input_array(shape,
 dtype)`` gives an array to fill and pass as an input (a backend may keep it
-aligned for its kernels).  Images turn top-row-first only in
-``adelta.api`` (files and the user's arrays).
+aligned for its kernels).
+
+Pictures (files, the user's arrays, targets, gradient seeds and maps) are
+top row first.  The two orders meet in one place, the pair below:
+:func:`to_image` (backend planes -> a picture) and :func:`from_image` (a
+picture -> backend planes); everyone above the backends goes through them,
+most through ``adelta.runtime.evaluator.Evaluator`` (what
+``Shader.evaluator`` gives).
 
 Backends: ``numpy`` (the reference interpreter, ``adelta.runtime.numpy``)
 and ``opencl`` (``adelta.runtime.opencl``, kernels on PoCL), made once per
@@ -29,7 +35,7 @@ import numpy as np
 
 from adelta.diagnostics import AdeltaError
 
-__all__ = ["EvalInputs", "Backend", "get_backend", "default_backend", "BACKENDS"]
+__all__ = ["EvalInputs", "Backend", "get_backend", "default_backend", "BACKENDS", "to_image", "from_image"]
 
 BACKENDS = ("opencl", "numpy")
 
@@ -54,6 +60,57 @@ class Backend(Protocol):
                  outputs=None, reduce: bool = False) -> dict: ...
 
     def input_array(self, shape, dtype=np.float32) -> np.ndarray: ...
+
+
+def to_image(planes, dtype=None) -> np.ndarray:
+    """The picture of backend planes: an HxW plane (bottom row first) as
+    HxW top row first, a list of N planes as HxWxN (pixel-interleaved).
+
+    The flip costs no copy where it can: one plane comes back as a
+    reversed view; N planes of one dtype, evenly spaced in one allocation
+    (as the OpenCL runtime allocates its outputs), as a strided view of
+    that block.  Otherwise (or to change the dtype to ``dtype``) it is one
+    copy, the flip and the interleave together."""
+    if not isinstance(planes, (list, tuple)):
+        plane = planes[::-1]
+        return plane if dtype is None or plane.dtype == dtype else plane.astype(dtype)
+    first = planes[0]
+    h, w = first.shape
+    dtype = first.dtype if dtype is None else np.dtype(dtype)
+    if h and w and first.dtype == dtype and all(
+            p.shape == (h, w) and p.dtype == dtype and p.flags.c_contiguous for p in planes):
+        starts = [p.__array_interface__["data"][0] for p in planes]
+        step = starts[1] - starts[0] if len(planes) > 1 else first.nbytes
+        base = first.base
+        if step > 0 and step % first.itemsize == 0 and base is not None and \
+                all(p.base is base for p in planes) and \
+                all(b - a == step for a, b in zip(starts, starts[1:])):
+            return np.lib.stride_tricks.as_strided(
+                first[::-1], shape=(h, w, len(planes)),
+                strides=(-w * first.itemsize, first.itemsize, step))
+    img = np.empty((h, w, len(planes)), dtype=dtype)
+    for k, p in enumerate(planes):
+        img[:, :, k] = p[::-1]
+    return img
+
+
+def from_image(image, out=None, dtype=np.float32):
+    """Backend planes (bottom row first) of a picture (top row first): an
+    HxW array gives one plane, an HxWxN array a list of N.  With ``out``
+    (a plane or a list of them, e.g. from ``input_array``) the values are
+    written there, the flip in the copy; otherwise new ``dtype`` arrays."""
+    image = np.asarray(image)
+    if image.ndim == 2:
+        if out is None:
+            return np.ascontiguousarray(image[::-1]).astype(dtype, copy=False)
+        np.copyto(out, image[::-1], casting="same_kind")
+        return out
+    n = image.shape[2]
+    if out is None:
+        return [np.ascontiguousarray(image[::-1, :, k]).astype(dtype, copy=False) for k in range(n)]
+    for k in range(n):
+        np.copyto(out[k], image[::-1, :, k], casting="same_kind")
+    return list(out)
 
 
 _MADE: dict[str, Backend] = {}

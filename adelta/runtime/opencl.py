@@ -541,8 +541,9 @@ class OpenCLRuntime:
         straight into them, no copy and no shared state between calls)."""
         cl, images = self._cl, []
         flags = cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR
-        # outputs of one host type are planes of one block (``image`` hands
-        # three of them back as one HxWx3 view), each at the device's base
+        # outputs of one host type are planes of one block (so that
+        # ``adelta.runtime.backend.to_image`` hands three of them back as one
+        # HxWx3 view, no copy), each at the device's base
         # address alignment (PoCL copies a misaligned host array, see
         # ``_host_buffer``)
         planes: dict[np.dtype, list] = {}
@@ -558,14 +559,6 @@ class OpenCLRuntime:
         for host in hosts:
             images.append((host, cl.Buffer(self.context, flags, hostbuf=host)))
         return images
-
-    def image(self, program: Program, width: int, height: int, inputs: EvalInputs,
-              dtype=np.float32, channels=("r", "g", "b")) -> np.ndarray:
-        """The image, HxWx3 top row first, as a view of the three output
-        planes the kernel wrote (no copy: the planes lie one after the
-        other in one block)."""
-        out = self.evaluate(program, width, height, inputs, dtype, outputs=list(channels))
-        return planes_as_image([out[c] for c in channels])
 
     def _finish_images(self, source: KernelSource, images) -> dict:
         """Map each output buffer once (OpenCL's hand-back of a
@@ -675,26 +668,6 @@ def _by_name(source: KernelSource, images) -> dict:
 
 def _host_dtype(ir_type: str, dtype) -> np.dtype:
     return {"f": np.dtype(dtype), "i": np.dtype(np.int32), "b": np.dtype(np.uint8)}[ir_type]
-
-
-def planes_as_image(planes: list[np.ndarray]) -> np.ndarray:
-    """HxWxN, top row first, from N HxW planes bottom row first: a strided
-    view where the planes are evenly spaced in one allocation (as the
-    runtime allocates them), otherwise a copy."""
-    first = planes[0]
-    h, w = first.shape
-    if h and w and all(p.shape == (h, w) and p.dtype == first.dtype and p.flags.c_contiguous
-                       for p in planes):
-        starts = [p.__array_interface__["data"][0] for p in planes]
-        step = starts[1] - starts[0] if len(planes) > 1 else first.nbytes
-        base = first.base
-        if step > 0 and step % first.itemsize == 0 and base is not None and \
-                all(p.base is base for p in planes) and \
-                all(b - a == step for a, b in zip(starts, starts[1:])):
-            return np.lib.stride_tricks.as_strided(
-                first[::-1], shape=(h, w, len(planes)),
-                strides=(-w * first.itemsize, first.itemsize, step))
-    return np.stack([p[::-1] for p in planes], axis=-1)
 
 
 def _ir_array(host: np.ndarray, ir_type: str) -> np.ndarray:
