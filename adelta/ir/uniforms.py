@@ -1,7 +1,8 @@
 """The Shadertoy uniforms, listed once.
 
 Every layer that knows them reads this table: the elaborator (their types
-and the IR leaves of their components, ``adelta.sema.lower``), the values a
+and the IR leaves of their components, ``adelta.sema.lower``; the texture
+uniforms it refuses, ``TEXTURES``), the values a
 render gives them (``values``: ``Shader.uniforms``, every backend), and the
 GL prologue and uniform values of the exported GLSL's renderer
 (``adelta.runtime.gl``).  A component is one scalar leaf of the IR,
@@ -40,8 +41,14 @@ SHADERTOY: tuple[Uniform, ...] = (
 )
 BY_NAME = {u.name: u for u in SHADERTOY}
 
-# Declared for pasted Shadertoy code that names them, though the language
-# has no textures (the elaborator refuses them by name).
+# The texture uniforms, what the elaborator calls each when it refuses it
+# by name (the language has no textures); the arrays among them are
+# declared in the GL prologue for pasted Shadertoy code that names them.
+TEXTURES = {
+    **{f"iChannel{i}": "texture channels (iChannel0..3)" for i in range(4)},
+    "iChannelResolution": "texture channels (iChannelResolution)",
+    "iChannelTime": "texture channels (iChannelTime)",
+}
 TEXTURE_DECLARATIONS = ("uniform float iChannelTime[4];", "uniform vec3 iChannelResolution[4];")
 
 

@@ -63,10 +63,11 @@ class Backend(Protocol):
 
 
 def to_image(planes, dtype=None) -> np.ndarray:
-    """The picture of backend planes: an HxW plane (bottom row first) as
-    HxW top row first, a list of N planes as HxWxN (pixel-interleaved).
+    """The picture of backend planes: one array, bottom row first (an HxW
+    plane, or HxWxN rows as OpenGL reads them back), as the same top row
+    first; a list of N HxW planes as HxWxN (pixel-interleaved).
 
-    The flip costs no copy where it can: one plane comes back as a
+    The flip costs no copy where it can: one array comes back as a
     reversed view; N planes of one dtype, evenly spaced in one allocation
     (as the OpenCL runtime allocates its outputs), as a strided view of
     that block.  Otherwise (or to change the dtype to ``dtype``) it is one

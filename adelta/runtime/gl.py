@@ -53,6 +53,7 @@ import numpy as np
 
 from adelta.diagnostics import AdeltaError, Diagnostic, SourceFile, Span
 from adelta.ir.uniforms import glsl_declarations, glsl_values
+from adelta.runtime.backend import to_image
 
 __all__ = ["render_gl", "gl_frames", "GLFrames", "check_strict", "gl_context", "wrap_desktop", "wrap_es",
            "GLRenderer", "INSTALL_HINT"]
@@ -327,8 +328,8 @@ class GLFrames:
         r.ctx.viewport = (0, 0, self.w, self.h)
         vao.render(vertices=3)
         img = np.empty((self.h, self.w, 3), dtype=np.float32)
-        fbo.read_into(img, components=3, dtype="f4")
-        return img[::-1]
+        fbo.read_into(img, components=3, dtype="f4")   # rows bottom first, as GL stores them
+        return to_image(img)
 
 
 _RENDERER: GLRenderer | None = None

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from adelta.diagnostics import Span
 from adelta.ir.ops import Op
 from adelta.ir.program import Builder, Program, WorkBudgetExceeded
-from adelta.ir.uniforms import SHADERTOY as SHADERTOY_UNIFORMS
+from adelta.ir.uniforms import SHADERTOY as SHADERTOY_UNIFORMS, TEXTURES
 from adelta.params import ParamInfo, BASE_SIZES
 from adelta.parser import ast as A
 from adelta.sema import builtins as B
@@ -51,12 +51,7 @@ _GLSL_TYPES = {"float": FLOAT, "int": INT, "vec3": VectorType("float", 3), "vec4
 # the Shadertoy uniforms (``adelta.ir.uniforms``): type and (leaf name, IR type) per component
 UNIFORMS: dict[str, tuple[Type, list[tuple[str, str]]]] = {
     u.name: (_GLSL_TYPES[u.glsl_type], [(c, u.kind) for c in u.components]) for u in SHADERTOY_UNIFORMS}
-UNSUPPORTED_NAMES = {
-    "iChannel0": "texture channels (iChannel0..3)", "iChannel1": "texture channels (iChannel0..3)",
-    "iChannel2": "texture channels (iChannel0..3)", "iChannel3": "texture channels (iChannel0..3)",
-    "iChannelResolution": "texture channels (iChannelResolution)",
-    "iChannelTime": "texture channels (iChannelTime)",
-}
+UNSUPPORTED_NAMES = TEXTURES   # the texture uniforms (``adelta.ir.uniforms``), refused by name
 
 
 @dataclass
