@@ -65,31 +65,25 @@ def candidates(shader, components=None) -> list[int]:
     return comps
 
 
-def _uniform_inputs(shader, size, theta, time, **kw):
-    from adelta.runtime.backend import EvalInputs
-    w, h = size
-    return EvalInputs(params=np.asarray(theta, dtype=np.float64), uniforms=shader.uniforms(w, h, time), **kw)
-
-
 def sampled_components(shader, size, theta, components=None, backend: str = "numpy",
                        time: float = 0.0) -> dict[int, bool]:
     """For each candidate component: does the image grid sample its
     discontinuities at ``theta`` (see the module docstring)?"""
-    from adelta.runtime.backend import get_backend
     from adelta.ir.ops import Op
     from adelta.transform.gradient import Wrt
     comps = candidates(shader, components)
     if not comps:
         return {}
     w, h = size
-    be = get_backend(backend)
+    ev = shader.evaluator(size, backend, time)
     wrt = [Wrt(Op.PARAM, int(i)) for i in comps]
-    ones = {c: np.ones((h, w), dtype=np.float32) for c in "rgb"}
+    names = [x.name for x in wrt]
+    ones = np.ones((h, w, 3))
     parts = []
     for method in ("adelta", "ad"):
         prog = shader.gradient_program(wrt, method, False)
-        out = be.evaluate(prog, w, h, _uniform_inputs(shader, size, theta, time, seeds=ones))
-        parts.append(np.stack([np.asarray(out[x.name], dtype=np.float64) for x in wrt]))
+        out = ev.gradient(prog, theta, ones, names, reduce=False)
+        parts.append(np.stack([np.asarray(out[n], dtype=np.float64) for n in names]))
     jump = np.abs(np.nan_to_num(parts[0] - parts[1], nan=0.0, posinf=0.0, neginf=0.0))
     width = shader.range_widths()[comps]
     total = jump.reshape(len(comps), -1).sum(axis=1) * width   # image change per range-wide move
@@ -111,17 +105,15 @@ def needed_move(shader, size, theta, component: int, backend: str = "numpy", tim
     that first change each pixel's colour, from renders along ``LADDER``
     (at ``ladder_size(size)``); None when no move in reach changes any
     pixel."""
-    from adelta.runtime.backend import get_backend
     size = ladder_size(size)
     w, h = size
-    be = get_backend(backend)
+    ev = shader.evaluator(size, backend, time)
     theta = np.asarray(theta, dtype=np.float64)
     lo, hi = shader.layout.lo_hi()
     width = float(shader.range_widths()[component])
 
     def render(vec):
-        out = be.evaluate(shader.program, w, h, _uniform_inputs(shader, size, vec, time))
-        return np.stack([np.asarray(out[c], dtype=np.float64) for c in "rgb"], axis=-1)
+        return ev.render(vec, image_dtype=np.float64)
 
     base = render(theta)
     first = np.full((h, w), np.inf)

@@ -126,12 +126,14 @@ def test_problem_evaluates_through_the_evaluator(tmp_path, backend_callers):
     path = tmp_path / "disk.adsl"
     path.write_text(DISK)
     s, truth, target = _asymmetric_target(size)
-    for method in ("adelta", "fd"):
-        problem = Problem(FitConfig(shader_path=str(path), size=size, backend="numpy", random_vars=False,
+    for method, noisy in (("adelta", True), ("adelta", False), ("fd", False)):
+        problem = Problem(FitConfig(shader_path=str(path), size=size, backend="numpy", random_vars=noisy,
                                     method=method), target)
         theta = s.layout.init_vector()
+        scales = problem.initial_scales(theta)   # adelta.sampling's measures
         problem.render(theta)
-        problem.gradient(theta, np.zeros(s.layout.size), 0, 0, 0, np.random.default_rng(0), (0, 0))
+        problem.render(theta, scales, 1, 2)
+        problem.gradient(theta, scales, 0, 0, 0, np.random.default_rng(0), (0, 0))
     assert backend_callers and set(backend_callers) == {evaluator_module.__name__}
 
 
@@ -143,6 +145,7 @@ def test_metric_and_shader_evaluate_through_the_evaluator(backend_callers):
         gradient_error(s, (12, 12), method=method, samples_rhs=2, samples_lhs=2, backend="opencl")
     s.render((8, 8), backend="opencl")
     s.grad((8, 8), "radius")
+    s.grad((8, 8), "radius", random_vars=True)
     s.grad((8, 8), "radius", method="fd")
     supersampled_difference(s, "radius", (4, 4), k=2, jitter=2, backend="numpy")
     assert backend_callers and set(backend_callers) == {evaluator_module.__name__}

@@ -27,9 +27,9 @@ Pooling and odd sizes: a level of size n is pooled to floor(n/2) by
 averaging pairs; when n is odd the last row (column) of the array is
 dropped (cropped) at that level only.  The full-resolution term still sees
 every pixel.  An axis already of length 1 is not pooled further, so tiny
-images work too.  Which row is "last" depends on the array's orientation:
-the fitting code passes arrays bottom row first (the backends' order), so
-the crop drops the top row of an odd-height image, and the last column.
+images work too.  The fitting code passes pictures (top row first, as the
+evaluator gives them), so the crop drops the bottom row of an odd-height
+image, and the right-hand column of an odd-width one.
 
 Blur: a separable Gaussian with 2*ceil(sigma)+1 taps (weights
 exp(-k^2 / (2 sigma^2)), normalised to sum 1), with zero padding outside

@@ -6,8 +6,9 @@
 
 ``Shader.evaluator`` makes one for a size, a backend, a time and a
 precision; ``Shader.render``/``frames``/``grad``, ``adelta.fit.Problem``,
-the gradient metric (``adelta.evaluate.metric``) and the references
-(``adelta.evaluate.reference``) all evaluate through it, so the inputs of
+the gradient metric (``adelta.evaluate.metric``), the references
+(``adelta.evaluate.reference``) and the random-variable scales
+(``adelta.sampling``) all evaluate through it, so the inputs of
 a program (``EvalInputs``: parameters, the Shadertoy uniforms, random
 variables' scales and noise, seeds) are assembled in one place, and the
 row order is converted in one place (``adelta.runtime.backend.to_image``

@@ -268,7 +268,7 @@ class GLFrames:
     --repeat`` and ``benchmarks/bench_backends.py``.  A frame is what a
     minimal GL loop does: bind the framebuffer, draw one triangle, read the
     float RGB back into a new array; it is returned top row first as a view
-    (no flip copy).  Uniforms are set again only when another ``GLFrames``
+    (``adelta.runtime.backend.to_image``, no flip copy).  Uniforms are set again only when another ``GLFrames``
     used the same program since.  The program and framebuffer are looked up
     in the renderer's caches each frame (a dictionary hit), so a frame after
     either was evicted rebuilds it instead of drawing with a released one.

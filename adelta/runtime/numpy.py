@@ -10,7 +10,8 @@ to bound memory.  Gradient programs (which read neighbour values through
 pixel has both neighbours on each axis.
 
 Arrays are indexed ``[y, x]`` with ``y = 0`` the bottom row (Shadertoy's
-convention, as every backend); ``adelta.api`` flips images to top-row-first.
+convention, as every backend); ``adelta.runtime.backend.to_image`` turns
+them into pictures (top row first).
 """
 
 from __future__ import annotations
