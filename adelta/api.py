@@ -25,11 +25,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from adelta.diagnostics import AdeltaError, FileError, SourceFile
+from adelta.diagnostics import AdeltaError, FileError, OptionError, SourceFile
 from adelta.ir.ops import Op
 from adelta.ir.program import Program
-from adelta.params import (ParamInfo, ParamLayout, count, finite_number, parse_rv_scale, positive_number,
-                           seed_value)
+from adelta.params import (ParamInfo, ParamLayout, checked, count, finite_number, parse_rv_scale,
+                           positive_number, seed_value)
 from adelta.ir.continuity import Continuity, analyse
 from adelta.ir.passes import rebuild
 from adelta.runtime.backend import EvalInputs, default_backend, get_backend
@@ -41,15 +41,6 @@ if TYPE_CHECKING:  # imported where used: loading a shader needs neither
 GRAD_METHODS = ("adelta", "ad", "fd", "spsa")
 DEFAULT_FD_STEP = 1e-3
 DEFAULT_SPSA_STEP = 1e-2
-
-
-def checked(rule, what: str, value):
-    """``rule(what, value)`` (an adelta.params validator), its ValueError
-    as an AdeltaError: the API refuses what the command line refuses."""
-    try:
-        return rule(what, value)
-    except ValueError as exc:
-        raise AdeltaError(str(exc)) from None
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -324,15 +315,16 @@ class Shader:
         width = self.range_widths()
         fraction = np.full(self.layout.size, float(rv_scale))
         for name, value in overrides:
-            fraction[list(self.components_of(name, "--rv-scale"))] = value
+            fraction[list(self.components_of(name, "rv_scale"))] = value
         scales = np.zeros(self.layout.size)
         rv = self.random_variable_components
         scales[rv] = fraction[rv] * width[rv]
         return scales
 
-    def components_of(self, name: str, what: str = "parameter") -> tuple[int, ...]:
+    def components_of(self, name: str, option: str | None = None) -> tuple[int, ...]:
         """Component indices of a whole parameter (``fill``) or of one
-        component (``center.x``, ``r[3]``); AdeltaError naming it otherwise."""
+        component (``center.x``, ``r[3]``); AdeltaError naming it otherwise
+        (an ``OptionError`` of ``option``, the argument that named it, when given)."""
         name = str(name).strip()
         if name in self.layout.by_name:
             off = self.layout.offsets[name]
@@ -340,7 +332,9 @@ class Shader:
         try:
             return (self.layout.component(name),)
         except KeyError as exc:
-            raise AdeltaError(f"{what}: {exc.args[0]}") from None
+            if option is None:
+                raise AdeltaError(exc.args[0]) from None
+            raise OptionError(option, f": {exc.args[0]}") from None
 
     def grad(self, size, param: str, params=None, method: str = "adelta", step: float | None = None,
              backend: str = "numpy", random_vars: bool = False, seed: int = 0, samples: int = 1,

@@ -126,5 +126,30 @@ class FileError(AdeltaError):
         return (FileError, (self.path, self.message))
 
 
+class OptionError(AdeltaError):
+    """A bad value of a library function's option ``name`` (its Python
+    parameter name: ``iters``, ``rv_scale``); ``detail`` is the text after
+    the name (``" must be an integer >= 1, got 0"``, ``": unknown parameter
+    'x'"``).  The Python API says ``iters must be ...``; the command line
+    (``adelta.cli.main``) names the flag instead: ``spelled("--iters")``."""
+
+    def __init__(self, name: str, detail: str):
+        self.name = name
+        self.detail = detail
+        super().__init__(name + detail)
+
+    def spelled(self, label: str) -> str:
+        """The message with the option called ``label``."""
+        return label + self.detail
+
+    def __reduce__(self):
+        return (OptionError, (self.name, self.detail))
+
+
+class AdeltaWarning(UserWarning):
+    """A warning of a library call made without a progress callback
+    (``adelta.fit.progress``): the command line prints it as a line."""
+
+
 def error(span: Span | None, message: str) -> AdeltaError:
     return AdeltaError(message, span)

@@ -13,7 +13,8 @@ values travel through adelta as flat float64 vectors in declaration order;
 The option-value rules (``finite_number``, ``positive_number``, ``count``,
 ``seed_value``, ``positive_numbers``, ``parse_rv_scale``) live here too: the
 command line's argparse types and the Python API check values with the same
-functions.
+functions (the API through ``checked``: an ``OptionError`` naming the Python
+parameter).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from adelta.diagnostics import Span, NO_SPAN
+from adelta.diagnostics import NO_SPAN, OptionError, Span
 
 BASE_SIZES = {"float": 1, "vec2": 2, "vec3": 3, "vec4": 4}
 SWIZZLE = "xyzw"
@@ -177,34 +178,47 @@ class ParamLayout:
                 for p in self.params}
 
 
-def parse_rv_scale(spec) -> tuple[float | None, tuple[tuple[str, float], ...]]:
-    """``--rv-scale``: a default fraction and per-parameter fractions, from
-    ``0.05``, ``"0.05,ring_tilt=2,center.x=0.1"``, ``"ring_tilt=2"`` or a
-    dict ``{"ring_tilt": 2.0}`` (key ``""`` or None: the default).  Raises
-    ValueError naming a bad entry."""
+def parse_rv_scale(spec, what: str = "") -> tuple[float | None, tuple[tuple[str, float], ...]]:
+    """A random-variable scale (``--rv-scale``, ``rv_scale=``): a default
+    fraction and per-parameter fractions, from ``0.05``,
+    ``"0.05,ring_tilt=2,center.x=0.1"``, ``"ring_tilt=2"`` or a dict
+    ``{"ring_tilt": 2.0}`` (key ``""`` or None: the default).  Raises
+    ValueError naming a bad entry (after ``what``, as every rule here)."""
     if spec is None:
         return None, ()
     if isinstance(spec, (int, float)):
-        return positive_number("--rv-scale", spec), ()
+        return positive_number(what, spec), ()
     items = list(spec.items()) if isinstance(spec, dict) else \
         [tuple(part.split("=", 1)) if "=" in part else (None, part)
          for part in str(spec).split(",") if part.strip()]
     default, named = None, []
     for name, value in items:
         if name is None or str(name).strip() == "":
-            default = positive_number("--rv-scale", value)
+            default = positive_number(what, value)
         else:
-            named.append((str(name).strip(), positive_number(f"--rv-scale {str(name).strip()}", value)))
+            label = f"{what} {str(name).strip()}".strip()
+            named.append((str(name).strip(), positive_number(label, value)))
     return default, tuple(named)
 
 
 # ---------------------------------------------------------------- option values
 #
 # One rule per kind of numeric option, shared by every command's argparse
-# ``type=`` (adelta.cli) and the Python API (adelta.api, adelta.fit).  Each
-# raises ValueError with a message that starts with ``what`` (an option name
-# such as ``--repeat``), or with "must be ..." when ``what`` is empty (argparse
-# prefixes the option itself).
+# ``type=`` (adelta.cli) and the Python API (adelta.api, adelta.fit,
+# adelta.evaluate, through ``checked``).  Each raises ValueError with a
+# message that starts with ``what`` (an option name such as ``--repeat``), or
+# with "must be ..." when ``what`` is empty (argparse prefixes the option
+# itself; ``checked`` the Python parameter's name).
+
+
+def checked(rule, name: str, value):
+    """``rule`` applied to the value of the Python parameter ``name``; its
+    ValueError as an ``OptionError`` naming ``name`` (``iters must be an
+    integer >= 1, got 0``), which the command line shows with the flag."""
+    try:
+        return rule("", value)
+    except ValueError as exc:
+        raise OptionError(name, f" {exc}") from None
 
 
 def _message(what: str, text: str) -> str:

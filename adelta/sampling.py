@@ -177,7 +177,7 @@ def initial_scales(shader, size, theta, rv_scale=None, overrides=(), components=
             fixed = shader.default_scales(1.0, overrides)
             named = set()
             for name, _ in overrides:
-                named.update(shader.components_of(name, "--rv-scale"))
+                named.update(shader.components_of(name, "rv_scale"))
             for i in named:
                 scales[i] = fixed[i]
     if components is not None:

@@ -10,8 +10,7 @@ import sys
 
 from adelta.diagnostics import AdeltaError, FileError
 
-__all__ = ["load_shader", "load_values", "load_inputs", "write_stdout_or_file", "run_timed", "require_finite", "all_finite",
-           "raise_interrupt"]
+__all__ = ["load_shader", "load_values", "load_inputs", "write_stdout_or_file", "run_timed", "require_finite", "all_finite"]
 
 
 def load_shader(path):
@@ -84,9 +83,3 @@ def require_finite(image, what, render, shader, vec, hint=None):
         raise AdeltaError(shader.non_finite_message(vec, what, render) + (hint or ""))
     print(f"adelta: warning: {int(bad.sum())} of {bad.size} pixels of the {what} are NaN or infinite",
           file=sys.stderr)
-
-
-def raise_interrupt(signum, frame):
-    """A SIGTERM handler: stop as Ctrl-C does (the commands then write what
-    they finished and exit with status 130)."""
-    raise KeyboardInterrupt

@@ -1,16 +1,16 @@
 """``adelta fit FILE TARGET -o OUTDIR [options]``: the library's
-``adelta.fit.fit`` with the command's options, SIGTERM handled like Ctrl-C
-(the outputs so far are written, exit status 130) and ``--resume``
+``adelta.fit.fit`` with the command's options, its progress printed
+(``adelta.cli.progress``), SIGTERM handled like Ctrl-C (the outputs so far
+are written, exit status 130; ``adelta.cli.signals``) and ``--resume``
 (continue an interrupted fit from OUTDIR)."""
 
 from __future__ import annotations
 
 import json
 import os
-import signal
-import threading
 
-from adelta.cli.common import raise_interrupt
+from adelta.cli.progress import ProgressPrinter
+from adelta.cli.signals import signals_deferred, terminate_as_interrupt
 from adelta.diagnostics import AdeltaError, FileError
 from adelta.fit.command import DEFAULT_ITERS, fit
 from adelta.fit.outputs import read_loss_csv
@@ -59,19 +59,16 @@ def run(args) -> int:
     history = None
     if getattr(args, "resume", False):
         args.init, args.iters, history = _resume_point(args)
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, raise_interrupt)
+    printer = ProgressPrinter("fit", quiet=args.quiet)
     try:
-        result = fit(args.file, args.target, args.output, size=args.size, iters=args.iters,
-                     restarts=args.restarts, seed=args.seed, method=args.method,
-                     random_vars=not args.no_random_vars, time_budget=args.time_budget, init=args.init,
-                     backend=args.backend, freeze=args.freeze, time=args.time, step=args.step, lr=args.lr,
-                     rv_scale=args.rv_scale, loss=args.loss, fp64=args.fp64, quiet=args.quiet, jobs=args.jobs,
-                     early_stop=not getattr(args, "no_early_stop", False), history=history,
-                     resample=args.resample)
+        with terminate_as_interrupt():
+            result = fit(args.file, args.target, args.output, size=args.size, iters=args.iters,
+                         restarts=args.restarts, seed=args.seed, method=args.method,
+                         random_vars=not args.no_random_vars, time_budget=args.time_budget, init=args.init,
+                         backend=args.backend, freeze=args.freeze, time=args.time, step=args.step,
+                         lr=args.lr, rv_scale=args.rv_scale, loss=args.loss, fp64=args.fp64, jobs=args.jobs,
+                         early_stop=not getattr(args, "no_early_stop", False), history=history,
+                         resample=args.resample, progress=printer, while_writing=signals_deferred())
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        printer.close()
     return 130 if result.interrupted else 0
-

@@ -2,7 +2,9 @@
 handler, turn every error into one message and an exit status.
 
 Every user error (bad source, bad file, bad option) is printed as one
-located message on stderr and exits with status 2, without a traceback;
+located message on stderr and exits with status 2, without a traceback
+(an ``OptionError`` of the library, which names a Python parameter such
+as ``time_budget``, is shown with its flag, ``--time-budget``);
 ``ADELTA_DEBUG=1`` shows tracebacks for debugging adelta itself.  Each
 command's handler is ``run(args)`` in its own module of this package,
 imported only when that command runs (``COMMANDS``), so that ``adelta
@@ -17,13 +19,22 @@ import sys
 import traceback
 
 from adelta.cli.parser import UsageError, build_parser
-from adelta.diagnostics import AdeltaError
+from adelta.diagnostics import AdeltaError, Diagnostic, OptionError
 
-__all__ = ["main", "COMMANDS"]
+__all__ = ["main", "COMMANDS", "flag"]
 
 # command -> the module of adelta.cli whose ``run(args)`` handles it
 COMMANDS = {"compile": "compile", "info": "info", "render": "render", "grad": "grad",
             "import": "import_glsl", "fit": "fit", "metric": "metric", "bench": "bench"}
+
+
+# (command, Python parameter) -> its flag, where that is not the parameter's name with dashes
+_FLAGS = {("import", "params"): "--param"}
+
+
+def flag(name: str, command: str | None = None) -> str:
+    """The flag of a library function's parameter: ``time_budget`` -> ``--time-budget``."""
+    return _FLAGS.get((command, name)) or "--" + name.replace("_", "-")
 
 
 def _handler(command: str):
@@ -33,6 +44,7 @@ def _handler(command: str):
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser = build_parser()
+    args = None
     try:
         args = parser.parse_args(argv)
         if args.command is None:
@@ -46,6 +58,8 @@ def main(argv=None) -> int:
     except SystemExit as e:  # -h / --help
         return int(e.code or 0) if isinstance(e.code, int) else 0
     except AdeltaError as e:
+        if isinstance(e, OptionError):  # the library names its Python parameter; the command line, the flag
+            e = AdeltaError(Diagnostic(None, e.spelled(flag(e.name, getattr(args, "command", None)))))
         print(e.format(), file=sys.stderr)
         if os.environ.get("ADELTA_DEBUG"):
             traceback.print_exc()

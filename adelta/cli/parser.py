@@ -40,7 +40,7 @@ _NEGATIVE_NUMBER = re.compile(r"^-(\.?\d|inf|nan)", re.IGNORECASE)
 
 
 def _rv_scale_text(what, text):
-    parse_rv_scale(text)  # per-parameter names are checked against the shader later
+    parse_rv_scale(text, "--rv-scale")  # per-parameter names are checked against the shader later
     return text
 
 

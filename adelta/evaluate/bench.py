@@ -43,10 +43,12 @@ with ``--dask ADDRESS``, on an existing Dask cluster
 scheduler that does not answer within ``DASK_CONNECT_TIMEOUT_S`` (5 s), or
 a malformed address, is an error naming the address (exit status 2).
 
-Progress goes to stderr as ``adelta fit`` shows it
-(``adelta.fit.command.ProgressPrinter``: a bar on a terminal, plain lines
-otherwise; ``--quiet`` silences it), counting every variant's restarts.
-Ctrl-C or SIGTERM stops the benchmark: pool workers are told to stop, get
+Nothing is printed: progress goes to a callback as ``adelta fit``'s does
+(``adelta.fit.progress``; ``adelta bench`` shows it as ``adelta fit``
+does, counting every variant's restarts), and a bad option is an
+``OptionError`` naming the Python parameter (``variants``; the command
+shows ``--variants``).
+Ctrl-C (or SIGTERM for the command) stops the benchmark: pool workers are told to stop, get
 ``INTERRUPT_GRACE_S`` (2 s) to return and are then terminated (Dask tasks
 are cancelled); the restarts that had finished are summarised and written
 as usual, the tables and the plot marked partial (``table.json``:
@@ -57,19 +59,20 @@ written atomically.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
-import sys
 import time as _time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from adelta.diagnostics import AdeltaError
+from adelta.diagnostics import OptionError
+from adelta.fit.progress import DONE, NOTE, START, Progress, reporter
 from adelta.io.atomic import atomic_path, atomic_write_text
-from adelta.params import parse_rv_scale
+from adelta.params import checked, count, parse_rv_scale, positive_numbers, seed_value
 
 PAPER_STEPS = (1e-1, 1e-2, 1e-3, 1e-4, 1e-5)
 FAMILIES = ("ours", "ours_norv", "fd", "fd_norv", "spsa", "spsa_norv", "ad")
@@ -97,7 +100,7 @@ def parse_variants(text: str, fd_steps, spsa_steps) -> list[Variant]:
             continue
         base, _, step_text = name.partition("@")
         if base not in FAMILIES:
-            raise AdeltaError(f"--variants: unknown variant '{name}' (choose {', '.join(FAMILIES)}, "
+            raise OptionError("variants", f": unknown variant '{name}' (choose {', '.join(FAMILIES)}, "
                               "optionally with @STEP for fd/spsa)")
         norv = base.endswith("_norv")
         method = {"ours": "adelta", "ours_norv": "adelta", "ad": "ad"}.get(base, base.split("_")[0])
@@ -106,20 +109,20 @@ def parse_variants(text: str, fd_steps, spsa_steps) -> list[Variant]:
                 try:
                     steps = [float(step_text)]
                 except ValueError:
-                    raise AdeltaError(f"--variants: bad step in '{name}'") from None
+                    raise OptionError("variants", f": bad step in '{name}'") from None
             else:
                 steps = list(fd_steps if method == "fd" else spsa_steps)
             for s in steps:
                 out.append(Variant(f"{base}@{s:g}", method, not norv, s, method))
         else:
             if step_text:
-                raise AdeltaError(f"--variants: '{base}' takes no step")
+                raise OptionError("variants", f": '{base}' takes no step")
             out.append(Variant(base, method, not norv and base != "ad", None, base))
     if not out:
-        raise AdeltaError("--variants: no variant given")
+        raise OptionError("variants", ": no variant given")
     names = [v.name for v in out]
     if len(set(names)) != len(names):
-        raise AdeltaError("--variants: a variant is named twice")
+        raise OptionError("variants", ": a variant is named twice")
     return out
 
 
@@ -217,12 +220,12 @@ def run_task(config, target, restart: int, x0, time_budget: float | None, contro
 def _task_control(index: int, sink):
     """A Control that reports as task ``index`` to ``sink`` (in this process)."""
     from adelta.fit.optimize import Control
-    from adelta.fit.restarts import Progress
+    from adelta.fit.progress import iteration as event
 
     class TaskControl(Control):
         def report(self, restart, iteration, seconds, loss, best, done=False):
             if sink is not None:
-                sink(Progress(index, iteration, seconds, loss, best, done))
+                sink(event(index, iteration, seconds, loss, best, done))
     return TaskControl()
 
 
@@ -323,12 +326,12 @@ def _run_dask(tasks, address: str, on_progress):
     try:
         from distributed import Client, as_completed
     except ImportError:
-        raise AdeltaError("--dask needs the 'distributed' package: pip install 'dask[distributed]'") from None
-    from adelta.fit.restarts import Progress
+        raise OptionError("dask", " needs the 'distributed' package: pip install 'dask[distributed]'") from None
+    from adelta.fit.progress import iteration
     try:
         client = Client(address, timeout=DASK_CONNECT_TIMEOUT_S)
     except (OSError, ValueError, TypeError) as exc:  # refused / timed out (OSError), a malformed address
-        raise AdeltaError(f"--dask: cannot reach the Dask scheduler at '{address}': {exc}") from None
+        raise OptionError("dask", f": cannot reach the Dask scheduler at '{address}': {exc}") from None
     results, interrupted = {}, False
     with client:
         futures = {client.submit(run_task, *args, pure=False): (index, key)
@@ -339,7 +342,7 @@ def _run_dask(tasks, address: str, on_progress):
                 r = f.result()
                 results[key] = r
                 if on_progress is not None:
-                    on_progress(Progress(index, r["iterations"], r["seconds"], r["loss"], r["loss"], True))
+                    on_progress(iteration(index, r["iterations"], r["seconds"], r["loss"], r["loss"], True))
         except KeyboardInterrupt:
             interrupted = True
             client.cancel([f for f in futures if not f.done()])
@@ -348,8 +351,8 @@ def _run_dask(tasks, address: str, on_progress):
 
 def _submit_all(tasks, jobs: int | None, dask: str | None, on_progress=None):
     """tasks: list of (key, args); returns ({key: result} of the finished
-    ones, interrupted).  ``on_progress`` gets ``adelta.fit.restarts.Progress``
-    messages whose ``restart`` is the task's index."""
+    ones, interrupted).  ``on_progress`` gets ``iteration`` events
+    (``adelta.fit.progress``) whose ``restart`` is the task's index."""
     if dask:
         return _run_dask(tasks, dask, on_progress)
     from adelta.fit.restarts import available_cores
@@ -373,33 +376,41 @@ def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4
           variants: str = DEFAULT_VARIANTS, fd_steps=PAPER_STEPS, spsa_steps=PAPER_STEPS,
           spsa_iters: int | None = None, time_budget: float | None = None, backend: str | None = None,
           seed: int = 0, jobs: int | None = None, dask: str | None = None, include_init: bool = False,
-          resamples: int = 10000, loss: str = "multiscale", fp64: bool = False, quiet: bool = True,
-          stream=None, rv_scale=None, resample: bool = False) -> BenchResult:
+          resamples: int = 10000, loss: str = "multiscale", fp64: bool = False, progress=None,
+          rv_scale=None, resample: bool = False, while_writing=None) -> BenchResult:
     """Run the benchmark (the module docstring) and write OUTDIR (``None``:
     nothing).  A KeyboardInterrupt (Ctrl-C) while the restarts run ends
-    them: the result holds the finished ones, ``interrupted`` set."""
+    them: the result holds the finished ones, ``interrupted`` set.  A bad
+    option is an ``OptionError`` naming the parameter (``restarts``).
+    Nothing is printed: ``progress(event)`` gets the events of
+    ``adelta.fit.progress`` (each iteration event's ``restart`` is the
+    index of a variant x restart task); ``while_writing`` is a context
+    manager the tables are made and written in, as ``fit`` takes it."""
     from adelta.api import Shader
     from adelta.runtime.backend import default_backend
     from adelta.fit.command import _parse_size
     from adelta.fit.optimize import FitConfig
     from adelta.fit.restarts import initial_vectors
     from adelta.io.images import read_image
-    stream = sys.stderr if stream is None else stream
-    if restarts < 1 or iters < 1:
-        raise AdeltaError("--restarts and --iters must be >= 1")
+    report = reporter(progress)
+    restarts, iters = checked(count, "restarts", restarts), checked(count, "iters", iters)
+    if spsa_iters is not None:
+        spsa_iters = checked(count, "spsa_iters", spsa_iters)
+    seed, resamples = checked(seed_value, "seed", seed), checked(count, "resamples", resamples)
+    if jobs is not None:
+        jobs = checked(count, "jobs", jobs)
+    fd_steps = checked(positive_numbers, "fd_steps", fd_steps)
+    spsa_steps = checked(positive_numbers, "spsa_steps", spsa_steps)
     t_start = _time.monotonic()
     size = _parse_size(size)
     backend = backend or default_backend()
     vlist = parse_variants(variants, fd_steps, spsa_steps)
     shader_path = str(shader_path)
     shader = Shader.load(shader_path)
-    try:
-        rv_default, rv_overrides = parse_rv_scale(rv_scale)
-    except ValueError as exc:
-        raise AdeltaError(str(exc)) from None
+    rv_default, rv_overrides = checked(lambda _, v: parse_rv_scale(v), "rv_scale", rv_scale)
     shader.default_scales(1.0, rv_overrides)  # unknown names fail here
     target = read_image(str(target_path), size=size, resample=resample,
-                        report=lambda note: stream.write(note + "\n"))
+                        report=lambda line: report(Progress(NOTE, message=line)))
     size = (target.shape[1], target.shape[0])
     base = shader.layout.init_vector()
     # the paper's protocol: restarts drawn from the whole ranges (or the `init in` intervals)
@@ -415,17 +426,11 @@ def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4
                         loss=loss, fp64=fp64, rv_scale=rv_default, rv_overrides=rv_overrides)
         for k, x0 in enumerate(inits):
             tasks.append(((v.name, k), (cfg, target, k + (0 if include_init else 1), x0, time_budget)))
-    if not quiet:
-        stream.write(f"adelta bench: {len(vlist)} variant(s) x {len(inits)} restart(s) at "
-                     f"{size[0]}x{size[1]}, {'dask ' + dask if dask else 'local pool'}\n")
-        stream.flush()
-    progress = _progress(stream, task_iters, quiet)
-    try:
-        results, interrupted = _submit_all(tasks, jobs, dask, progress)
-    finally:
-        progress.close()
-    from adelta.fit.outputs import signals_deferred
-    with signals_deferred() as got:  # from here a Ctrl-C waits for the tables
+    report(Progress(START, plan=tuple(task_iters),
+                    message=f"{len(vlist)} variant(s) x {len(inits)} restart(s) at {size[0]}x{size[1]}, "
+                            f"{'dask ' + dask if dask else 'local pool'}"))
+    results, interrupted = _submit_all(tasks, jobs, dask, report)
+    with while_writing or contextlib.nullcontext(()) as got:  # a Ctrl-C may wait for the tables
         runs = {v.name: [results[(v.name, k)] for k in range(len(inits)) if (v.name, k) in results]
                 for v in vlist}
         table = summarise(runs, vlist, resamples=resamples, seed=seed)
@@ -440,26 +445,10 @@ def bench(shader_path, target_path, outdir=None, *, size=None, restarts: int = 4
         if outdir is not None:
             write_outputs(Path(outdir), table, runs, vlist)
     interrupted = interrupted or bool(got)
-    if interrupted and not quiet:
-        where = f"; wrote {outdir} (partial)" if outdir is not None else ""
-        stream.write(f"adelta bench: interrupted after {len(results)} of {len(tasks)} restarts{where}\n")
-        stream.flush()
+    where = f"; wrote {outdir} (partial)" if outdir is not None else ""
+    report(Progress(DONE, message=f"interrupted after {len(results)} of {len(tasks)} restarts{where}"
+                    if interrupted else ""))
     return BenchResult(table, str(outdir) if outdir is not None else None, runs, interrupted)
-
-
-def _progress(stream, task_iters: list[int], quiet: bool):
-    """``adelta fit``'s progress printer over every task (variant x
-    restart) of the benchmark; iterations counted in units of the longest
-    task's, so that a variant with fewer (``--spsa-iters``) weighs as much.
-    A callable for ``_submit_all``, with the printer's ``close``."""
-    from adelta.fit.command import ProgressPrinter
-    longest = max(task_iters)
-    printer = ProgressPrinter(stream, len(task_iters), longest, None, quiet, name="bench")
-
-    def on_progress(msg):
-        printer(replace(msg, iteration=msg.iteration * longest // task_iters[msg.restart]))
-    on_progress.close = printer.close
-    return on_progress
 
 
 def summarise(runs: dict, vlist: list[Variant], resamples: int = 10000, seed: int = 0) -> dict:

@@ -94,11 +94,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from adelta.diagnostics import AdeltaError
+from adelta.diagnostics import AdeltaError, OptionError
 from adelta.runtime.backend import EvalInputs
 from adelta.ir.ops import Op
 from adelta.ir.program import Builder, Instr, Program
-from adelta.params import parse_rv_scale
+from adelta.params import checked, count, parse_rv_scale, positive_number
 
 METHODS = ("adelta", "ad", "fd", "spsa")
 DEFAULT_HALF_LENGTH = 2e-3
@@ -322,13 +322,12 @@ def gradient_error(shader_path_or_shader, size, params=None, method: str = "adel
     from adelta.api import Shader
     from adelta.runtime.backend import default_backend
     if method not in METHODS:
-        raise AdeltaError(f"--method: unknown method '{method}' (choose {', '.join(METHODS)})")
-    if samples_rhs < 1 or samples_lhs < 1:
-        raise AdeltaError("--samples-rhs and --samples-lhs must be >= 1")
-    if not (half_length > 0 and math.isfinite(half_length)):
-        raise AdeltaError("--half-length must be a positive number")
+        raise OptionError("method", f": unknown method '{method}' (choose {', '.join(METHODS)})")
+    samples_rhs = checked(count, "samples_rhs", samples_rhs)
+    samples_lhs = checked(count, "samples_lhs", samples_lhs)
+    half_length = checked(positive_number, "half_length", half_length)
     if lhs_filter not in ("axis", "box"):
-        raise AdeltaError("lhs_filter must be 'axis' or 'box'")
+        raise OptionError("lhs_filter", " must be 'axis' or 'box'")
     shader = shader_path_or_shader if isinstance(shader_path_or_shader, Shader) \
         else Shader.load(str(shader_path_or_shader))
     backend = backend or default_backend()

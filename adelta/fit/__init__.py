@@ -7,7 +7,8 @@
 Modules: ``loss`` (single- and multi-scale L2 with exact adjoints),
 ``optimize`` (Adam, the stage schedule, one restart), ``restarts``
 (starting points, the process pool), ``prune`` (``@prunable`` blocks),
-``command`` (``fit`` and the command line).
+``progress`` (the events ``fit`` reports), ``outputs`` (OUTDIR's files),
+``command`` (``fit``, the library function the ``adelta fit`` command calls).
 """
 
 from adelta.fit.command import FitResult, fit

@@ -34,9 +34,16 @@ the optimiser of ``optimize.py``, prunes ``@prunable`` blocks
                       (iterations, stopped, stop_rule: which rule stopped
                       it), and more
 
-Ctrl-C (or SIGTERM for the command) stops the restarts after their current
-iteration; the outputs are still written from the best parameters so far
-and the command exits 130 (``FitResult.interrupted`` in Python).  A NaN or
+Nothing is printed: ``fit(..., progress=f)`` reports to ``f`` the events
+of ``adelta.fit.progress`` (the command line prints them, with a bar on a
+terminal: ``adelta.cli.progress``), and a bad option is an
+``OptionError`` naming the Python parameter (``iters``), which the command
+line shows as its flag (``--iters``).
+
+A KeyboardInterrupt (Ctrl-C; the command turns SIGTERM into one) stops
+the restarts after their current iteration; the outputs are still written
+from the best parameters so far (``FitResult.interrupted``; the command
+exits 130).  A NaN or
 infinity in a render or gradient stops that restart; the outputs are still
 written from the best finite parameters, and then ``NonFiniteError`` (exit
 2) is raised with the restart, iteration and parameter values
@@ -82,19 +89,19 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-import sys
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from adelta.diagnostics import AdeltaError, FileError
+from adelta.diagnostics import AdeltaError, FileError, OptionError
 from adelta.fit.loss import LOSSES, l2
 from adelta.fit.optimize import DEFAULT_LR, METHODS, FitConfig, NonFiniteError, RestartResult
-from adelta.fit.restarts import Progress, best_result, initial_vectors, run_restarts
-from adelta.params import finite_number, integer, parse_rv_scale, positive_number
-from adelta.fit.outputs import OUTPUT_FILES, ciede2000, signals_deferred, with_history, write_outputs  # noqa: F401
+from adelta.fit.outputs import OUTPUT_FILES, ciede2000, with_history, write_outputs  # noqa: F401
+from adelta.fit.progress import DONE, NOTE, START, WARNING, Progress, reporter
+from adelta.fit.restarts import best_result, initial_vectors, run_restarts
+from adelta.params import checked, count, finite_number, parse_rv_scale, positive_number, seed_value
 
 DEFAULT_ITERS = 400
 
@@ -119,31 +126,13 @@ class FitResult:
 
 # ------------------------------------------------------------------ validation
 
-def _check_positive_int(name, value, minimum=1):
-    from adelta.api import checked
-    return checked(lambda what, v: integer(what, v, minimum), name, value)
-
-
-def _check_positive_float(name, value):
-    from adelta.api import checked
-    return checked(positive_number, name, value)
-
-
 def _parse_size(size):
-    from adelta.api import parse_size
-    if size is None:
-        return None
-    if isinstance(size, str):
-        return parse_size(size)
-    try:
-        w, h = (int(v) for v in size)
-    except (TypeError, ValueError):
-        raise AdeltaError(f"bad size {size!r}: expected (width, height) or 'WxH'") from None
-    return parse_size(f"{w}x{h}")
+    from adelta.api import as_size
+    return None if size is None else as_size(size)
 
 
 def freeze_components(layout, freeze) -> tuple[int, ...]:
-    """Component indices for ``--freeze`` names: whole parameters (``fill``)
+    """Component indices for ``freeze`` names: whole parameters (``fill``)
     or components (``center.x``, ``r[3]``)."""
     if freeze is None:
         return ()
@@ -160,7 +149,7 @@ def freeze_components(layout, freeze) -> tuple[int, ...]:
         try:
             out.add(layout.component(name))
         except KeyError as exc:
-            raise AdeltaError(f"--freeze: {exc.args[0]}") from None
+            raise OptionError("freeze", f": {exc.args[0]}") from None
     return tuple(sorted(out))
 
 
@@ -193,95 +182,9 @@ def _make_outdir(out: Path) -> None:
         raise FileError(str(out), "the output directory is not writable")
 
 
-# ------------------------------------------------------------------ progress
-
-class ProgressPrinter:
-    """Progress on a stream: a one-line bar on a terminal, plain lines every
-    ~10% (or 5 s) otherwise, headed by the command's ``name`` (``adelta
-    bench`` uses it too)."""
-
-    def __init__(self, stream, restarts: int, iters: int, time_budget: float | None, quiet: bool,
-                 callback=None, name: str = "fit"):
-        self.stream = stream
-        self.name = name
-        self.quiet = quiet
-        self.callback = callback
-        self.tty = bool(getattr(stream, "isatty", lambda: False)())
-        self.restarts = restarts
-        self.iters = iters
-        self.budget = time_budget
-        self.t0 = _time.monotonic()
-        self.clock = None   # when the first restart began iterating (kernels built)
-        self.done: dict[int, int] = {}
-        self.finished: set[int] = set()
-        self.best = math.inf
-        self.last_draw = 0.0
-        self.next_tenth = 1
-        self.last_line = self.t0
-        self.width = 0
-
-    def fraction(self) -> float:
-        if self.iters is None:   # the iterations follow the time budget
-            frac = len(self.finished) / self.restarts if self.restarts else 1.0
-        else:
-            total = self.restarts * self.iters
-            done = sum(self.iters if k in self.finished else min(v, self.iters) for k, v in self.done.items())
-            frac = done / total if total else 1.0
-        if self.budget and self.clock is not None:
-            frac = max(frac, (_time.monotonic() - self.clock) / self.budget)
-        if len(self.finished) < self.restarts:
-            frac = min(frac, 0.99)   # 100% only once every restart is done
-        return min(1.0, frac)
-
-    def __call__(self, msg: Progress) -> None:
-        if self.clock is None:
-            self.clock = _time.monotonic()
-        self.done[msg.restart] = msg.iteration
-        if msg.done:
-            self.finished.add(msg.restart)
-        if math.isfinite(msg.best):
-            self.best = min(self.best, msg.best)
-        if self.callback is not None:
-            self.callback(msg)
-        if self.quiet:
-            return
-        now = _time.monotonic()
-        frac = self.fraction()
-        elapsed = now - self.t0
-        if self.tty:
-            if now - self.last_draw < 0.1 and frac < 1.0:
-                return
-            self.last_draw = now
-            n = 24
-            filled = int(round(frac * n))
-            text = (f"{self.name} [{'#' * filled}{'-' * (n - filled)}] {frac * 100:3.0f}%  "
-                    f"restarts {len(self.finished)}/{self.restarts}  best L2 {self.best:.3e}  {elapsed:.1f} s")
-            pad = max(0, self.width - len(text))
-            self.width = len(text)
-            self.stream.write("\r" + text + " " * pad)
-            self.stream.flush()
-        else:
-            if frac * 10 >= self.next_tenth or now - self.last_line >= 5.0:
-                while self.next_tenth <= frac * 10:
-                    self.next_tenth += 1
-                self.last_line = now
-                self.stream.write(f"adelta {self.name}: {frac * 100:.0f}% ({len(self.finished)}/{self.restarts} "
-                                  f"restarts done), best L2 {self.best:.4e}, {elapsed:.1f} s\n")
-                self.stream.flush()
-
-    def close(self, text: str | None = None) -> None:
-        if self.quiet:
-            return
-        if self.tty and self.width:
-            self.stream.write("\r" + " " * self.width + "\r")
-        if text:
-            self.stream.write(text + "\n")
-        self.stream.flush()
-
-
 # ------------------------------------------------------------------ outputs
 
-def _warn_no_gradient(results: list[RestartResult], stream, method: str = "adelta") -> None:
+def no_gradient_warnings(results: list[RestartResult], method: str = "adelta") -> list[str]:
     """One warning per Dirac component whose gradient was exactly 0 at
     every iteration of some restart's first stage (``no_gradient``).
 
@@ -289,7 +192,9 @@ def _warn_no_gradient(results: list[RestartResult], stream, method: str = "adelt
     not a sampling problem a larger random-variable scale could fix: one
     line then says so and names the method that differentiates them.  Under
     ``fd``/``spsa`` the gradient is a difference of renders: the warning
-    says the step moved no pixel."""
+    says the step moved no pixel.  (The hints name the command line's
+    flags, ``--step`` and ``--rv-scale``: the ``step`` and ``rv_scale``
+    arguments of ``fit``.)"""
     silent: dict[str, list[int]] = {}
     for r in results:
         for name in r.no_gradient:
@@ -297,10 +202,10 @@ def _warn_no_gradient(results: list[RestartResult], stream, method: str = "adelt
     if method == "ad" and silent:
         names = list(silent)
         shown = ", ".join(names[:6]) + (f" and {len(names) - 6} more" if len(names) > 6 else "")
-        stream.write(f"adelta fit: warning: {len(names)} parameter component(s) ({shown}) got no "
-                     f"gradient in the first stage: plain AD (--method ad) does not differentiate "
-                     f"where a discontinuity moves; --method adelta does\n")
-        return
+        return [f"{len(names)} parameter component(s) ({shown}) got no gradient in the first stage: "
+                f"plain AD (--method ad) does not differentiate where a discontinuity moves; "
+                f"--method adelta does"]
+    out = []
     for name, which in silent.items():
         shown = ", ".join(str(k) for k in which[:8]) + (", ..." if len(which) > 8 else "")
         if method in ("fd", "spsa"):  # differences of renders: the step moved no pixel
@@ -309,11 +214,11 @@ def _warn_no_gradient(results: list[RestartResult], stream, method: str = "adelt
         else:
             why = (f"no pixel's branch changed when it moved (its discontinuities are not sampled "
                    f"there); try a larger --rv-scale {name}=S, or freeze it")
-        stream.write(f"adelta fit: warning: {name} got no gradient in the first stage of restart "
-                     f"{shown}: {why}\n")
+        out.append(f"{name} got no gradient in the first stage of restart {shown}: {why}")
+    return out
 
 
-def _project_start(layout, base, frozen, stream, quiet) -> np.ndarray:
+def _project_start(layout, base, frozen, warn) -> np.ndarray:
     """The starting vector with every free component clipped into its
     declared range (ranges are constraints of the fit), saying which."""
     base = np.array(base, dtype=np.float64)
@@ -324,9 +229,8 @@ def _project_start(layout, base, frozen, stream, quiet) -> np.ndarray:
     for i in np.nonzero(free & np.isfinite(lo))[0]:
         clipped = min(max(base[i], lo[i]), hi[i])
         if clipped != base[i]:
-            if not quiet:
-                stream.write(f"adelta fit: warning: the starting value {base[i]!r} of {names[i]} is outside "
-                             f"its range [{lo[i]!r}, {hi[i]!r}]; starting from {clipped!r}\n")
+            warn(f"the starting value {base[i]!r} of {names[i]} is outside its range "
+                 f"[{lo[i]!r}, {hi[i]!r}]; starting from {clipped!r}")
             base[i] = clipped
     return base
 
@@ -342,59 +246,64 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
         restarts: int = 1, seed: int = 0, method: str = "adelta", random_vars: bool = True,
         time_budget: float | None = None, init=None, backend: str | None = None, freeze=None,
         time: float = 0.0, step: float | None = None, lr: float = DEFAULT_LR, loss: str = "multiscale",
-        rv_scale=None,
-        fp64: bool = False, quiet: bool = False, jobs: int | None = None, prune: bool = True,
-        early_stop: bool = True, callback=None, stream=None, history=None,
-        resample: bool = False) -> FitResult:
+        rv_scale=None, fp64: bool = False, jobs: int | None = None, prune: bool = True,
+        early_stop: bool = True, progress=None, history=None, resample: bool = False,
+        while_writing=None) -> FitResult:
     """Fit the parameters of ``shader_path`` to ``target_path`` (an image
     file, or an HxWx3 array, top row first) and write OUTDIR (``None``:
     write nothing).  The keyword options are the command's (``adelta fit
     -h``); ``init`` may also be a dict or a flat vector, ``freeze`` a list
     of names, ``size`` a (width, height) pair.  ``jobs`` caps the worker
-    processes (default: one per core, at most one per restart).
-    ``callback(progress)`` receives ``adelta.fit.restarts.Progress``
-    messages in this process; raising KeyboardInterrupt from it stops the
-    fit like Ctrl-C.  ``stream`` is where progress goes (stderr).
+    processes (default: one per core, at most one per restart).  A bad
+    option is an ``OptionError`` naming the parameter (``iters must be an
+    integer >= 1, got 0``).
+
+    Nothing is printed: ``progress(event)`` receives the run's events
+    (``adelta.fit.progress``: start, iterations, warnings, done) in this
+    process; raising KeyboardInterrupt from it stops the fit like Ctrl-C.
+    Without it, warnings are Python warnings (``AdeltaWarning``).
     ``iters=None`` (the default) runs 400 iterations per restart, or with a
     ``time_budget`` lets each restart run for its share of it.
     ``early_stop=False`` (``--no-early-stop``) runs exactly ``iters``
     gradient steps per restart (or its whole share of the budget).  ``history`` (``read_loss_csv`` of an
     earlier run, as ``--resume`` passes it): loss.csv and convergence.png
-    continue it."""
+    continue it.  ``while_writing``: a context manager the outputs are
+    written in (``adelta fit`` holds SIGINT and SIGTERM there, so that an
+    interrupt cannot leave old and new files mixed); what it yields is
+    true when an interrupt arrived meanwhile (``FitResult.interrupted``)."""
     from adelta.api import Shader
     from adelta.runtime.backend import default_backend
     from adelta.io.images import read_image
     t_start = _time.monotonic()
-    stream = sys.stderr if stream is None else stream
+    report = reporter(progress)
+
+    def warn(message, where=None):
+        report(Progress(WARNING, message=message, where=where))
 
     # ---- options
     if iters is not None:
-        iters = _check_positive_int("--iters", iters)
-    restarts = _check_positive_int("--restarts", restarts)
-    seed = _check_positive_int("--seed", seed, minimum=0)
+        iters = checked(count, "iters", iters)
+    restarts = checked(count, "restarts", restarts)
+    seed = checked(seed_value, "seed", seed)
     if jobs is not None:
-        jobs = _check_positive_int("--jobs", jobs)
+        jobs = checked(count, "jobs", jobs)
     if method not in METHODS:
-        raise AdeltaError(f"--method: unknown method '{method}' (choose {', '.join(METHODS)})")
+        raise OptionError("method", f": unknown method '{method}' (choose {', '.join(METHODS)})")
     if loss not in LOSSES:
-        raise AdeltaError(f"--loss: unknown loss '{loss}' (choose {', '.join(LOSSES)})")
-    lr = _check_positive_float("--lr", lr)
-    try:
-        rv_scale, rv_overrides = parse_rv_scale(rv_scale)
-    except ValueError as exc:
-        raise AdeltaError(str(exc)) from None
+        raise OptionError("loss", f": unknown loss '{loss}' (choose {', '.join(LOSSES)})")
+    lr = checked(positive_number, "lr", lr)
+    rv_scale, rv_overrides = checked(lambda _, v: parse_rv_scale(v), "rv_scale", rv_scale)
     if step is not None:
-        step = _check_positive_float("--step", step)
+        step = checked(positive_number, "step", step)
     if time_budget is not None:
-        time_budget = _check_positive_float("--time-budget", time_budget)
+        time_budget = checked(positive_number, "time_budget", time_budget)
     if iters is None and time_budget is None:
         iters = DEFAULT_ITERS   # without a budget; with one, the iterations follow it
-    from adelta.api import checked
-    time = checked(finite_number, "--time", time)
+    time = checked(finite_number, "time", time)
     size = _parse_size(size)
     backend = backend or default_backend()
     if backend not in ("numpy", "opencl"):
-        raise AdeltaError(f"--backend: unknown backend '{backend}' (choose opencl or numpy)")
+        raise OptionError("backend", f": unknown backend '{backend}' (choose opencl or numpy)")
 
     # ---- inputs
     shader_path = str(shader_path)
@@ -413,7 +322,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
     else:
         target_file = str(target_path)
         target = read_image(target_file, size=size, resample=resample,
-                            report=lambda note: stream.write(note + "\n"))
+                            report=lambda line: report(Progress(NOTE, message=line)))
     size = (target.shape[1], target.shape[0])
     init_file = init if isinstance(init, (str, os.PathLike)) else None
     out = None
@@ -424,7 +333,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
     if shader.layout.size == 0:
         raise AdeltaError(f"{shader_path} has no parameters: there is nothing to fit")
     if len(frozen) == shader.layout.size:
-        raise AdeltaError("--freeze holds every parameter: there is nothing to fit")
+        raise OptionError("freeze", " holds every parameter: there is nothing to fit")
     shader.default_scales(1.0, rv_overrides)  # unknown names in --rv-scale fail here
     if init is None:
         base = shader.layout.init_vector()
@@ -432,10 +341,10 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
         from adelta.io.paramfile import load_params
         base, warnings = load_params(init_file, shader.layout)
         for w in warnings:
-            stream.write(f"{init_file}: warning: {w}\n")
+            warn(w, where=init_file)
     else:
         base = shader.values(init)
-    base = _project_start(shader.layout, base, frozen, stream, quiet)
+    base = _project_start(shader.layout, base, frozen, warn)
     created = out is not None and not out.exists()
     if out is not None:
         _make_outdir(out)
@@ -445,18 +354,13 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
                        time=time, fp64=bool(fp64), frozen=frozen, seed=seed, time_budget=time_budget,
                        early_stop=bool(early_stop), rv_scale=rv_scale, rv_overrides=rv_overrides)
     inits = initial_vectors(shader.layout, base, restarts, seed, frozen)
-    printer = ProgressPrinter(stream, restarts, iters, time_budget, quiet, callback)
-    if not quiet:
-        length = f"of {iters} iterations" if iters is not None else f"sharing {time_budget:g} s"
-        stream.write(f"adelta fit: {Path(shader_path).name} to {size[0]}x{size[1]}, method {method}, "
-                     f"{restarts} restart(s) {length}, backend {backend}\n")
-        stream.flush()
-    try:
-        results, interrupted = run_restarts(config, target, inits, jobs=jobs, on_progress=printer,
-                                            shader=shader)
-    finally:
-        printer.close()
-    _warn_no_gradient(results, stream, method)
+    length = f"of {iters} iterations" if iters is not None else f"sharing {time_budget:g} s"
+    report(Progress(START, plan=(iters,) * restarts, time_budget=time_budget,
+                    message=f"{Path(shader_path).name} to {size[0]}x{size[1]}, method {method}, "
+                            f"{restarts} restart(s) {length}, backend {backend}"))
+    results, interrupted = run_restarts(config, target, inits, jobs=jobs, on_progress=report, shader=shader)
+    for w in no_gradient_warnings(results, method):
+        warn(w)
     best = best_result(results)
     errors = [r.error for r in results if r.error]
     if best is None:
@@ -464,7 +368,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
             raise NonFiniteError(errors[0])
         raise AdeltaError("the fit was interrupted before any parameters were evaluated")
     if not interrupted and not errors and sum(r.iterations for r in results) == 0:
-        budget = f" within --time-budget {time_budget:g} s (kernel builds are not counted)" \
+        budget = f" within the time budget of {time_budget:g} s (kernel builds are not counted)" \
             if time_budget is not None else ""
         if created:
             with contextlib.suppress(OSError):
@@ -481,10 +385,9 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
             pr = prune_blocks(shader, vec, target, size, backend=backend, time=time, fp64=fp64,
                               already=pruned_labels)
             pruned_labels, final_shader = pr.pruned, pr.shader
-            if pr.declined and not quiet:
-                stream.write(f"adelta fit: warning: the fit (L2 {pr.base_loss:.4e}) is worse than the "
-                             f"empty picture (every @prunable block removed: L2 {pr.empty_loss:.4e}); "
-                             "nothing pruned after the fit\n")
+            if pr.declined:
+                warn(f"the fit (L2 {pr.base_loss:.4e}) is worse than the empty picture (every "
+                     f"@prunable block removed: L2 {pr.empty_loss:.4e}); nothing pruned after the fit")
         except KeyboardInterrupt:
             interrupted = True
     # every output describes the final (pruned) shader: fitted.glsl draws it
@@ -535,19 +438,17 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
                        restarts=results, pruned=pruned_labels, interrupted=interrupted, errors=errors,
                        render=render_img, summary=summary, outdir=None if out is None else str(out))
     if out is not None:
-        with signals_deferred() as got:
+        with while_writing or contextlib.nullcontext(()) as got:
             write_outputs(out, shader, pruned_labels, vec, render_img, logs, summary)
-        if got:
+        if got:   # an interrupt held while writing
             result.interrupted = True
-    if not quiet:
-        where = f"; wrote {out}" if out is not None else ""
-        stop = " (interrupted)" if result.interrupted else ""
-        why = "; ".join(sorted({r.stop_rule for r in results if r.stop_rule}))
-        stream.write(f"adelta fit: best L2 {final_loss:.4e} (restart {best.restart}) in {seconds:.1f} s"
-                     f"{stop}{where}\n")
-        if why:
-            stream.write(f"adelta fit: stopped by {why}\n")
-        stream.flush()
+    where = f"; wrote {out}" if out is not None else ""
+    stop = " (interrupted)" if result.interrupted else ""
+    lines = [f"best L2 {final_loss:.4e} (restart {best.restart}) in {seconds:.1f} s{stop}{where}"]
+    why = "; ".join(sorted({r.stop_rule for r in results if r.stop_rule}))
+    if why:
+        lines.append(f"stopped by {why}")
+    report(Progress(DONE, message="\n".join(lines)))
     if errors:
         err = NonFiniteError("; ".join(errors))
         err.result = result

@@ -140,7 +140,7 @@ import time as _time
 
 import numpy as np
 
-from adelta.diagnostics import AdeltaError
+from adelta.diagnostics import AdeltaError, OptionError
 from adelta.fit.config import (DEFAULT_LR, DEFAULT_STEPS, METHODS, FitConfig, NonFiniteError,  # noqa: F401
                                RestartResult, restart_seeds)
 from adelta.fit.loss import l2
@@ -242,7 +242,7 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
         m0 = _time.monotonic()
         if by_budget:
             if problem.deadline is None:
-                raise AdeltaError("a fit without --iters needs a time budget")
+                raise OptionError("time_budget", " is needed when iters is None (the iterations follow it)")
             share_end = budget_share(restart, cfg.restarts, cfg.jobs, m0, problem.deadline)
         img = problem.render(theta0, ctx=(restart, 0))
         init_loss = problem.l2.value(img)

@@ -1,16 +1,14 @@
 """What ``fit`` writes into OUTDIR (spec section 3): ``params.json``,
 ``fitted.adsl``, ``fitted.glsl``, ``render.png``, ``loss.csv``,
-``convergence.png``, ``summary.json``, each atomically, with SIGINT/SIGTERM
-held while they are written (``signals_deferred``); the CIEDE2000 colour
-difference of ``summary.json``; reading an earlier fit's ``loss.csv`` for
-``--resume``."""
+``convergence.png``, ``summary.json``, each atomically (``adelta fit``
+holds SIGINT/SIGTERM while they are written: ``adelta.cli.signals``); the
+CIEDE2000 colour difference of ``summary.json``; reading an earlier fit's
+``loss.csv`` to continue it (``--resume``)."""
 
 from __future__ import annotations
 
 import contextlib
 import json
-import signal
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +17,7 @@ from adelta.diagnostics import FileError
 from adelta.fit.optimize import RestartResult
 from adelta.translate.fitted import fitted_source
 
-__all__ = ["OUTPUT_FILES", "write_outputs", "signals_deferred", "ciede2000", "loss_csv", "read_loss_csv",
+__all__ = ["OUTPUT_FILES", "write_outputs", "ciede2000", "loss_csv", "read_loss_csv",
            "with_history", "convergence_figure", "convergence_png", "export_fitted_glsl"]
 
 OUTPUT_FILES = ("params.json", "fitted.adsl", "fitted.glsl", "render.png", "loss.csv",
@@ -166,28 +164,6 @@ def convergence_png(path: Path, results: list[RestartResult], title: str) -> Non
     fig = convergence_figure(results, title)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", metadata={"Software": None})
-
-
-@contextlib.contextmanager
-def signals_deferred():
-    """Hold SIGINT/SIGTERM while the outputs are written; yields a list that
-    records any that arrived."""
-    got: list[int] = []
-    if threading.current_thread() is not threading.main_thread():
-        yield got
-        return
-    old = {}
-
-    def handler(signum, frame):
-        got.append(signum)
-
-    for s in (signal.SIGINT, signal.SIGTERM):
-        old[s] = signal.signal(s, handler)
-    try:
-        yield got
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
 
 
 def write_outputs(out: Path, shader, pruned, vec, render_img, results, summary) -> None:

@@ -46,7 +46,7 @@ class Problem:
             self.backend = get_backend(config.backend)
         except ImportError as exc:
             raise AdeltaError(f"the {config.backend} backend is not available ({exc}); "
-                              "try --backend numpy") from None
+                              "try the numpy backend") from None
         self.dtype = config.dtype
         self._seeds = None   # ``_seed_planes``
         self._base_uniforms = self.shader.uniforms(self.width, self.height, config.time)

@@ -76,25 +76,14 @@ import signal
 import time as _time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
 from adelta.fit.optimize import Control, FitConfig, Problem, RestartResult, optimise_restart
+from adelta.fit.progress import iteration as iteration_event
 
 REPORT_INTERVAL_S = 0.25
-
-
-@dataclass(frozen=True)
-class Progress:
-    """One progress message: a restart's latest logged iteration."""
-
-    restart: int
-    iteration: int
-    seconds: float
-    loss: float
-    best: float
-    done: bool = False
 
 
 RESTART_SPREAD = 0.15  # default: restarts draw within 15% of each range around the start
@@ -161,7 +150,7 @@ class _LocalControl(Control):
 
     def report(self, restart, iteration, seconds, loss, best, done=False):
         if self.on_progress is not None:
-            self.on_progress(Progress(restart, iteration, seconds, loss, best, done))
+            self.on_progress(iteration_event(restart, iteration, seconds, loss, best, done))
 
 
 def _run_local(config, target, inits, on_progress, shader):
@@ -200,7 +189,7 @@ class _WorkerControl(Control):
         if done or iteration == 0 or now - self.last >= REPORT_INTERVAL_S:
             self.last = now
             try:
-                self.messages.put_nowait(Progress(restart, iteration, seconds, loss, best, done))
+                self.messages.put_nowait(iteration_event(restart, iteration, seconds, loss, best, done))
             except (_queue.Full, OSError, ValueError):
                 pass
 
@@ -275,7 +264,8 @@ def run_restarts(config: FitConfig, target: np.ndarray, inits: list[np.ndarray],
                  on_progress=None, shader=None) -> tuple[list[RestartResult], bool]:
     """Run every restart; returns (results sorted by restart index,
     interrupted).  ``target`` is HxWx3, top row first.  ``on_progress``
-    is called in this process with ``Progress`` messages (every iteration
+    is called in this process with ``iteration`` events
+    (``adelta.fit.progress``) (every iteration
     in-process, throttled from workers); raising KeyboardInterrupt from it
     stops the fit like Ctrl-C.  ``shader`` (in-process only) reuses an
     already loaded shader."""

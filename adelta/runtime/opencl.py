@@ -317,14 +317,14 @@ class OpenCLRuntime:
             return self._evaluate(program, width, height, inputs, dtype, outputs, reduce)
         except (MemoryError, self._cl.MemoryError) as exc:
             raise AdeltaError(f"out of memory evaluating a {width}x{height} image on the OpenCL "
-                              f"device ({exc}); try a smaller --size") from None
+                              f"device ({exc}); try a smaller image size") from None
         except self._cl.Error as exc:
             code = getattr(getattr(exc, "code", None), "__int__", lambda: None)()
             text = str(exc)
             if "OUT_OF_RESOURCES" in text or "OUT_OF_HOST_MEMORY" in text or \
                     "MEM_OBJECT_ALLOCATION_FAILURE" in text or code in (-4, -5, -6):
                 raise AdeltaError(f"the OpenCL device ran out of memory or resources for a "
-                                  f"{width}x{height} image ({text.strip()}); try a smaller --size") from None
+                                  f"{width}x{height} image ({text.strip()}); try a smaller image size") from None
             raise
 
     def _evaluate(self, program: Program, width: int, height: int, inputs: EvalInputs,
@@ -339,7 +339,7 @@ class OpenCLRuntime:
         launch = self._launch_shape(width, height, source.pixels_per_item, source.local_size)
         if source.records_edges and max(width, height) > MAX_EDGE_LIST_SIDE:
             raise AdeltaError(f"a {width}x{height} gradient is wider or taller than its edge lists index "
-                              f"({MAX_EDGE_LIST_SIDE} pixels); try a smaller --size")
+                              f"({MAX_EDGE_LIST_SIDE} pixels); try a smaller image size")
         uploaded: dict = {}
         values = self._input_values(source, width, height, inputs, dtype, launch, uploaded)
         recording = self._edge_buffers(source, launch)

@@ -38,7 +38,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from adelta.diagnostics import AdeltaError, FileError, SourceFile, Span
+from adelta.diagnostics import AdeltaError, FileError, OptionError, SourceFile, Span
 from adelta.source import SourceText, glsl_float
 
 __all__ = ["import_glsl", "ImportResult", "parse_param_spec", "infer_range"]
@@ -69,7 +69,7 @@ def parse_param_spec(spec: str) -> ParamSpec:
     name, sep, rng = text.partition("=")
     name = name.strip()
     if not re.fullmatch(r"[A-Za-z_]\w*", name):
-        raise AdeltaError(f"--param '{spec}': expected NAME or NAME=LO:HI")
+        raise OptionError("params", f" '{spec}': expected NAME or NAME=LO:HI")
     if not sep:
         return ParamSpec(name, text=spec)
     lo_text, colon, hi_text = rng.partition(":")
@@ -78,12 +78,12 @@ def parse_param_spec(spec: str) -> ParamSpec:
             raise ValueError
         lo, hi = float(lo_text), float(hi_text)
     except ValueError:
-        raise AdeltaError(f"--param '{spec}': the range must be LO:HI with two numbers, "
+        raise OptionError("params", f" '{spec}': the range must be LO:HI with two numbers, "
                           f"for example {name}=0:1") from None
     if not (math.isfinite(lo) and math.isfinite(hi)):
-        raise AdeltaError(f"--param '{spec}': the range must be finite")
+        raise OptionError("params", f" '{spec}': the range must be finite")
     if lo >= hi:
-        raise AdeltaError(f"--param '{spec}': the lower bound must be below the upper bound")
+        raise OptionError("params", f" '{spec}': the lower bound must be below the upper bound")
     return ParamSpec(name, lo, hi, spec)
 
 
@@ -197,7 +197,7 @@ def import_glsl(path, params, out_path=None) -> ImportResult:
     seen = set()
     for s in specs:
         if s.name in seen:
-            raise AdeltaError(f"--param {s.name} is given twice")
+            raise OptionError("params", f": {s.name} is given twice")
         seen.add(s.name)
     if out_path is not None:
         from adelta.io.atomic import check_output_path
