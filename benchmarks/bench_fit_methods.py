@@ -44,7 +44,7 @@ def main():
     for method in ("adelta", "ad", "fd", "spsa"):
         res = fit(args.shader, args.target, None, size=(w, h), iters=100000, restarts=1, seed=0,
                   method=method, time_budget=args.budget, init=init_path, backend="opencl",
-                  quiet=True, prune=False)
+                  prune=False)
         r = res.restarts[0]
         its = r.iterations if hasattr(r, "iterations") else len(r.log)
         secs = r.seconds if hasattr(r, "seconds") else args.budget

@@ -70,7 +70,7 @@ def run_scene(name, mt, out, restarts, size, budget, method):
     ref = true_loss(shader, target, truth, size)
     t0 = time.perf_counter()
     res = fit(str(shader), str(target), None, size=(size, size), restarts=restarts,
-              time_budget=budget, method=method, quiet=True)
+              time_budget=budget, method=method)
     wall = time.perf_counter() - t0
     rows = []
     for r in res.restarts:

@@ -70,7 +70,7 @@ def fit_table(seeds, iters, perturb, size=(160, 160)) -> list[str]:
             dirac = list(s.dirac_components)
             v[dirac] += perturb * rng.standard_normal(len(dirac)) * width[dirac]
             t = time.monotonic()
-            r = fit(path, TARGET, None, size=size, iters=iters, init=v, quiet=True)
+            r = fit(path, TARGET, None, size=size, iters=iters, init=v)
             res = r.restarts[0]
             rows.append(f"| {path.split('/')[-1]} | {seed} | {floor:.2e} | {res.init_loss:.2e} | {r.loss:.2e} | "
                         f"{res.iterations} | {res.stopped} | {time.monotonic() - t:.0f} |")

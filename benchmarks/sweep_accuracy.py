@@ -48,7 +48,7 @@ def main() -> None:
     # measure fitting rather than the first build of a program.
     for fp64, method in sorted({(dict(BASE, **c)["fp64"], dict(BASE, **c)["method"]) for _, c in SETTINGS}):
         fit(str(ROOT / "corpus/disk.adsl"), str(ROOT / "targets/disk.png"), None, size="32x32", iters=1,
-            method=method, fp64=fp64, init=POOR, backend=args.backend, quiet=True, jobs=1, seed=0)
+            method=method, fp64=fp64, init=POOR, backend=args.backend, jobs=1, seed=0)
     rows = []
     for label, change in SETTINGS:
         opts = dict(BASE, **change)
@@ -56,7 +56,7 @@ def main() -> None:
         r = fit(str(ROOT / "corpus/disk.adsl"), str(ROOT / "targets/disk.png"), None, size=opts["size"],
                 iters=opts["iters"], restarts=opts["restarts"], method=opts["method"],
                 random_vars=opts["random_vars"], fp64=opts["fp64"], step=opts["step"], init=POOR,
-                backend=args.backend, quiet=True, jobs=1, seed=0)
+                backend=args.backend, jobs=1, seed=0)
         seconds = time.perf_counter() - t0
         # the loss at 64x64 for comparability across fitting sizes
         from adelta.api import Shader

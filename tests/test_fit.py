@@ -23,6 +23,7 @@ from adelta.api import Shader
 from adelta.cli import main
 from adelta.diagnostics import AdeltaError
 from adelta.fit import FitResult, fit
+from adelta.cli.progress import ProgressPrinter
 from adelta.fit.command import OUTPUT_FILES, freeze_components
 from adelta.translate.fitted import fitted_source
 from adelta.fit.loss import L2Loss, PyramidLoss, blur_matrix, gaussian_taps, l2, make_loss
@@ -161,7 +162,7 @@ def test_initial_vectors(disk):
 def test_freeze_names(disk):
     assert freeze_components(disk.layout, "center, radius") == (0, 1, 2)
     assert freeze_components(disk.layout, ["back.z"]) == (8,)
-    with pytest.raises(AdeltaError, match="--freeze: unknown parameter 'bogus'"):
+    with pytest.raises(AdeltaError, match="error: freeze: unknown parameter 'bogus'"):
         freeze_components(disk.layout, "bogus")
 
 
@@ -170,7 +171,7 @@ def test_freeze_names(disk):
 def test_disk_fit_recovers_centre_and_radius_and_writes_every_file(disk, tmp_path):
     target = disk_target(disk)
     out = tmp_path / "out"
-    result = fit(DISK, target, out, init=POOR_START, iters=400, backend="numpy", quiet=True)
+    result = fit(DISK, target, out, init=POOR_START, iters=400, backend="numpy")
     assert isinstance(result, FitResult)
     assert result.loss < 2e-3
     assert np.allclose(result.params["center"], TRUE_DISK["center"], atol=0.01)
@@ -228,13 +229,12 @@ def test_disk_fit_recovers_centre_and_radius_and_writes_every_file(disk, tmp_pat
 def test_plain_ad_does_not_move_dirac_parameters_adelta_does(disk):
     target = disk_target(disk, (32, 32))
     start = disk.values(POOR_START)
-    ad = fit(DISK, target, None, init=POOR_START, iters=40, method="ad", loss="l2", backend="numpy",
-             quiet=True)
+    ad = fit(DISK, target, None, init=POOR_START, iters=40, method="ad", loss="l2", backend="numpy")
     assert ad.params["radius"] == start[2]
     assert ad.params["center"] == list(start[:2])
     assert ad.params["fill"] != list(start[3:6])   # colours do have an AD gradient
     ours = fit(DISK, target, None, init=POOR_START, iters=40, method="adelta", loss="l2",
-               backend="numpy", quiet=True)
+               backend="numpy")
     assert ours.params["radius"] > start[2] + 0.02
     assert ours.loss < ad.loss
 
@@ -243,7 +243,7 @@ def test_plain_ad_does_not_move_dirac_parameters_adelta_does(disk):
 def test_zeroth_order_methods_reduce_the_loss(disk, method):
     target = disk_target(disk, (24, 24))
     r = fit(DISK, target, None, init=POOR_START, iters=30, method=method, loss="l2",
-            random_vars=False, backend="numpy", quiet=True)
+            random_vars=False, backend="numpy")
     assert r.loss < 0.7 * r.restarts[0].init_loss
     assert r.summary["step"] == (1e-3 if method == "fd" else 1e-2)
 
@@ -251,7 +251,7 @@ def test_zeroth_order_methods_reduce_the_loss(disk, method):
 def test_freeze_holds_parameters(disk):
     target = disk_target(disk, (24, 24))
     r = fit(DISK, target, None, init=POOR_START, iters=30, freeze="fill,center.x", loss="l2",
-            backend="numpy", quiet=True)
+            backend="numpy")
     init = disk.values(POOR_START)
     assert r.params["fill"] == list(init[3:6])
     assert r.params["center"][0] == init[0]
@@ -261,7 +261,7 @@ def test_freeze_holds_parameters(disk):
 
 def test_same_seed_same_params_json_in_process_and_in_a_pool(disk, tmp_path):
     target = disk_target(disk, (24, 24))
-    opts = dict(iters=50, restarts=3, seed=5, backend="numpy", quiet=True)
+    opts = dict(iters=50, restarts=3, seed=5, backend="numpy")
     a = fit(DISK, target, tmp_path / "a", jobs=1, **opts)
     b = fit(DISK, target, tmp_path / "b", jobs=2, **opts)
     assert (tmp_path / "a" / "params.json").read_bytes() == (tmp_path / "b" / "params.json").read_bytes()
@@ -278,14 +278,14 @@ def test_interrupt_from_a_callback_still_writes_the_best_so_far(disk, tmp_path):
     target = disk_target(disk, (32, 32))
     seen = []
 
-    def callback(progress):
-        seen.append(progress.iteration)
-        if progress.iteration == 15:
-            raise KeyboardInterrupt
+    def callback(event):
+        if event.kind == "iteration":
+            seen.append(event.iteration)
+            if event.iteration == 15:
+                raise KeyboardInterrupt
 
     out = tmp_path / "out"
-    r = fit(DISK, target, out, init=POOR_START, iters=400, loss="l2", backend="numpy", quiet=True,
-            callback=callback)
+    r = fit(DISK, target, out, init=POOR_START, iters=400, loss="l2", backend="numpy", progress=callback)
     assert r.interrupted and r.restarts[0].stopped == "interrupted"
     assert r.restarts[0].iterations == 15
     assert sorted(os.listdir(out)) == sorted(OUTPUT_FILES)
@@ -298,8 +298,7 @@ def test_interrupt_from_a_callback_still_writes_the_best_so_far(disk, tmp_path):
 def test_time_budget_stops_the_fit(disk, tmp_path):
     target = disk_target(disk, (32, 32))
     t0 = time.monotonic()
-    r = fit(DISK, target, tmp_path / "out", iters=10**6, loss="l2", time_budget=0.5, backend="numpy",
-            quiet=True)
+    r = fit(DISK, target, tmp_path / "out", iters=10**6, loss="l2", time_budget=0.5, backend="numpy")
     assert time.monotonic() - t0 < 10
     assert r.restarts[0].stopped == "time budget" and not r.interrupted
     assert (tmp_path / "out" / "params.json").exists()
@@ -312,7 +311,7 @@ def test_non_finite_render_is_reported_with_the_parameters(tmp_path):
                       "    fragColor = vec4(vec3(sqrt(a - 0.3)), 1.0);\n}\n")
     with pytest.raises(NonFiniteError, match=r"restart 0, iteration \d+: the render has NaN.* a = 0\.2") as exc:
         fit(str(shader), np.zeros((8, 8, 3), np.float32), tmp_path / "out", iters=100, loss="l2",
-            backend="numpy", quiet=True)
+            backend="numpy")
     best = exc.value.result
     assert np.isfinite(best.loss) and best.params["a"] >= 0.3
     vec, _ = load_params(tmp_path / "out" / "params.json", Shader.load(str(shader)).layout)
@@ -348,7 +347,7 @@ def test_pruning_drops_only_blocks_that_do_not_matter(tmp_path):
     pr = prune_blocks(shader, vec, target, (24, 24))
     assert pr.pruned == ["offscreen"]
     assert pr.loss == pr.base_loss == 0.0
-    r = fit(str(path), target, tmp_path / "out", iters=3, backend="numpy", quiet=True)
+    r = fit(str(path), target, tmp_path / "out", iters=3, backend="numpy")
     assert r.pruned == ["offscreen"]
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["pruned"] == ["offscreen"]
     glsl = (tmp_path / "out" / "fitted.glsl").read_text()
@@ -502,11 +501,11 @@ def test_iters_are_honoured_and_no_early_stop_runs_exactly_n(disk):
     used to stop a 40-iteration disk fit "converged" after 27), and with
     ``early_stop=False`` exactly N gradient steps run."""
     target = disk_target(disk, (32, 32))
-    r = fit(DISK, target, None, init=POOR_START, iters=40, backend="numpy", quiet=True)
+    r = fit(DISK, target, None, init=POOR_START, iters=40, backend="numpy")
     assert r.restarts[0].iterations == 40 and r.restarts[0].stopped == "iterations"
     assert r.summary["per_restart"][0]["stop_rule"] == "iterations: all 40 done"
     exact = fit(DISK, target, None, init=POOR_START, iters=60, loss="l2", early_stop=False,
-                backend="numpy", quiet=True)
+                backend="numpy")
     assert exact.restarts[0].iterations == 60
     assert list(exact.restarts[0].log_iteration) == list(range(61))
 
@@ -526,13 +525,12 @@ def test_converged_means_no_progress_over_a_window(disk):
     without a lower L2, and the summary says which rule stopped it."""
     from adelta.fit.optimize import stale_window
     target = disk_target(disk, (24, 24))
-    r = fit(DISK, target, None, iters=1000, loss="l2", init=TRUE_DISK, backend="numpy", quiet=True)
+    r = fit(DISK, target, None, iters=1000, loss="l2", init=TRUE_DISK, backend="numpy")
     rr = r.restarts[0]
     # a window under noise, then one of the noise-free polish it starts
     assert rr.stopped == "converged" and rr.iterations == 2 * stale_window(1000)
     assert "converged" in r.summary["per_restart"][0]["stop_rule"]
-    r = fit(DISK, target, None, iters=1000, loss="l2", init=TRUE_DISK, backend="numpy", quiet=True,
-            random_vars=False)
+    r = fit(DISK, target, None, iters=1000, loss="l2", init=TRUE_DISK, backend="numpy", random_vars=False)
     assert r.restarts[0].stopped == "converged" and r.restarts[0].iterations == stale_window(1000)
 
 
@@ -570,14 +568,14 @@ def test_a_start_near_the_optimum_is_refined_not_thrown_away(tmp_path):
     target = s.render((48, 48), {"cx": 0.5 + 2.0 / 48})   # two pixels away
     # (without random variables: their default scale, 5% of this range, is 96 pixels)
     for loss in ("l2", "multiscale"):
-        r = fit(str(path), target, None, iters=40, loss=loss, random_vars=False, backend="numpy", quiet=True)
+        r = fit(str(path), target, None, iters=40, loss=loss, random_vars=False, backend="numpy")
         rr = r.restarts[0]
         assert r.loss < rr.init_loss
         assert r.params["cx"] == pytest.approx(0.5 + 2.0 / 48, abs=0.5 / 48)
         if loss == "l2":
             from adelta.fit.optimize import REJECT_RISE
             assert rr.log_loss.max() <= (1 + REJECT_RISE) * rr.init_loss + 1e-12
-    exact = fit(str(path), s.render((48, 48)), None, iters=20, loss="l2", backend="numpy", quiet=True)
+    exact = fit(str(path), s.render((48, 48)), None, iters=20, loss="l2", backend="numpy")
     assert exact.loss <= exact.restarts[0].init_loss == 0.0
 
 
@@ -605,14 +603,13 @@ def test_fitted_values_stay_inside_their_ranges(tmp_path, capsys):
         return t
 
     for method in ("adelta", "fd"):
-        r = fit(str(path), target(1.2, 0.2), None, iters=60, loss="l2", method=method, backend="numpy",
-                quiet=True)
+        r = fit(str(path), target(1.2, 0.2), None, iters=60, loss="l2", method=method, backend="numpy")
         assert 0.97 < r.params["grey"] <= 1.0
-    r = fit(str(path), target(1.0, 0.4), None, iters=60, loss="l2", backend="numpy", quiet=True)
+    r = fit(str(path), target(1.0, 0.4), None, iters=60, loss="l2", backend="numpy")
     assert r.params["radius"] == pytest.approx(0.3) and r.params["radius"] <= 0.3
     r = fit(str(path), target(1.0, 0.2), None, iters=3, init={"grey": 1.5, "radius": 0.25}, backend="numpy",
-            stream=sys.stderr)
-    assert "starting value 1.5 of grey is outside its range" in capsys.readouterr().err
+            progress=ProgressPrinter())
+    assert "adelta fit: warning: the starting value 1.5 of grey is outside its range" in capsys.readouterr().err
     assert r.params["grey"] <= 1.0
 
 
@@ -650,7 +647,7 @@ def _budgeted_fit_with_a_slow(disk, monkeypatch, method: str):
     monkeypatch.setattr(optimize.Problem, method, slow)
     monkeypatch.setattr("adelta.fit.command._time", clock)
     r = fit(DISK, disk_target(disk, (16, 16)), None, iters=10**6, loss="l2", time_budget=2.0,
-            backend="numpy", quiet=True)
+            backend="numpy")
     return r.restarts[0]
 
 
@@ -673,8 +670,8 @@ def test_a_fit_that_ran_no_iteration_fails_and_writes_nothing(disk, monkeypatch,
     monkeypatch.setattr(optimize, "_time", clock)
     monkeypatch.setattr("adelta.fit.problem._time", clock)
     out = tmp_path / "out"
-    with pytest.raises(AdeltaError, match="no iteration ran within --time-budget 5 s"):
-        fit(DISK, disk_target(disk, (16, 16)), out, iters=100, time_budget=5.0, backend="numpy", quiet=True)
+    with pytest.raises(AdeltaError, match="no iteration ran within the time budget of 5 s"):
+        fit(DISK, disk_target(disk, (16, 16)), out, iters=100, time_budget=5.0, backend="numpy")
     assert not out.exists()
     rc, err = run_cli(["fit", DISK, str(ROOT / "targets" / "disk.png"), "--size", "16x16", "--time-budget",
                        "5", "--backend", "numpy", "--quiet", "-o", str(out)], capsys)
@@ -683,12 +680,12 @@ def test_a_fit_that_ran_no_iteration_fails_and_writes_nothing(disk, monkeypatch,
 
 def test_a_fit_with_nothing_to_fit_is_an_error(disk, tmp_path):
     target = disk_target(disk, (16, 16))
-    with pytest.raises(AdeltaError, match="--freeze holds every parameter"):
-        fit(DISK, target, None, freeze="center,radius,fill,back", backend="numpy", quiet=True)
+    with pytest.raises(AdeltaError, match="error: freeze holds every parameter"):
+        fit(DISK, target, None, freeze="center,radius,fill,back", backend="numpy")
     plain = tmp_path / "plain.adsl"
     plain.write_text("void mainImage(out vec4 o, in vec2 f) { o = vec4(1.0); }\n")
     with pytest.raises(AdeltaError, match="has no parameters"):
-        fit(str(plain), target, None, backend="numpy", quiet=True)
+        fit(str(plain), target, None, backend="numpy")
 
 
 # ------------------------------------------------------------------ issue 20: pruning, resume, progress, figure
@@ -714,7 +711,7 @@ def test_pruned_fit_outputs_describe_the_pruned_shader(tmp_path):
     pruned = Shader.load(str(path), pruned=frozenset({"dot"}))
     target = pruned.render((24, 24))
     out = tmp_path / "out"
-    r = fit(str(path), target, out, iters=3, backend="numpy", quiet=True)
+    r = fit(str(path), target, out, iters=3, backend="numpy")
     assert r.pruned == ["dot"]
     summary = json.loads((out / "summary.json").read_text())
     final = pruned.render((24, 24), r.vector)
@@ -727,12 +724,12 @@ def test_pruned_fit_outputs_describe_the_pruned_shader(tmp_path):
 def test_resume_appends_to_the_loss_history(disk, tmp_path):
     out = tmp_path / "fit"
 
-    def stop_at_10(progress):
-        if progress.iteration == 10:
+    def stop_at_10(event):
+        if event.kind == "iteration" and event.iteration == 10:
             raise KeyboardInterrupt
 
     first = fit(DISK, str(ROOT / "targets" / "disk.png"), out, size=(24, 24), init=POOR_START, iters=40,
-                loss="l2", backend="numpy", quiet=True, callback=stop_at_10)
+                loss="l2", backend="numpy", progress=stop_at_10)
     assert first.interrupted
     before = (out / "loss.csv").read_text().splitlines()
     assert len(before) == 12
@@ -751,20 +748,20 @@ def test_resume_appends_to_the_loss_history(disk, tmp_path):
 
 def test_progress_says_100_percent_only_when_every_restart_is_done():
     import io
-    from adelta.fit.command import ProgressPrinter
-    from adelta.fit.restarts import Progress
+    from adelta.fit.progress import START, Progress, iteration
     stream = io.StringIO()
-    printer = ProgressPrinter(stream, restarts=1, iters=100, time_budget=1e-9, quiet=False)
-    printer(Progress(0, 0, 0.0, 1.0, 1.0))
-    printer(Progress(0, 5, 0.1, 0.5, 0.5))
+    printer = ProgressPrinter("fit", stream=stream)
+    printer(Progress(START, plan=(100,), time_budget=1e-9, message="disk.adsl"))
+    printer(iteration(0, 0, 0.0, 1.0, 1.0))
+    printer(iteration(0, 5, 0.1, 0.5, 0.5))
     assert "100%" not in stream.getvalue()
-    printer(Progress(0, 5, 0.1, 0.5, 0.5, done=True))
+    printer(iteration(0, 5, 0.1, 0.5, 0.5, done=True))
     assert stream.getvalue().splitlines()[-1].startswith("adelta fit: 100% (1/1 restarts done)")
 
 
 def test_convergence_lines_are_labelled(disk):
     from adelta.fit.outputs import convergence_figure
-    r = fit(DISK, disk_target(disk, (16, 16)), None, iters=5, restarts=2, jobs=1, backend="numpy", quiet=True)
+    r = fit(DISK, disk_target(disk, (16, 16)), None, iters=5, restarts=2, jobs=1, backend="numpy")
     fig = convergence_figure(r.restarts, "t")
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert labels == ["restart 0", "restart 1", "median of 2 restarts"]
@@ -799,7 +796,7 @@ def _fit_on_a_work_clock(disk, monkeypatch, **options):
     monkeypatch.setattr("adelta.fit.problem._time", clock)
     monkeypatch.setattr(optimize.Problem, "gradient", counted)
     return fit(DISK, disk_target(disk, (16, 16)), None, init=POOR_START, loss="l2", backend="numpy",
-               quiet=True, jobs=1, **options)
+               jobs=1, **options)
 
 
 def test_without_iters_each_restart_runs_its_share_of_the_time_budget(disk, monkeypatch):
@@ -847,7 +844,8 @@ def test_pruning_after_a_fit_worse_than_no_block_keeps_the_fit(tmp_path, capsys)
     pr = prune_blocks(shader, vec, target, (24, 24))
     assert pr.declined and pr.pruned == []
     assert pr.empty_loss == 0.0 < pr.base_loss == pr.loss
-    r = fit(str(path), target, None, iters=1, freeze="center,radius", backend="numpy", stream=sys.stderr)
+    r = fit(str(path), target, None, iters=1, freeze="center,radius", backend="numpy",
+            progress=ProgressPrinter())
     assert r.pruned == [] and r.loss > 0.0
     assert "is worse than the empty picture" in capsys.readouterr().err
     # a fit better than the empty picture is still pruned as before
@@ -865,7 +863,6 @@ def test_an_exact_fit_counts_as_converged(tmp_path):
     vec[shader.layout.component("radius")] *= 1.1
     init = tmp_path / "init.json"
     init.write_text(json.dumps({"radius": float(vec[shader.layout.component("radius")])}))
-    result = fit(DISK, str(target), str(tmp_path / "out"), iters=1000, backend="numpy", quiet=True,
-                 init=str(init))
+    result = fit(DISK, str(target), str(tmp_path / "out"), iters=1000, backend="numpy", init=str(init))
     r = result.restarts[0]
     assert r.loss < 1e-10 and r.stopped == "converged" and r.iterations < 1000

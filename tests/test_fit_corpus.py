@@ -53,7 +53,7 @@ def test_the_corpus_is_all_here():
 @pytest.mark.parametrize("path", CORPUS)
 def test_every_corpus_shader_fits_with_the_default_options(path):
     target, size = _target(path)
-    result = fit(str(ROOT / path), target, None, size=size, iters=3, restarts=1, backend="numpy", quiet=True)
+    result = fit(str(ROOT / path), target, None, size=size, iters=3, restarts=1, backend="numpy")
     assert result.summary["random_vars"] is True
     assert not result.errors, result.errors
     assert np.isfinite(result.loss) and result.restarts[0].iterations >= 1

@@ -118,7 +118,7 @@ def test_a_spare_block_leaves_the_fit_during_it_not_only_after(tmp_path):
     assert r.log_loss.min() == r.loss
     dropped = int(np.nonzero(np.diff(r.log_iteration) == 0)[0][0]) + 1   # the pruned point's row
     assert 0 < r.log_iteration[dropped] < iters
-    res = fit(str(path), target, tmp_path / "out", iters=iters, backend="numpy", quiet=True)
+    res = fit(str(path), target, tmp_path / "out", iters=iters, backend="numpy")
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["pruned_during_fit"] == ["spare_disk"] and res.pruned == ["spare_disk"]
     assert summary["loss"] == res.loss <= summary["unpruned_loss"]

@@ -182,7 +182,7 @@ def test_bench_draws_restarts_from_the_ranges(monkeypatch, tmp_path):
 def test_fitted_adsl_keeps_init_in(tmp_path):
     path = _write(tmp_path, SOURCE)
     target = np.ones((16, 16, 3))
-    result = fit(path, target, tmp_path / "out", iters=2, backend="numpy", quiet=True, prune=False)
+    result = fit(path, target, tmp_path / "out", iters=2, backend="numpy", prune=False)
     text = (tmp_path / "out" / "fitted.adsl").read_text()
     assert "in [0.02, 0.6] init in [0.2, 0.3];" in text
     assert "in [0.0, 1.0] init in [0.3, 0.7];" in text
