@@ -9,7 +9,12 @@ library (:mod:`adelta.api`, :mod:`adelta.fit`, :mod:`adelta.evaluate`,
   what the command reads, prints and writes, its progress output and its
   signal handling;
 - :mod:`adelta.cli.common`: loading a shader and its parameter file,
-  writing to stdout or a file, timings, finite-result checks.
+  writing to stdout or a file, timings, finite-result checks;
+- :mod:`adelta.cli.progress`: how ``fit`` and ``bench`` show the events
+  their library functions report (a bar on a terminal, plain lines
+  otherwise);
+- :mod:`adelta.cli.signals`: SIGTERM as Ctrl-C, signals held while the
+  outputs are written.
 
 ``python -m adelta.cli`` runs ``main``.
 """
