@@ -42,7 +42,7 @@ def test_fit_prints_nothing_and_reports_every_event_to_its_callback(tmp_path, ca
     its = [e for e in events if e.kind == "iteration"]
     assert [e.iteration for e in its][:5] == list(range(5)) and its[-1].done and its[-1].iteration == 4
     warned = [e.message for e in events if e.kind == "warning"]
-    assert any("radius is outside its range" in w for w in warned), warned
+    assert "the starting value 5.0 of radius is outside its range [0.02, 0.6]; starting from 0.6" in warned
     assert "best L2" in events[-1].message and r.outdir in events[-1].message
 
 
@@ -126,8 +126,8 @@ def test_only_the_command_line_prints_or_installs_signal_handlers():
     initialiser may ignore SIGINT: the parent stops its workers)."""
     bad = []
     for path, tree in _library_modules():
-        workers = {id(node) for fn in ast.walk(tree)
-                   if isinstance(fn, ast.FunctionDef) and fn.name == "_init_worker" for node in ast.walk(fn)}
+        workers = {id(node) for fn in ast.walk(tree) if isinstance(fn, ast.FunctionDef)
+                   and fn.name == "_init_worker" for node in ast.walk(fn)}
         for node in ast.walk(tree):
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "print":
                 bad.append(f"{path}:{node.lineno}: print")

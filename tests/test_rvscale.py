@@ -80,7 +80,8 @@ def test_fit_from_the_wrong_depth_order_puts_the_right_square_in_front(tmp_path)
     target = tmp_path / "t.npy"
     np.save(target, squares_target(32, 32))
     err = io.StringIO()
-    result = fit(SQUARES, str(target), str(tmp_path / "out"), iters=150, backend="numpy", progress=ProgressPrinter("fit", quiet=True, stream=err))
+    result = fit(SQUARES, str(target), str(tmp_path / "out"), iters=150, backend="numpy",
+                 progress=ProgressPrinter("fit", quiet=True, stream=err))
     best = min(result.restarts, key=lambda r: r.loss)
     sq = Shader.load(SQUARES)
     z1, z2 = sq.layout.component("z1"), sq.layout.component("z2")
@@ -93,7 +94,8 @@ def test_fit_warns_naming_a_parameter_with_no_gradient_in_the_first_stage(tmp_pa
     target = tmp_path / "t.npy"
     np.save(target, squares_target(24, 24))
     err = io.StringIO()
-    fit(SQUARES, str(target), str(tmp_path / "out"), iters=20, backend="numpy", progress=ProgressPrinter("fit", quiet=True, stream=err),
+    fit(SQUARES, str(target), str(tmp_path / "out"), iters=20, backend="numpy",
+        progress=ProgressPrinter("fit", quiet=True, stream=err),
         rv_scale=0.05)
     assert "warning: z1 got no gradient in the first stage" in err.getvalue()
     assert "warning: z2 got no gradient" in err.getvalue()
@@ -159,7 +161,8 @@ def test_plain_ad_fit_says_once_that_ad_ignores_discontinuities(tmp_path):
     target = tmp_path / "t.npy"
     np.save(target, squares_target(24, 24))
     err = io.StringIO()
-    fit(SQUARES, str(target), str(tmp_path / "out"), iters=10, backend="numpy", progress=ProgressPrinter("fit", quiet=True, stream=err),
+    fit(SQUARES, str(target), str(tmp_path / "out"), iters=10, backend="numpy",
+        progress=ProgressPrinter("fit", quiet=True, stream=err),
         method="ad")
     text = err.getvalue()
     assert text.count("got no gradient") == 1
@@ -170,7 +173,8 @@ def test_fd_fit_warning_speaks_of_its_step_not_of_branches(tmp_path):
     target = tmp_path / "t.npy"
     np.save(target, squares_target(24, 24))
     err = io.StringIO()
-    fit(SQUARES, str(target), str(tmp_path / "out"), iters=6, backend="numpy", progress=ProgressPrinter("fit", quiet=True, stream=err),
+    fit(SQUARES, str(target), str(tmp_path / "out"), iters=6, backend="numpy",
+        progress=ProgressPrinter("fit", quiet=True, stream=err),
         method="fd", rv_scale=0.05)
     text = err.getvalue()
     assert "warning: z1 got no gradient" in text

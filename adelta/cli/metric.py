@@ -7,55 +7,13 @@ from __future__ import annotations
 import json
 import math
 import sys
-import time as _time
 
 from adelta.cli.common import load_shader
+from adelta.cli.progress import MetricPrinter
 from adelta.diagnostics import AdeltaError
 from adelta.evaluate.metric import DEFAULT_SAMPLES_LHS, DEFAULT_SAMPLES_RHS, gradient_error
 
-__all__ = ["run", "ProgressPrinter"]
-
-
-class ProgressPrinter:
-    """Progress of ``adelta metric`` on a stream (stderr): a one-line
-    counter on a terminal, otherwise a plain line every 10% of each phase
-    (or every 5 s)."""
-
-    def __init__(self, stream):
-        self.stream = stream
-        self.tty = bool(getattr(stream, "isatty", lambda: False)())
-        self.t0 = _time.monotonic()
-        self.phase = None
-        self.next_tenth = 1
-        self.last = 0.0
-        self.width = 0
-
-    def __call__(self, phase: str, done: int, total: int) -> None:
-        now = _time.monotonic()
-        if phase != self.phase:
-            self.phase, self.next_tenth, self.last = phase, 1, now
-        frac = done / total
-        what = "samples of the line's ends" if phase == "rhs" else "points along the line"
-        text = f"adelta metric: {phase} {frac * 100:3.0f}% ({done}/{total} {what}), {now - self.t0:.1f} s"
-        if self.tty:
-            if now - self.last < 0.1 and done < total:
-                return
-            self.last = now
-            self.stream.write("\r" + text + " " * max(0, self.width - len(text)))
-            self.width = len(text)
-        else:
-            if frac * 10 < self.next_tenth and now - self.last < 5.0:
-                return
-            while self.next_tenth <= frac * 10:
-                self.next_tenth += 1
-            self.last = now
-            self.stream.write(text + "\n")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.tty and self.width:
-            self.stream.write("\r" + " " * self.width + "\r")
-            self.stream.flush()
+__all__ = ["run"]
 
 
 def _read_params(path, shader):
@@ -94,7 +52,7 @@ def run(args) -> int:
     params = _read_params(args.params, shader)
     samples_rhs = DEFAULT_SAMPLES_RHS if args.samples_rhs is None else args.samples_rhs
     samples_lhs = DEFAULT_SAMPLES_LHS if args.samples_lhs is None else args.samples_lhs
-    printer = None if args.quiet else ProgressPrinter(sys.stderr)
+    printer = None if args.quiet else MetricPrinter(sys.stderr)
     try:
         r = gradient_error(shader, size, params=params, method=args.method, step=step,
                            samples_rhs=samples_rhs, samples_lhs=samples_lhs,

@@ -1,10 +1,16 @@
-"""How ``adelta fit`` and ``adelta bench`` show the events their library
-functions report (``adelta.fit.progress``) on stderr: the run's header and
-summary as ``adelta fit: ...`` lines, warnings as ``adelta fit: warning:
-...`` (or ``FILE: warning: ...``), notes as they are, and the restarts'
-progress as a one-line bar on a terminal, plain lines every ~10% (or 5 s)
-otherwise.  ``--quiet`` drops the header, the progress and the summary;
-warnings and notes are always shown."""
+"""The commands' progress on stderr.
+
+``ProgressPrinter``: how ``adelta fit`` and ``adelta bench`` show the
+events their library functions report (``adelta.fit.progress``): the
+run's header and summary as ``adelta fit: ...`` lines, warnings as
+``adelta fit: warning: ...`` (or ``FILE: warning: ...``), notes as they
+are, and the restarts' progress as a one-line bar on a terminal, plain
+lines every ~10% (or 5 s) otherwise.  ``--quiet`` drops the header, the
+progress and the summary; warnings and notes are always shown.
+
+``MetricPrinter``: ``adelta metric``'s two phases (the ``progress(phase,
+done, total)`` callback of ``adelta.evaluate.metric.gradient_error``).
+"""
 
 from __future__ import annotations
 
@@ -14,7 +20,7 @@ import time as _time
 
 from adelta.fit.progress import DONE, ITERATION, NOTE, START, WARNING, Progress
 
-__all__ = ["ProgressPrinter"]
+__all__ = ["ProgressPrinter", "MetricPrinter"]
 
 
 class ProgressPrinter:
@@ -131,4 +137,46 @@ class ProgressPrinter:
             self.last_line = now
             self.stream.write(f"adelta {self.name}: {frac * 100:.0f}% ({len(self.finished)}/{total} "
                               f"restarts done), best L2 {self.best:.4e}, {elapsed:.1f} s\n")
+            self.stream.flush()
+
+
+class MetricPrinter:
+    """Progress of ``adelta metric`` on a stream (stderr): a one-line
+    counter on a terminal, otherwise a plain line every 10% of each phase
+    (or every 5 s)."""
+
+    def __init__(self, stream):
+        self.stream = stream
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self.t0 = _time.monotonic()
+        self.phase = None
+        self.next_tenth = 1
+        self.last = 0.0
+        self.width = 0
+
+    def __call__(self, phase: str, done: int, total: int) -> None:
+        now = _time.monotonic()
+        if phase != self.phase:
+            self.phase, self.next_tenth, self.last = phase, 1, now
+        frac = done / total
+        what = "samples of the line's ends" if phase == "rhs" else "points along the line"
+        text = f"adelta metric: {phase} {frac * 100:3.0f}% ({done}/{total} {what}), {now - self.t0:.1f} s"
+        if self.tty:
+            if now - self.last < 0.1 and done < total:
+                return
+            self.last = now
+            self.stream.write("\r" + text + " " * max(0, self.width - len(text)))
+            self.width = len(text)
+        else:
+            if frac * 10 < self.next_tenth and now - self.last < 5.0:
+                return
+            while self.next_tenth <= frac * 10:
+                self.next_tenth += 1
+            self.last = now
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty and self.width:
+            self.stream.write("\r" + " " * self.width + "\r")
             self.stream.flush()

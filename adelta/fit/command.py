@@ -227,10 +227,11 @@ def _project_start(layout, base, frozen, warn) -> np.ndarray:
     free[list(frozen)] = False
     names = layout.component_names
     for i in np.nonzero(free & np.isfinite(lo))[0]:
-        clipped = min(max(base[i], lo[i]), hi[i])
-        if clipped != base[i]:
-            warn(f"the starting value {base[i]!r} of {names[i]} is outside its range "
-                 f"[{lo[i]!r}, {hi[i]!r}]; starting from {clipped!r}")
+        value, low, high = float(base[i]), float(lo[i]), float(hi[i])   # plain floats: their repr is the number
+        clipped = min(max(value, low), high)
+        if clipped != value:
+            warn(f"the starting value {value!r} of {names[i]} is outside its range "
+                 f"[{low!r}, {high!r}]; starting from {clipped!r}")
             base[i] = clipped
     return base
 

@@ -140,7 +140,7 @@ import time as _time
 
 import numpy as np
 
-from adelta.diagnostics import AdeltaError, OptionError
+from adelta.diagnostics import OptionError
 from adelta.fit.config import (DEFAULT_LR, DEFAULT_STEPS, METHODS, FitConfig, NonFiniteError,  # noqa: F401
                                RestartResult, restart_seeds)
 from adelta.fit.loss import l2

@@ -28,6 +28,8 @@ command line prints these events (``adelta.cli.progress``).
 from __future__ import annotations
 
 import math
+import os
+import sys
 import warnings
 from dataclasses import dataclass
 
@@ -36,6 +38,7 @@ from adelta.diagnostics import AdeltaWarning
 __all__ = ["Progress", "START", "ITERATION", "WARNING", "NOTE", "DONE", "iteration", "reporter"]
 
 START, ITERATION, WARNING, NOTE, DONE = "start", "iteration", "warning", "note", "done"
+_PACKAGE = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
 
 
 @dataclass(frozen=True)
@@ -70,5 +73,14 @@ def reporter(progress):
     def quiet(event: Progress) -> None:
         if event.kind == WARNING:
             text = f"{event.where}: {event.message}" if event.where else event.message
-            warnings.warn(text, AdeltaWarning, stacklevel=3)
+            warnings.warn(text, AdeltaWarning, stacklevel=_outside_adelta())
     return quiet
+
+
+def _outside_adelta() -> int:
+    """The ``stacklevel`` of the first caller outside the adelta package
+    (the user's call of ``fit``), seen from ``warnings.warn``'s caller."""
+    level, frame = 1, sys._getframe(1)
+    while frame is not None and frame.f_code.co_filename.startswith(_PACKAGE):
+        level, frame = level + 1, frame.f_back
+    return level
