@@ -48,12 +48,13 @@ Nothing is printed: progress goes to a callback as ``adelta fit``'s does
 does, counting every variant's restarts), and a bad option is an
 ``OptionError`` naming the Python parameter (``variants``; the command
 shows ``--variants``).
-Ctrl-C (or SIGTERM for the command) stops the benchmark: pool workers are told to stop, get
-``INTERRUPT_GRACE_S`` (2 s) to return and are then terminated (Dask tasks
-are cancelled); the restarts that had finished are summarised and written
-as usual, the tables and the plot marked partial (``table.json``:
-``partial``, ``finished_restarts``, ``planned_restarts``), and the command
-exits 130.  A restart the interrupt cut short is left out.  Outputs are
+
+Ctrl-C (or SIGTERM for the command) stops the benchmark: pool workers are
+told to stop, get ``INTERRUPT_GRACE_S`` (2 s) to return and are then
+terminated (Dask tasks are cancelled); the restarts that had finished
+are summarised and written as usual, the tables and the plot marked
+partial (``table.json``: ``partial``, ``finished_restarts``,
+``planned_restarts``), and the command exits 130.  A restart the interrupt cut short is left out.  Outputs are
 written atomically.
 """
 
