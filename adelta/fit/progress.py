@@ -9,10 +9,11 @@ progress=f)`` call ``f(event)`` in the calling process with a
                 each restart (bench: each variant x restart task) is to
                 run (None where they follow ``time_budget``)
 ``iteration``   a restart's latest logged iteration: ``restart`` (bench:
-                the task's index), ``iteration``, ``seconds`` since its
-                kernels were built, its noiseless ``loss`` and ``best`` so
-                far; ``done`` on its last message (in this process every
-                iteration, from worker processes a few a second)
+                the task's index), ``iteration`` (0: its starting point,
+                the restart has begun), ``seconds`` since its kernels were
+                built, its noiseless ``loss`` and ``best`` so far; ``done``
+                on its last message (in this process every iteration, from
+                worker processes the first, the last and a few a second)
 ``warning``     something the user should know (``message``; ``where``
                 names the file it is about, None: the run itself)
 ``note``        a remark that is not a warning (a converted target image)
