@@ -45,7 +45,7 @@ class Problem:
                                                    config.dtype == np.float64)
         except ImportError as exc:
             raise AdeltaError(f"the {config.backend} backend is not available ({exc}); "
-                              "try --backend numpy") from None
+                              "try the numpy backend") from None
         self.switches: dict = {}   # the pruning switches' uniforms (``use_pruned``)
 
         layout = self.shader.layout
