@@ -3,7 +3,8 @@ handler, turn every error into one message and an exit status.
 
 Every user error (bad source, bad file, bad option) is printed as one
 located message on stderr and exits with status 2, without a traceback;
-``ADELTA_DEBUG=1`` shows tracebacks for debugging adelta itself.  Each
+``ADELTA_DEBUG=1`` shows tracebacks for debugging adelta itself.  A
+slow cold kernel build is announced on stderr first (``adelta.cli.notices``).  Each
 command's handler is ``run(args)`` in its own module of this package,
 imported only when that command runs (``COMMANDS``), so that ``adelta
 info`` does not pay for what ``fit`` imports.
@@ -16,6 +17,7 @@ import os
 import sys
 import traceback
 
+from adelta.cli.notices import build_notices
 from adelta.cli.parser import UsageError, build_parser
 from adelta.diagnostics import AdeltaError
 
@@ -42,7 +44,8 @@ def main(argv=None) -> int:
             # an option that would change nothing is refused, not ignored
             raise UsageError(f"adelta {args.command}", "--rv-scale sets the scale of the random variables: "
                              "add --random-vars (without it the gradient has none)")
-        return _handler(args.command)(args) or 0
+        with build_notices(args):
+            return _handler(args.command)(args) or 0
     except SystemExit as e:  # -h / --help
         return int(e.code or 0) if isinstance(e.code, int) else 0
     except AdeltaError as e:

@@ -315,6 +315,26 @@ class Builder:
         self._index[key] = k
         return k
 
+    # ------------------------------------------------------------ scratch work
+
+    def mark(self) -> int:
+        """A point to come back to with ``discard_since``."""
+        return len(self.program.instrs)
+
+    def discard_since(self, mark: int) -> None:
+        """Forget every instruction created since ``mark`` (the caller no
+        longer refers to any): what was computed only for its value (a
+        parameter's initial value or range, folded to constants) leaves no
+        trace in the program, neither instructions nor numbering."""
+        if mark >= len(self.program.instrs):
+            return
+        del self.program.instrs[mark:]
+        del self.program.spans[mark:]
+        for k in [k for k in self.program.names if k >= mark]:
+            del self.program.names[k]
+        for key in [key for key, k in self._index.items() if k >= mark]:
+            del self._index[key]
+
     # ------------------------------------------------------------ sugar
 
     def add(self, a, b):

@@ -75,6 +75,7 @@ from adelta.emit.opencl.abi import COMPACT_ARGUMENTS, EDGE_TAGS, MAX_EDGE_LIST_S
     sum_arguments
 from adelta.emit.opencl.prelude import compact_source, sum_source
 from adelta.ir.program import Program
+from adelta.runtime.kernel_cache import BuiltMarks, announce
 
 PLATFORM_NAME = "Portable Computing Language"
 TOOLCHAIN_PACKAGES = "apt-get install binutils libc6-dev libgcc-12-dev"
@@ -194,7 +195,7 @@ class OpenCLRuntime:
                  strategy: str = "shared", local_size: tuple[int, int] = (8, 1),
                  rows_per_item: int = 128, lazy: str = "split", axis_split: bool = True,
                  jump_classes: bool = True, profile: bool = False):
-        configure_pocl_cache()
+        cache_dir = configure_pocl_cache()
         check_linker()
         import pyopencl as cl
 
@@ -202,6 +203,9 @@ class OpenCLRuntime:
         self.platform = choose_platform(platform_name)
         self.device = self.platform.get_devices()[0]
         self.context = cl.Context([self.device])
+        # what this device has built into PoCL's cache, by any process (``kernel_cache``)
+        self.built = BuiltMarks(cache_dir, f"{self.platform.version}\0{self.device.name}\0"
+                                           f"{self.device.driver_version}")
         # with ``profile``, every launch's (kernel name, event) goes to
         # ``trace`` (a list the caller empties), its device times readable
         # (benchmarks/profile_gradient.py)
@@ -227,6 +231,7 @@ class OpenCLRuntime:
                                               self.local_size, strategy, lazy, axis_split, jump_classes)
                           for fp64 in (False, True)}
         self._kernels: dict[tuple, object] = {}
+        self.builds = 0              # OpenCL programs this runtime built (clBuildProgram)
         self._seen: dict[int, _ProgramEntry] = {}
         self._buffers: dict[tuple, object] = {}
         self._last_args: dict = {}   # kernel -> its arguments at the last launch
@@ -251,19 +256,27 @@ class OpenCLRuntime:
         return self._compiled(program, fp64, outputs, reduce).source
 
     def build(self, source: KernelSource, options: tuple[str, ...] = BUILD_OPTIONS):
-        """The kernel of ``source``, built once per (source, options)."""
+        """The kernel of ``source``, built once per (source, options).  The
+        key is the OpenCL C text, as PoCL's on-disk cache's: what leaves the
+        text alone (a parameter's value or range) never rebuilds a kernel."""
         key = (source.text, tuple(options))
         kernel = self._kernels.get(key)
         if kernel is None:
             cl = self._cl
             program = cl.Program(self.context, source.text)
+            self.builds += 1
             try:
                 program.build(options=list(options))
             except cl.RuntimeError as exc:
                 raise build_error(source, self._build_log(program, exc)) from None
             kernel = cl.Kernel(program, source.name)
             self._kernels[key] = kernel
+            self.built.add(source.text, options)
         return kernel
+
+    def is_cached(self, source: KernelSource, options: tuple[str, ...] = BUILD_OPTIONS) -> bool:
+        """Built by this runtime, or in PoCL's cache (``kernel_cache.BuiltMarks``)."""
+        return (source.text, tuple(options)) in self._kernels or self.built.has(source.text, options)
 
     def _build_log(self, program, exc) -> str:
         try:
@@ -281,6 +294,8 @@ class OpenCLRuntime:
                 raise AdeltaError(f"the OpenCL device {self.device.name!r} has no fp64 support")
             source = self._emitters[fp64].emit(program, reduce=reduce, outputs=outputs)
             edges = [] if source.edges is None else [source.edges] + list(source.axis_edges)
+            kernels = [source] + edges + ([] if source.class_edges is None else [source.class_edges])
+            announce([k.text for k in kernels if not self.is_cached(k)], len(program.instrs))
             classes = None if source.class_edges is None else (source.class_edges, self.build(source.class_edges))
             compiled = _Compiled(source, self.build(source), [(one, self.build(one)) for one in edges], classes)
             entry.kernels[key] = compiled
@@ -437,6 +452,7 @@ class OpenCLRuntime:
         kernel = self._kernels.get((text, name))
         if kernel is None:
             program = self._cl.Program(self.context, text).build()
+            self.builds += 1
             kernel = self._kernels[(text, name)] = self._cl.Kernel(program, name)
         return kernel
 

@@ -259,6 +259,11 @@ class Elaborator(StatementLowering, ExpressionLowering):
             if a.name not in KNOWN_ANNOTATIONS:
                 raise err(a.span, f"unknown annotation '@{a.name}'")
             annotations.append(a.name)
+        # The initial value and the ranges are folded to Python numbers and
+        # the instructions built for them discarded: the program (and so every
+        # kernel and its cache key) does not depend on them, only the
+        # parameter vector and the fit's bounds do.
+        scratch = self.b.mark()
         init = self.expr(d.init)
         if isinstance(t, ArrayType) and t.n < 0:
             if not isinstance(init.type, ArrayType):
@@ -293,6 +298,7 @@ class Elaborator(StatementLowering, ExpressionLowering):
                 raise err(bounds, f"inverted {where}: the lower bound must come first")
             if lo is not None and not lo <= init_lo <= init_hi <= hi:
                 raise err(bounds, f"{where} is not inside its range [{lo:g}, {hi:g}]")
+        self.b.discard_since(scratch)
         info = ParamInfo(name, base.glsl(), t.n if isinstance(t, ArrayType) else None,
                          tuple(values), lo, hi, span=d.span, init_span=d.init.span,
                          annotations=tuple(annotations), init_lo=init_lo, init_hi=init_hi)
