@@ -38,6 +38,30 @@ class Instr:
         return (self.op, self.args, self.type, self.attr)
 
 
+# meta key of a lowered program (and the programs made from it): the loops
+# and functions, unrolled or called more than once, that built the most of
+# it, largest first (``SizeShare``s; what a "program too large" error names)
+SIZE_SHARES = "size_shares"
+
+
+@dataclass
+class SizeShare:
+    """A loop's or a function's part in building a program: instructions
+    created while it ran (all its iterations or calls, nested ones
+    included; before dead code was removed), and how many times it ran."""
+
+    kind: str            # 'loop' or 'function'
+    name: str            # the function's name ('' for a loop)
+    span: Span
+    times: int = 0       # iterations unrolled, or calls inlined
+    instructions: int = 0
+
+    def describe(self) -> str:
+        if self.kind == "loop":
+            return f"the loop at line {self.span.line} ({self.times} iterations unrolled)"
+        return f"function '{self.name}' ({self.times} calls inlined)"
+
+
 # meta key of a gradient program: its values [0, n) are the forward
 # program's (the passes keep the count true as they renumber)
 FORWARD_VALUES = "forward_values"

@@ -1,5 +1,6 @@
-"""What the OpenCL runtime knows about its kernels' on-disk cache before it
-builds: whether a kernel is there, and how long a cold build would take.
+"""What the OpenCL runtime knows before it builds a program's kernels:
+whether they are in the on-disk cache, how long a cold build would take,
+and whether the program is too large to build at all.
 
 PoCL keeps every kernel it builds in its cache (``POCL_CACHE_DIR``,
 ``adelta.runtime.opencl.configure_pocl_cache``), keyed on the OpenCL C
@@ -14,6 +15,17 @@ to take ``NOTICE_SECONDS`` or more is announced to the listeners of
 ``adelta.runtime.notices`` before it starts; the estimate counts kernels and
 characters, not seconds, so that whether a build is announced does not
 depend on the machine's load.
+
+A program of more than ``MAX_KERNEL_INSTRUCTIONS`` IR instructions is not
+emitted, and kernels of more than ``MAX_KERNEL_CHARS`` characters of
+OpenCL C in all are not built (``check_kernel_size``): PoCL's compile
+time grows faster than the kernel (2026-12-18, benchmarks/profile_build.py:
+the largest corpus gradients, raymarch/tf_logo_march's 46,000
+instructions and 3.1 MB of OpenCL C, celtic_knot's 4,800 and 2.3 MB, took
+two to three minutes cold), so a larger one would build for many minutes
+with no word.  The error names the loop or function that built most of
+the program (``adelta.ir.program.SizeShare``, recorded by the elaborator)
+and what to do.
 """
 
 from __future__ import annotations
@@ -21,10 +33,13 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
+from adelta.diagnostics import NO_SPAN, AdeltaError
+from adelta.ir.program import SIZE_SHARES
 from adelta.runtime import notices
 
-__all__ = ["BUILD_SECONDS_PER_KERNEL", "BUILD_CHARS_PER_SECOND", "NOTICE_SECONDS", "BuiltMarks",
-           "estimated_build_seconds", "announce"]
+__all__ = ["BUILD_SECONDS_PER_KERNEL", "BUILD_CHARS_PER_SECOND", "NOTICE_SECONDS", "MAX_KERNEL_INSTRUCTIONS",
+           "MAX_KERNEL_CHARS",
+           "BuiltMarks", "estimated_build_seconds", "announce", "check_kernel_size"]
 
 # The cost of a cold build, measured on this project's CI machine (2 cores,
 # PoCL 3.0, 2026-12-18, benchmarks/profile_build.py): about a second for
@@ -35,6 +50,12 @@ BUILD_SECONDS_PER_KERNEL = 1.0
 BUILD_CHARS_PER_SECOND = 70_000
 NOTICE_SECONDS = 2.0
 MARKS_DIR = "adelta-built"
+# the largest program the OpenCL backend builds: the largest corpus gradient
+# (raymarch/tf_logo_march, fitting form) is 46,000
+MAX_KERNEL_INSTRUCTIONS = 64_000
+# the most OpenCL C one program's kernels may have (the largest corpus
+# gradient's: 3.1 MB)
+MAX_KERNEL_CHARS = 6_000_000
 
 
 def estimated_build_seconds(texts) -> float:
@@ -73,3 +94,28 @@ def announce(texts: list[str], instructions: int) -> None:
     estimate = estimated_build_seconds(texts)
     if texts and notices.listeners and estimate >= NOTICE_SECONDS:
         notices.notify(notices.BuildNotice(len(texts), sum(map(len, texts)), instructions, estimate))
+
+
+def check_kernel_size(program, texts=None) -> None:
+    """An AdeltaError, located at the loop or function that built most of
+    ``program``, where it is too large to emit (``MAX_KERNEL_INSTRUCTIONS``)
+    or its kernels ``texts`` (OpenCL C), once emitted, too large to build
+    (``MAX_KERNEL_CHARS``)."""
+    n = len(program.instrs)
+    chars = 0 if texts is None else sum(map(len, texts))
+    if n > MAX_KERNEL_INSTRUCTIONS:
+        size = (f"{n:,} IR instructions after unrolling and inlining (and differentiating), over the "
+                f"{MAX_KERNEL_INSTRUCTIONS:,} a kernel may have")
+    elif chars > MAX_KERNEL_CHARS:
+        size = (f"{chars / 1e6:.1f} MB of OpenCL C from {n:,} IR instructions, over the "
+                f"{MAX_KERNEL_CHARS / 1e6:g} MB a program's kernels may have")
+    else:
+        return
+    head = f"the program is too large to build as OpenCL kernels: {size}"
+    shares = program.meta.get(SIZE_SHARES) or []
+    if shares:
+        top = shares[0]
+        advice = "reduce its trip count" if top.kind == "loop" else "call it fewer times (in fewer loop iterations)"
+        raise AdeltaError(f"{head}; most of it comes from {top.describe()}: {advice}, or use --backend numpy",
+                          top.span)
+    raise AdeltaError(f"{head}; simplify the shader, or use --backend numpy", NO_SPAN)

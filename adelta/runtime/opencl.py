@@ -75,7 +75,7 @@ from adelta.emit.opencl.abi import COMPACT_ARGUMENTS, EDGE_TAGS, MAX_EDGE_LIST_S
     sum_arguments
 from adelta.emit.opencl.prelude import compact_source, sum_source
 from adelta.ir.program import Program
-from adelta.runtime.kernel_cache import BuiltMarks, announce
+from adelta.runtime.kernel_cache import BuiltMarks, announce, check_kernel_size
 
 PLATFORM_NAME = "Portable Computing Language"
 TOOLCHAIN_PACKAGES = "apt-get install binutils libc6-dev libgcc-12-dev"
@@ -292,9 +292,11 @@ class OpenCLRuntime:
         if compiled is None:
             if fp64 and not self.supports_fp64:
                 raise AdeltaError(f"the OpenCL device {self.device.name!r} has no fp64 support")
+            check_kernel_size(program)
             source = self._emitters[fp64].emit(program, reduce=reduce, outputs=outputs)
             edges = [] if source.edges is None else [source.edges] + list(source.axis_edges)
             kernels = [source] + edges + ([] if source.class_edges is None else [source.class_edges])
+            check_kernel_size(program, [k.text for k in kernels])
             announce([k.text for k in kernels if not self.is_cached(k)], len(program.instrs))
             classes = None if source.class_edges is None else (source.class_edges, self.build(source.class_edges))
             compiled = _Compiled(source, self.build(source), [(one, self.build(one)) for one in edges], classes)

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 from adelta.diagnostics import Span
 from adelta.ir.ops import Op
-from adelta.ir.program import Builder, Program, WorkBudgetExceeded
+from adelta.ir.program import SIZE_SHARES, Builder, Program, SizeShare, WorkBudgetExceeded
 from adelta.ir.uniforms import SHADERTOY as SHADERTOY_UNIFORMS
 from adelta.params import ParamInfo, BASE_SIZES
 from adelta.parser import ast as A
@@ -120,6 +120,17 @@ class Elaborator(StatementLowering, ExpressionLowering):
         self.raymarch_roots: list[int] = []  # SDF values at the marched points
         self.iterations = 0
         self.inlined_calls = 0
+        # what each loop and function cost the program: id(node) -> SizeShare
+        self.shares: dict[int, SizeShare] = {}
+
+    def account(self, kind: str, node, times: int, size_before: int, name: str = "") -> None:
+        """Add one execution of a loop (``times`` iterations unrolled) or a
+        call of a function to its share of the program's instructions."""
+        share = self.shares.get(id(node))
+        if share is None:
+            share = self.shares[id(node)] = SizeShare(kind, name, node.span)
+        share.times += times
+        share.instructions += len(self.b.program.instrs) - size_before
 
     def record_conversion(self, v: Val, t: Type):
         if v.node is not None:
@@ -438,6 +449,9 @@ class Elaborator(StatementLowering, ExpressionLowering):
                 marched.update(i for i in range(pdep[root].bit_length()) if pdep[root] >> i & 1)
         program = eliminate_dead_code(b.program)
         program.meta.pop("remap", None)
+        # the loops and functions (run more than once) that built the most
+        program.meta[SIZE_SHARES] = sorted((sh for sh in self.shares.values() if sh.times > 1),
+                                           key=lambda sh: -sh.instructions)[:8]
         program.meta["param_count"] = self.param_offset
         program.meta["raymarch_params"] = sorted(marched)
         return program
@@ -528,6 +542,7 @@ class Elaborator(StatementLowering, ExpressionLowering):
             frame.scopes[0][pname] = Var(pname, t, list(comps), sig.node.span)
         self.frames.append(frame)
         self.call_stack.append(sig)
+        size_before = len(self.b.program.instrs)
         try:
             try:
                 self.block(sig.body, new_scope=False)
@@ -542,6 +557,8 @@ class Elaborator(StatementLowering, ExpressionLowering):
         finally:
             self.call_stack.pop()
             self.frames.pop()
+            if not self.check:
+                self.account("function", sig.node, 1, size_before, sig.name)
         if return_outs:
             return outs
         return Val(sig.return_type, frame.ret), outs
@@ -640,13 +657,20 @@ def elaborate(unit: A.TranslationUnit, pruned=frozenset(), switchable: bool = Fa
     import sys
     old = sys.getrecursionlimit()
     sys.setrecursionlimit(max(old, RECURSION_LIMIT))
+    elaborator = Elaborator(unit, frozenset(pruned), bool(switchable))
     try:
-        return Elaborator(unit, frozenset(pruned), bool(switchable)).run()
+        return elaborator.run()
     except RecursionError:
         raise err(unit.span, "the program is nested too deeply to compile") from None
     except WorkBudgetExceeded as e:
+        # the loops and calls under way were accounted as they unwound
+        shares = sorted((sh for sh in elaborator.shares.values() if sh.times > 1), key=lambda sh: -sh.instructions)
+        cause = (f"; most of it comes from {shares[0].describe()}: reduce its trip count"
+                 if shares and shares[0].kind == "loop" else
+                 f"; most of it comes from {shares[0].describe()}: call it fewer times" if shares else
+                 "; reduce the loop trip counts or the calls")
         raise err(e.span, f"the program exceeds the compile budget: lowering it builds more than "
                   f"{e.max_work} IR instructions (unrolled loop iterations and inlined calls "
-                  f"included); reduce the loop trip counts or the calls") from None
+                  f"included){cause}") from None
     finally:
         sys.setrecursionlimit(old)

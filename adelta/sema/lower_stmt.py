@@ -128,9 +128,11 @@ class StatementLowering:
             with self.control_flow_free(f):
                 self.stmt(init)
         at_break = {id(v): list(v.comps) for v in control_vars}
+        size_before, done = len(self.b.program.instrs), 0
         try:
             iterations = MAX_ITERATIONS if not self.check else 1
             for it in range(iterations + 1):
+                done = it
                 broken_before = state.broken
                 if check_first or it > 0:
                     if cond_e is not None:
@@ -175,6 +177,8 @@ class StatementLowering:
                 v.comps = [self.b.select(entry_pred, x, e) for x, e in zip(final, at_entry[id(v)])]
             f.loops.pop()
             f.mask = saved_mask
+            if not self.check:
+                self.account("loop", s, done, size_before)
 
     def assigned_vars(self, exprs) -> list[Var]:
         """Variables written (assigned, incremented) by the given expressions."""
