@@ -16,6 +16,11 @@ Facts about PoCL this module is built around (``docs/platform.md``):
 * PoCL's on-disk kernel cache is pointed at ``~/.cache/adelta/pocl`` (unless
   ``POCL_CACHE_DIR`` is already set; a temporary directory where the user
   cache cannot be written) before the platform is first touched;
+* before a program's kernels are emitted and built, their size is checked
+  against the OpenCL budget and a cold build estimated at 2 s or more is
+  announced to ``adelta.runtime.notices``'s listeners; what was built is
+  marked in PoCL's cache (``adelta.runtime.kernel_cache``), and ``builds``
+  counts the builds;
 * programs are built once per (source, options) per runtime and kernels are
   created once with ``cl.Kernel``; a fit evaluates the same program
   thousands of times, so each launch re-sets only the arguments that
