@@ -38,6 +38,30 @@ class Instr:
         return (self.op, self.args, self.type, self.attr)
 
 
+# meta key of a lowered program (and the programs made from it): the loops
+# and functions, unrolled or called more than once, that built the most of
+# it, largest first (``SizeShare``s; what a "program too large" error names)
+SIZE_SHARES = "size_shares"
+
+
+@dataclass
+class SizeShare:
+    """A loop's or a function's part in building a program: instructions
+    created while it ran (all its iterations or calls, nested ones
+    included; before dead code was removed), and how many times it ran."""
+
+    kind: str            # 'loop' or 'function'
+    name: str            # the function's name ('' for a loop)
+    span: Span
+    times: int = 0       # iterations unrolled, or calls inlined
+    instructions: int = 0
+
+    def describe(self) -> str:
+        if self.kind == "loop":
+            return f"the loop at line {self.span.line} ({self.times} iterations unrolled)"
+        return f"function '{self.name}' ({self.times} calls inlined)"
+
+
 # meta key of a gradient program: its values [0, n) are the forward
 # program's (the passes keep the count true as they renumber)
 FORWARD_VALUES = "forward_values"
@@ -314,6 +338,26 @@ class Builder:
         self.program.spans.append(self.span)
         self._index[key] = k
         return k
+
+    # ------------------------------------------------------------ scratch work
+
+    def mark(self) -> int:
+        """A point to come back to with ``discard_since``."""
+        return len(self.program.instrs)
+
+    def discard_since(self, mark: int) -> None:
+        """Forget every instruction created since ``mark`` (the caller no
+        longer refers to any): what was computed only for its value (a
+        parameter's initial value or range, folded to constants) leaves no
+        trace in the program, neither instructions nor numbering."""
+        if mark >= len(self.program.instrs):
+            return
+        del self.program.instrs[mark:]
+        del self.program.spans[mark:]
+        for k in [k for k in self.program.names if k >= mark]:
+            del self.program.names[k]
+        for key in [key for key, k in self._index.items() if k >= mark]:
+            del self._index[key]
 
     # ------------------------------------------------------------ sugar
 
