@@ -35,6 +35,7 @@ class KernelContext:
         self.n_forward = n_forward
         self.direction = direction
         self.adelta = adelta
+        self.seeds: dict[int, int] | None = None  # the outputs' seeds, set by the reverse pass
 
     def ins(self, k: int) -> Instr:
         return self.b.program.instrs[k]
@@ -83,9 +84,10 @@ class KernelContext:
         ok = self.march_gate(k)
         return n if ok is None else self.b.select(ok, n, k)
 
-    def pairwise(self, k: int) -> tuple[int, int, int, int, int]:
+    def pairwise(self, k: int) -> tuple[int, int, int, int, int, int]:
         """(Δg, g here, g of the neighbour at its own depth, near, g of
-        this pixel at its own depth) of a
+        this pixel at its own depth, the depth on the missing ray where
+        dg/dθ is taken) of a
         ray-marched hit flag ``g < 0`` (appendix D.1): Δg is the SDF at both
         rays of the pair at their common depth max(T, T_n) (the hitting
         ray's deepest point, near which the missing ray passes closest),
@@ -134,9 +136,9 @@ class KernelContext:
             # taken (``occlusion.outward_step``)
             t_miss = b.select(k, self.nb(parts["T"]), parts["T"])
             t_far = approach_to_front(self, parts, k, depth=True)[1]
-            delta = outward_step(self, parts, b.not_(k), stop_gradient(b, b.select(near, t_miss, t_far)),
-                                 b.sub(g_there, g_here))
-            cache[key] = (delta, g_here, g_own, near, g_mine)
+            t_star = stop_gradient(b, b.select(near, t_miss, t_far))
+            delta = outward_step(self, parts, b.not_(k), t_star, b.sub(g_there, g_here))
+            cache[key] = (delta, g_here, g_own, near, g_mine, t_star)
         return cache[key]
 
     def crease_gate(self, label) -> int:

@@ -242,6 +242,8 @@ def reverse_pass(b: Builder, forward: Program, seeds: dict[int, int], wrt: list[
     for w in weights[1:]:
         total = b.add(total, w)
     per: dict[int, list[int]] = {v: [s] * m for v, s in seeds.items()}
+    for ctx in contexts:
+        ctx.seeds = seeds  # (a silhouette's jump at its virtual hit, ``transform.limb``)
     weighted: dict[int, int] = {}
     if shared.adelta:
         # the marches' occluding contours: the output's jump across the

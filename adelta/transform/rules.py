@@ -25,6 +25,7 @@ import math
 
 from adelta.ir.ad import CREASE, NO_DIRAC, PARTIALS, RAYMARCH_HIT, fl, finite_or_zero, safe_div
 from adelta.ir.ops import Op, OPS
+from adelta.transform.limb import limb_jump
 
 COMPOSITION_GUARD = 1e-4  # |g+ - g-| at or below this falls back to h'(g) (Table 2)
 HEAVISIDE_GUARD = 1e-8  # |Δc| at or below this gives no Dirac contribution
@@ -247,25 +248,43 @@ def rule_compare(ctx, k, adj):
     a, c = ctx.ins(k).args
     b = ctx.b
     jump = b.sub(b.op(Op.BTOF, ctx.nb(k)), b.op(Op.BTOF, k))
-    g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
     if _is_raymarch_hit(ctx.ins(k)):
-        # dg/dθ on the missing ray's side, at its closest approach (the
-        # envelope theorem's point; inside a CSG shape g has creases),
-        # from plain copies of the SDF: this pixel's own where it misses,
-        # the neighbour's where it hits;
-        # where that approach is to another part of the scene (not
-        # ``near``), at its closest approach to the surface the hitting
-        # ray enters
-        zero = b.f(0.0)
-        _, _, g_own, near, g_mine = ctx.pairwise(k)
-        g_near, g_far = b.select(near, g, zero), b.select(near, zero, g)
-        mine = ctx.copy_partials(g_mine)
-        own = ctx.copy_partials(g_own)
-        front = ctx.copy_partials(ctx.silhouette_approach(k))
-        return [(v, b.mul(b.select(k, zero, g_near), p)) for v, p in mine] + \
-            [(v, b.mul(b.select(k, g_near, zero), p)) for v, p in own] + \
-            [(v, b.mul(g_far, p)) for v, p in front]
+        return _silhouette_terms(ctx, k, adj, valid, delta, b.mul(adj, jump))
+    g = b.select(valid, b.div(b.mul(adj, jump), b.select(valid, delta, b.f(1.0))), b.f(0.0))
     return [(a, g), (c, b.neg(g))]
+
+
+def _silhouette_terms(ctx, k, adj, valid, delta, jump):
+    """A ray-marched hit flag's Heaviside rule (appendix D.1): the jump
+    ``adj * (H_n - H)`` (the outputs' change across the pair, read at the
+    pixels) replaced by the outputs' change with the hitting side's value
+    at a virtual hit just inside the outline (``transform.limb``) where
+    that is found and the jump reaches the outputs at all."""
+    b = ctx.b
+    _, _, g_own, near, g_mine, t_star = ctx.pairwise(k)
+    parts = ctx.hit_parts(ctx.ins(k).attr[1])
+    depth = parts.get("depth", parts["T"])
+    entry = b.select(k, depth, ctx.nb(depth))
+    limb = limb_jump(ctx, ctx.ins(k).attr[1], b.not_(k), t_star, entry)
+    if limb is not None:
+        ok, virtual = limb
+        jump = b.select(b.and_(ok, b.op(Op.NE, adj, b.f(0.0))), virtual, jump)
+    g = b.select(valid, b.div(jump, b.select(valid, delta, b.f(1.0))), b.f(0.0))
+    # dg/dθ on the missing ray's side, at its closest approach (the
+    # envelope theorem's point; inside a CSG shape g has creases),
+    # from plain copies of the SDF: this pixel's own where it misses,
+    # the neighbour's where it hits;
+    # where that approach is to another part of the scene (not
+    # ``near``), at its closest approach to the surface the hitting
+    # ray enters
+    zero = b.f(0.0)
+    g_near, g_far = b.select(near, g, zero), b.select(near, zero, g)
+    mine = ctx.copy_partials(g_mine)
+    own = ctx.copy_partials(g_own)
+    front = ctx.copy_partials(ctx.silhouette_approach(k))
+    return [(v, b.mul(b.select(k, zero, g_near), p)) for v, p in mine] + \
+        [(v, b.mul(b.select(k, g_near, zero), p)) for v, p in own] + \
+        [(v, b.mul(g_far, p)) for v, p in front]
 
 
 def _is_raymarch_hit(ins) -> bool:
