@@ -39,6 +39,7 @@ from adelta.ir.ops import Op
 from adelta.ir.passes import instantiate
 from adelta.ir.program import Program, stop_gradient
 from adelta.sema.raymarch import CLOSEST_REFINE, HIT_MARGIN, golden_section
+from adelta.transform.limb import limb_jump
 from adelta.transform.rules import HEAVISIDE_GUARD
 
 OCCLUSION_DEPTH_SLOPE = 2.0  # least depth change per lateral distance across an occluding contour
@@ -147,10 +148,15 @@ def occlusion_terms(ctx, k: int, seeds: dict[int, int]) -> list[tuple[int, int]]
             jump = b.add(jump, b.mul(seed, b.sub(n, v)))
     if b.is_const(jump, 0.0):
         return []
-    dl_dg = b.select(valid, b.div(jump, b.select(valid, delta, b.f(1.0))), zero)
-
     back = b.select(front_here, ctx.nb(parts["depth"]), parts["depth"])
-    g_back = approach_to_front(ctx, parts, front_here, back)
+    g_back, t_back = approach_to_front(ctx, parts, front_here, back, depth=True)
+    # the front side's value of the jump just inside its outline, at a
+    # virtual hit of the back ray (``transform.limb``)
+    front = b.select(front_here, parts["depth"], ctx.nb(parts["depth"]))
+    limb = limb_jump(ctx, ctx.ins(k).attr[1], b.not_(front_here), t_back, front)
+    if limb is not None:
+        jump = b.select(limb[0], limb[1], jump)
+    dl_dg = b.select(valid, b.div(jump, b.select(valid, delta, b.f(1.0))), zero)
     return [(v, b.select(valid, b.mul(dl_dg, p), zero)) for v, p in ctx.copy_partials(g_back)]
 
 
