@@ -172,6 +172,45 @@ void mainImage(out vec4 fragColor, in vec2 fragCoord) {
 """
 
 
+# A shaded torus, tilted, lit from the upper left with a specular term,
+# against a graded background, from an off-axis camera (written after the
+# silhouette's virtual hit, ``adelta.transform.limb``, not used while
+# designing it): its outline is a smooth limb all round, the inner rim's
+# partly over the torus's far side.
+SHADED_TORUS = """
+param vec3  torus_center = vec3(0.1, -0.05, 4.0) in [-2.0, 6.0];
+param float torus_major = 0.75 in [0.2, 1.5];
+param float torus_minor = 0.22 in [0.05, 0.6];
+
+float sdTorus(vec3 p) {
+    vec3 q = p - torus_center;
+    vec3 r = vec3(q.x, 0.8253356 * q.y - 0.5646425 * q.z, 0.5646425 * q.y + 0.8253356 * q.z);
+    vec2 t = vec2(length(r.xz) - torus_major, r.y);
+    return length(t) - torus_minor;
+}
+
+void mainImage(out vec4 fragColor, in vec2 fragCoord) {
+    vec2 uv = (fragCoord - 0.5 * iResolution.xy) / iResolution.y;
+    vec3 ro = vec3(0.3, 0.4, 0.0);
+    vec3 rd = normalize(vec3(uv.x - 0.07, uv.y - 0.1, 1.4));
+    RaymarchHit h = raymarch(sdTorus, ro, rd, 128);
+    vec3 col = vec3(0.12, 0.1, 0.2) + 0.1 * uv.y;
+    if (h.hit) {
+        vec3 l = normalize(vec3(-0.6, 0.7, -0.4));
+        float diff = max(dot(h.normal, l), 0.0);
+        vec3 hv = normalize(l - rd);
+        float spec = pow(max(dot(h.normal, hv), 0.0), 8.0);
+        col = vec3(0.3, 0.75, 0.5) * (0.2 + 0.8 * diff) + 0.3 * spec;
+    }
+    fragColor = vec4(col, 1.0);
+}
+"""
+
+# The capsule of CAPSULE_OVER_BOX alone (the box moved far behind, out of
+# the picture): its whole outline is a shaded limb against the background.
+SHADED_CAPSULE = CAPSULE_OVER_BOX.replace("vec3(0.25, -0.1, 4.6)", "vec3(0.25, -0.1, 40.6)")
+
+
 def _reference(s, comp, backend="numpy"):
     """The supersampled render's derivative, 4x4 sub-samples on a 16-point
     lattice of offsets (64 sample positions per pixel along each axis; a
@@ -245,6 +284,33 @@ def test_untaken_min_branch_of_the_normal_does_not_take_the_axis_choice():
     assert corr > 0.85, corr
 
 
+def test_shaded_limb_takes_the_jump_at_the_outline_not_at_the_pixel_centre():
+    """Near a curved object's limb the shading changes fast (the normal
+    turns like the square root of the distance to the limb): the jump's
+    inside value is the outputs at a virtual hit of the missing ray just
+    inside the outline (``adelta.transform.limb``), not the hitting
+    pixel's.  The capsule alone, diffusely shaded: measured 0.93x, corr
+    0.89 (before 0.85x, corr 0.88; with a flat colour 1.00x: what is left
+    is the shading's own derivative, singular at the limb, sampled at the
+    pixel centres)."""
+    g, fd, corr = _against_supersampled(SHADED_CAPSULE, "cap_radius")
+    assert 0.9 * fd.sum() >= g.sum() >= 1.1 * fd.sum(), (g.sum(), fd.sum())   # both negative
+    assert corr > 0.85, corr
+
+
+def test_shaded_torus_silhouette_written_after_the_virtual_hit():
+    """Held out: a specular torus from an off-axis camera.  Measured:
+    minor radius 1.02x, corr 0.96; major radius 1.05x, corr 0.99 (before
+    the virtual hit 1.19x and 1.15x: the pixel-centre colours over-counted
+    the jump to the dark background)."""
+    g, fd, corr = _against_supersampled(SHADED_TORUS, "torus_minor")
+    assert abs(g.sum() - fd.sum()) <= 0.1 * abs(fd.sum()), (g.sum(), fd.sum())
+    assert corr > 0.9, corr
+    g, fd, corr = _against_supersampled(SHADED_TORUS, "torus_major")
+    assert abs(g.sum() - fd.sum()) <= 0.1 * abs(fd.sum()), (g.sum(), fd.sum())
+    assert corr > 0.9, corr
+
+
 def test_opencl_kernels_sample_the_occluding_contour_as_numpy_does():
     s = Shader.from_source(SPHERE_OVER_BOX, "occlusion.adsl")
     a = s.grad(S, "sphere_radius", backend="numpy").astype(np.float64)
@@ -286,13 +352,17 @@ def test_grazing_front_ray_that_never_enters_still_sees_the_occluding_contour():
     verdict it is inside, so the pair is an occluding contour (before, it
     was taken for one surface: difference quotients of the shading across
     the jump, spikes of 100, and no contour term; radius -0.02x, corr 0.31,
-    centre.x 8.6x, corr 0.60; measured now 0.66x, corr 0.92 and 1.26x,
-    corr 0.95)."""
+    centre.x 8.6x, corr 0.60; then 0.66x, corr 0.92 and 1.26x, corr 0.95;
+    with the silhouette's jump at its virtual hit, ``adelta.transform.limb``,
+    measured 0.86x, corr 0.94 and 2.16x, corr 0.95)."""
     g, fd, corr = _against_supersampled(SPHERE_IN_FLOOR, "ball_radius")
-    assert 0.5 * fd.sum() >= g.sum() >= 1.5 * fd.sum(), (g.sum(), fd.sum())   # both negative
-    assert corr > 0.85, corr
-    # (the total is a cancellation, 14 of |g| 600: 1.26x of the lattice
-    # reference, 11.4; references at other steps and sizes give 14-15)
+    assert 0.8 * fd.sum() >= g.sum() >= 1.2 * fd.sum(), (g.sum(), fd.sum())   # both negative
+    assert corr > 0.9, corr
+    # The total is a cancellation (25 of |g| 600 against the reference's
+    # 11.4): each half of the ball (its lit left limb, its dark right one)
+    # is checked instead.  Measured 0.95x and 0.79x (before the virtual
+    # hit 0.65x and 0.57x, whose cancellation gave the better total).
     g, fd, corr = _against_supersampled(SPHERE_IN_FLOOR, "ball_center.x")
-    assert abs(g.sum() - fd.sum()) <= 0.35 * abs(fd.sum()), (g.sum(), fd.sum())
+    for half in (np.s_[:, :35], np.s_[:, 35:]):
+        assert abs(g[half].sum() - fd[half].sum()) <= 0.25 * abs(fd[half].sum()), (g[half].sum(), fd[half].sum())
     assert corr > 0.9, corr

@@ -29,7 +29,10 @@ silhouettes):
   g's under the kernel's rules); Δg is taken to first order from the
   missing side, the SDF's slope there times the rays' offset (eq. 16's
   denominator, ``occlusion.outward_step``), the samples' difference only
-  where the two disagree (across a box's edge g is kinked).  Where g does not
+  where the two disagree (across a box's edge g is kinked); the output's
+  jump it divides has its hitting side's value at a virtual hit of the
+  missing ray just inside the outline (``adelta.transform.limb``: near a
+  curved limb the shading at the hitting pixel's centre differs).  Where g does not
   change sign between the rays at that depth (the missing ray passes
   closest to another part of the scene, further on), both are taken near
   the hitting ray's depth instead: Δg at its deepest point, dg/dθ at the

@@ -108,8 +108,8 @@ def limb_outputs(ctx, label, outer_here, t_star, entry, outputs) -> tuple[int, d
         # half of ε inside, so that beside a box's edge it is the face's
         mapping[parts["depth"]] = stop_gradient(b, b.mul(b.f(0.5 / NORMAL_INSET), eps))
     for j, (o, d) in enumerate(zip(parts["ro"], parts["rd"])):
-        pos = b.add(b.instr(o).args[0], b.mul(t_out, b.instr(d).args[0]))
-        if pos < ctx.n_forward:
+        pos = b.add(_tagged(b, o), b.mul(t_out, _tagged(b, d)))
+        if pos < ctx.n_forward and not b.is_const(pos):  # (a constant: a component the ray does not move)
             mapping[pos] = hit_point[j]
     masks = [k for k in range(ctx.n_forward) if b.instr(k).attr == (CREASE, label)]
     values = instantiate_outputs(ctx, list(outputs) + masks, mapping, outer)
@@ -122,6 +122,13 @@ def limb_outputs(ctx, label, outer_here, t_star, entry, outputs) -> tuple[int, d
         if values[k] != k:
             ok = b.and_(ok, b.op(Op.EQ, values[k], b.select(outer_here, ctx.nb(k), k)))
     return ok, {v: values[v] for v in outputs}
+
+
+def _tagged(b, k: int) -> int:
+    """The value a tag ``add v, 0`` copies (its operands in either order:
+    a re-emitted program orders them)."""
+    x, y = b.instr(k).args
+    return y if b.is_const(x, 0.0) else x
 
 
 def instantiate_outputs(ctx, outputs, mapping: dict[int, int], outer) -> dict[int, int]:

@@ -15,7 +15,9 @@ fast but continuously, is outside neither ray there).
 
 - Δg is the difference of g between the rays at that common depth;
 - the output's jump is the whole output difference across the pair (the
-  seeded sum of the outputs' changes): every value computed from the hit
+  seeded sum of the outputs' changes; the front side's outputs taken at a
+  virtual hit of the back ray just inside F's outline,
+  ``adelta.transform.limb``): every value computed from the hit
   point jumps with the surface, and their own flips are this contour's
   consequences (``KernelContext.march_gate`` gates them off; difference
   quotients of such values become this pixel's derivative,
