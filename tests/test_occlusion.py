@@ -206,6 +206,35 @@ void mainImage(out vec4 fragColor, in vec2 fragCoord) {
 }
 """
 
+# A small shaded ball wholly in front of a larger one, another camera and
+# light (written after the occluding contour's virtual hit, not used while
+# designing it): the front ball's whole outline is an occluding contour
+# whose front side is a shaded limb.
+BALL_OVER_BALL = """
+param vec3  front_center = vec3(-0.2, 0.1, 3.0) in [-2.0, 6.0];
+param float front_radius = 0.35 in [0.05, 1.5];
+param vec3  back_center = vec3(0.25, -0.15, 5.0) in [-2.0, 8.0];
+param float back_radius = 0.9 in [0.05, 2.0];
+
+float sdFront(vec3 p) { return length(p - front_center) - front_radius; }
+float sdBack(vec3 p) { return length(p - back_center) - back_radius; }
+float sdScene(vec3 p) { return min(sdFront(p), sdBack(p)); }
+
+void mainImage(out vec4 fragColor, in vec2 fragCoord) {
+    vec2 uv = (fragCoord - 0.5 * iResolution.xy) / iResolution.y;
+    vec3 ro = vec3(-0.1, 0.2, -0.3);
+    vec3 rd = normalize(vec3(uv.x + 0.05, uv.y - 0.04, 1.1));
+    RaymarchHit h = raymarch(sdScene, ro, rd, 128);
+    vec3 col = vec3(0.95, 0.9, 0.8);
+    if (h.hit) {
+        vec3 albedo = sdFront(h.pos) < sdBack(h.pos) ? vec3(0.85, 0.8, 0.25) : vec3(0.3, 0.45, 0.8);
+        float d = max(dot(h.normal, normalize(vec3(0.7, 0.3, -0.6))), 0.0);
+        col = albedo * (0.25 + 0.75 * d);
+    }
+    fragColor = vec4(col, 1.0);
+}
+"""
+
 # The capsule of CAPSULE_OVER_BOX alone (the box moved far behind, out of
 # the picture): its whole outline is a shaded limb against the background.
 SHADED_CAPSULE = CAPSULE_OVER_BOX.replace("vec3(0.25, -0.1, 4.6)", "vec3(0.25, -0.1, 40.6)")
@@ -308,6 +337,20 @@ def test_shaded_torus_silhouette_written_after_the_virtual_hit():
     assert corr > 0.9, corr
     g, fd, corr = _against_supersampled(SHADED_TORUS, "torus_major")
     assert abs(g.sum() - fd.sum()) <= 0.1 * abs(fd.sum()), (g.sum(), fd.sum())
+    assert corr > 0.9, corr
+
+
+def test_occluding_contour_takes_the_front_limbs_shading_written_after_the_rule():
+    """Held out: the jump across an occluding contour has its front side's
+    value at a virtual hit of the back ray just inside the front part's
+    outline (``adelta.transform.limb``).  Measured: the front radius 0.99x,
+    corr 0.97 (before 0.74x, corr 0.97, with the front pixel's centre colour);
+    its height 1.04x, corr 0.97 (before 1.02x)."""
+    g, fd, corr = _against_supersampled(BALL_OVER_BALL, "front_radius")
+    assert 0.9 * fd.sum() >= g.sum() >= 1.1 * fd.sum(), (g.sum(), fd.sum())   # both negative
+    assert corr > 0.9, corr
+    g, fd, corr = _against_supersampled(BALL_OVER_BALL, "front_center.y")
+    assert 0.9 * fd.sum() >= g.sum() >= 1.1 * fd.sum(), (g.sum(), fd.sum())
     assert corr > 0.9, corr
 
 
