@@ -26,13 +26,25 @@ hit point H and its depth, every other input the missing ray's pixel's, so
 that any shading program gets its own value at H: the normal, the material
 test, a shadow ray, all recomputed there.
 
-ε is a fraction of the rays' offset (INSIDE_FRACTION), and at least twice
-the depth at which the march's normal is evaluated inside the surface
-(``raymarch.NORMAL_INSET``): closer to a box's edge than that, the normal
-would be the side face's.  The error left: the shading ε inside the limb,
-which on a sphere of radius R turns the normal by about sqrt(2ε/R) from
-the limb's.  Where the construction fails (the segment does not start
-outside and end inside), the pixels' outputs are used, as before.
+ε is a fraction of the rays' offset (INSIDE_FRACTION: smaller is closer
+to the limb; measured on a shaded capsule, 0.3 of the offset left 0.86x of
+the supersampled radius derivative, 0.02 0.93x).  The copy's normal is
+evaluated half of ε inside H (the march evaluates it NORMAL_INSET times
+its depth inside the hit point, ``raymarch._march``, which beside a box's
+edge, further than ε, would reach the side face).  Where H sees another
+sub-surface than the hitting ray (a mask of the normal's computation
+differs: a box's side face seen edge on, narrower than a pixel, beside the
+front face the hitting ray sees), the pixel's value holds that crease's
+jump too, which moves with the outline and no other rule samples; and
+where the construction fails (the segment does not start outside and end
+inside), the pixels' outputs are used, as before.
+
+The error left: the shading ε inside the limb (on a sphere of radius R
+the normal turns by about sqrt(2ε/R) from the limb's), and the shading's
+own derivative near the limb, singular there, which the AD part samples
+at the pixel centre (the shaded capsule's 7%).  The cost: per kernel, a
+bisection of LIMB_BISECTIONS evaluations of the SDF and one copy of the
+shading (the corpus ray marches' gradient programs grow by 20-25%).
 """
 
 from __future__ import annotations
@@ -45,7 +57,6 @@ from adelta.sema.raymarch import NORMAL_INSET, sdf_gradient
 
 INSIDE_FRACTION = 0.02  # ε, the virtual hit's distance inside the outline, as a fraction of the rays' offset
 LIMB_BISECTIONS = 14  # bisection steps for the virtual hit's entry point (bracket x 2^-14)
-MAP_DEPTH = True
 LIMB_MARGIN = 0.05  # the bisection starts this fraction of the depth in front of the surface
 
 
@@ -102,7 +113,7 @@ def limb_outputs(ctx, label, outer_here, t_star, entry, outputs) -> tuple[int, d
     hit_point = [stop_gradient(b, b.add(o, b.mul(hi, uj))) for o, uj in zip(ro, u)]
     depth = stop_gradient(b, b.mul(hi, t_q))
     mapping = {parts["hit"]: b.b(True), t_out: depth}
-    if "depth" in parts and MAP_DEPTH:
+    if "depth" in parts:
         # the normal is evaluated NORMAL_INSET times the march's depth
         # inside the hit point (``raymarch._march``): at the virtual hit,
         # half of ε inside, so that beside a box's edge it is the face's
