@@ -22,7 +22,8 @@ OpenCL C in all are not built (``check_kernel_size``): PoCL's compile
 time grows faster than the kernel (2026-12-18, benchmarks/profile_build.py:
 the largest corpus gradients, raymarch/tf_logo_march's 46,000
 instructions and 3.1 MB of OpenCL C, celtic_knot's 4,800 and 2.3 MB, took
-two to three minutes cold), so a larger one would build for many minutes
+two to three minutes cold; with the silhouettes' virtual hits,
+transform/limb.py, tf_logo_march's is 56,000 and 3.8 MB), so a larger one would build for many minutes
 with no word.  The error names the loop or function that built most of
 the program (``adelta.ir.program.SizeShare``, recorded by the elaborator)
 and what to do.
@@ -51,11 +52,12 @@ BUILD_CHARS_PER_SECOND = 70_000
 NOTICE_SECONDS = 2.0
 MARKS_DIR = "adelta-built"
 # the largest program the OpenCL backend builds: the largest corpus gradient
-# (raymarch/tf_logo_march, fitting form) is 46,000
-MAX_KERNEL_INSTRUCTIONS = 64_000
+# (raymarch/tf_logo_march, fitting form) is 56,000 with the silhouettes'
+# virtual hits (transform/limb.py)
+MAX_KERNEL_INSTRUCTIONS = 80_000
 # the most OpenCL C one program's kernels may have (the largest corpus
-# gradient's: 3.1 MB)
-MAX_KERNEL_CHARS = 6_000_000
+# gradient's: 3.8 MB)
+MAX_KERNEL_CHARS = 8_000_000
 
 
 def estimated_build_seconds(texts) -> float:

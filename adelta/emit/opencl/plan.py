@@ -33,6 +33,13 @@ LAZY_MODES = ("split", "block")
 # in the corpus, and a kernel LLVM takes minutes to build), the gradient
 # uses lazy blocks instead.  2D corpus shaders: 0.15-0.35.
 MAX_RECOMPUTED_SHARE = 1.0
+# ... and at most this many recomputed values in all: the silhouettes'
+# virtual hits (transform/limb.py) add to a ray march's own work, which
+# brought tf_logo_march and siggraph_logo under the share (0.88, 0.91)
+# while their edge kernels still recompute the march at four sites (40-48
+# thousand values; split, their fitting gradient was 14 MB of OpenCL C
+# against 3 MB as lazy blocks).  2D corpus shaders: at most 1,400.
+MAX_RECOMPUTED_VALUES = 8000
 # Edge kernels per axis (``KernelSource.axis_edges``): a pixel whose jumps
 # lie along one axis only (57-64% of the corpus's edge pixels) needs that
 # axis's kernels only, 60-66% of the edge kernel's statements; each extra
@@ -87,7 +94,8 @@ class OpenCLEmitter(OpenCLSpelling):
         flag = lazy_selects(program, wanted)[0]
         if self.lazy == "split" and flag is not None:
             edges = KernelWriter(self, program, kind, reduce, wanted, part="edges")
-            if edges.recomputed_share() <= MAX_RECOMPUTED_SHARE:
+            if edges.recomputed_share() <= MAX_RECOMPUTED_SHARE and \
+                    edges.recomputed_values() <= MAX_RECOMPUTED_VALUES:
                 edge_source = edges.write()
                 units, class_edges = self._class_edges(program, kind, reduce, edges, edge_source)
                 # (with classes, the general kernel has few pixels left: one is enough)

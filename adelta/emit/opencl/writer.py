@@ -126,6 +126,10 @@ class KernelWriter:
         centre = sum(1 for site in sites if site == CENTRE)
         return (len(sites) - centre) / max(1, centre)
 
+    def recomputed_values(self) -> int:
+        """Values computed at a neighbouring offset."""
+        return sum(1 for _, site in self.emitted() if site is not None and site != CENTRE)
+
     def _check_seeds(self) -> None:
         for k, ins in enumerate(self.program.instrs):
             if ins.op is Op.SEED and self.need[k] - {CENTRE}:
