@@ -31,9 +31,12 @@ def dots(trips: int) -> str:
             "    fragColor = vec4(vec3(acc), 1.0);\n}\n")
 
 
-def test_a_gradient_too_large_to_build_names_the_loop_and_builds_nothing(tmp_path):
+def test_a_gradient_too_large_to_build_names_the_loop_and_builds_nothing(tmp_path, monkeypatch):
+    """(With the limit lowered, so that the test does not differentiate a
+    program the size of the real limit's.)"""
+    monkeypatch.setattr(kernel_cache, "MAX_KERNEL_INSTRUCTIONS", 20_000)
     path = tmp_path / "dots.adsl"
-    path.write_text(dots(640))
+    path.write_text(dots(320))
     shader = Shader.load(str(path))
     assert len(shader.program) < kernel_cache.MAX_KERNEL_INSTRUCTIONS   # the render builds...
     runtime = shared_runtime()
@@ -44,7 +47,7 @@ def test_a_gradient_too_large_to_build_names_the_loop_and_builds_nothing(tmp_pat
     error = info.value
     assert (error.span.path, error.span.line) == (str(path), 7)
     assert "too large to build as OpenCL kernels" in error.message
-    assert "the loop at line 7 (640 iterations unrolled): reduce its trip count" in error.message
+    assert "the loop at line 7 (320 iterations unrolled): reduce its trip count" in error.message
     assert "--backend numpy" in error.message
 
 
