@@ -65,16 +65,19 @@ def candidates(shader, components=None) -> list[int]:
     return comps
 
 
-def _uniform_inputs(shader, size, theta, time, **kw):
+def _uniform_inputs(shader, size, theta, time, uniforms=None, **kw):
     from adelta.runtime.backend import EvalInputs
     w, h = size
-    return EvalInputs(params=np.asarray(theta, dtype=np.float64), uniforms=shader.uniforms(w, h, time), **kw)
+    return EvalInputs(params=np.asarray(theta, dtype=np.float64),
+                      uniforms=shader.uniforms(w, h, time) if uniforms is None else uniforms, **kw)
 
 
 def sampled_components(shader, size, theta, components=None, backend: str = "numpy",
-                       time: float = 0.0) -> dict[int, bool]:
+                       time: float = 0.0, uniforms=None) -> dict[int, bool]:
     """For each candidate component: does the image grid sample its
-    discontinuities at ``theta`` (see the module docstring)?"""
+    discontinuities at ``theta`` (see the module docstring)?  ``uniforms``
+    replaces the shader's own (a fit's, with its pruned blocks switched
+    off)."""
     from adelta.runtime.backend import get_backend
     from adelta.ir.ops import Op
     from adelta.transform.gradient import Wrt
@@ -88,7 +91,7 @@ def sampled_components(shader, size, theta, components=None, backend: str = "num
     parts = []
     for method in ("adelta", "ad"):
         prog = shader.gradient_program(wrt, method, False)
-        out = be.evaluate(prog, w, h, _uniform_inputs(shader, size, theta, time, seeds=ones))
+        out = be.evaluate(prog, w, h, _uniform_inputs(shader, size, theta, time, uniforms, seeds=ones))
         parts.append(np.stack([np.asarray(out[x.name], dtype=np.float64) for x in wrt]))
     jump = np.abs(np.nan_to_num(parts[0] - parts[1], nan=0.0, posinf=0.0, neginf=0.0))
     width = shader.range_widths()[comps]

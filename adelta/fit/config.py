@@ -44,6 +44,7 @@ class FitConfig:
     rv_overrides: tuple = ()        # ((parameter or component name, fraction), ...)
     restarts: int = 1               # restarts of the fit and ...
     jobs: int = 1                   # ... processes running them: how a time budget is shared
+    flip_search: bool = True        # Aδ: search for flips along unsampled components (adelta.fit.flips)
 
     @property
     def follows_budget(self) -> bool:
@@ -83,3 +84,4 @@ class RestartResult:
     stop_rule: str = ""          # the rule that stopped it, in words
     no_gradient: tuple = ()      # free Dirac components with a gradient of 0 all through stage 1
     pruned: tuple = ()           # @prunable labels dropped during the restart (``theta``'s loss is without them)
+    flips: tuple = ()            # components moved by the flip search (``adelta.fit.flips``), in order

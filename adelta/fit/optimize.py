@@ -143,6 +143,7 @@ import numpy as np
 from adelta.diagnostics import AdeltaError
 from adelta.fit.config import (DEFAULT_LR, DEFAULT_STEPS, METHODS, FitConfig, NonFiniteError,  # noqa: F401
                                RestartResult, restart_seeds)
+from adelta.fit.flips import flip_search
 from adelta.fit.loss import l2
 from adelta.fit.problem import Problem
 from adelta.fit.schedule import (BUDGET_PLAN_ITERS, CYCLES, EXACT_L2, GROW, IMPROVE_TOL, NOISE_END,  # noqa: F401
@@ -225,6 +226,28 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                 p = max(p, (_time.monotonic() - m0) / (problem.deadline - m0))
         return max(0.0, 1.0 - p / NOISE_END)
 
+    # the flip search (adelta.fit.flips): once the noise is off, at most once per cycle of stages
+    # and before a noise-free "converged" stop, from the best point (each point searched once)
+    flips_on = cfg.flip_search and cfg.method == "adelta" and problem.random_vars
+    searched: set = set()
+    flipped: list = []
+    searched_cycle = -1
+
+    def try_flips() -> bool:
+        nonlocal state
+        key = state["theta"].tobytes()
+        if key in searched:
+            return False
+        searched.add(key)
+        theta, loss, img, moved = flip_search(problem, state["theta"], state["loss"], (restart, steps))
+        if not moved:
+            return False
+        searched.add(theta.tobytes())
+        state = {"theta": theta, "scales": state["scales"], "loss": loss, "image": img}
+        log(steps, loss)   # the flipped best: a row of its own at this iteration
+        flipped.extend(moved)
+        return True
+
     def capped(z):
         """Adam variables with each scale under its ceiling."""
         if not problem.random_vars:
@@ -281,6 +304,10 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                                                  state["scales"]))
                     problem.plateau = np.setdiff1d(problem.plateau, gone)
                     log(steps, state["loss"])   # the pruned best: a row of its own at this iteration
+            if flips_on and k > 0 and searched_cycle != k // per_cycle and noise_factor() == 0.0:
+                searched_cycle = k // per_cycle
+                if try_flips():
+                    progress_best, progress_step = state["loss"], steps
             theta_base, scales_base = state["theta"], state["scales"]
             if k % per_cycle == 0 or k >= len(plan):
                 caps = problem.step_caps(theta_base, cfg.lr, (restart, steps))
@@ -349,9 +376,16 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                 if problem.random_vars and noise_factor() > 0:
                     noise_off, progress_step = True, steps   # converged under noise: polish without it
                     continue
+                if flips_on and try_flips():   # a flip found: the fit goes on from it
+                    progress_best, progress_step = state["loss"], steps
+                    continue
                 stopped = "converged"
-                rule = (f"converged: the best L2 fell by less than {IMPROVE_TOL:.1%} in the last "
-                        f"{window} iterations")
+                if state["loss"] < EXACT_L2:
+                    rule = (f"converged: the best L2 ({state['loss']:.1e}) has been below {EXACT_L2:g} "
+                            f"(an exact fit) for the last {steps - progress_step} iterations")
+                else:
+                    rule = (f"converged: the best L2 fell by less than {IMPROVE_TOL:.1%} in the last "
+                            f"{window} iterations")
                 break
         if stopped == "iterations" and (by_budget or steps < cfg.iters) and (reason := halted()) is not None:
             stopped = reason
@@ -379,7 +413,8 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                          log_iteration=np.array(log_it, dtype=np.int64), log_seconds=np.array(log_s),
                          log_loss=np.array(log_l), stopped=stopped, stages=stages_run, error=error,
                          stop_rule=rule, no_gradient=no_gradient,
-                         pruned=tuple(sorted(problem.pruned, key=problem._label_order)))
+                         pruned=tuple(sorted(problem.pruned, key=problem._label_order)),
+                         flips=tuple(flipped))
 
 
 def full_l2(problem: Problem, theta) -> float:
