@@ -37,7 +37,7 @@ def mt():
 def made(mt):
     """name -> (pixels in [0, 1], truth) for the 2D scenes, drawn afresh."""
     out = {}
-    for name in ("celtic6", "knot6", "squares", "olympic3"):
+    for name in ("celtic6", "knot6", "knot5", "squares", "olympic3"):
         img, truth = mt.make(name)
         out[name] = (np.asarray(img, np.float64) / 255.0, truth)
     return out
@@ -67,6 +67,7 @@ def test_heldout_targets_are_deterministic_and_committed(mt, made):
 @pytest.mark.parametrize("name,size,true_max,file_min", [
     ("celtic6", 320, 0.01, 0.1),      # thin strokes: the hard render's edges cost most
     ("knot6", 320, 0.01, 0.1),
+    ("knot5", 320, 0.01, 0.05),
     ("squares", 160, 5e-4, 0.02),
     ("olympic3", 160, 4e-3, 0.05),
 ])
@@ -103,6 +104,12 @@ def test_knot6_crossing_counter_right_and_flipped(mt, made):
     shader, truth = _counter_right_flipped_and_true(mt, made, "knot6", 12)
     assert truth["shader"] == "corpus/celtic_knot.adsl" and len(truth["pruned"]) == 4
     assert mt.shader_path(truth["shader"]) == ROOT / "corpus" / "celtic_knot.adsl"
+
+
+def test_knot5_crossing_counter_right_and_flipped(mt, made):
+    # the flip search's development knot: plane depths weave it, five spare rings pruned
+    shader, truth = _counter_right_flipped_and_true(mt, made, "knot5", 10)
+    assert truth["shader"] == "corpus/celtic_knot.adsl" and len(truth["pruned"]) == 5
 
 
 def test_olympic3_crossing_counter_right_and_flipped(mt, made):

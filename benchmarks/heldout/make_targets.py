@@ -43,6 +43,14 @@ render against them (``benchmarks/bench_heldout.py`` on fitted renders,
               parameters are the six rings plus four spare ones pruned
               (``pruned`` in the JSON: the labels of their ``@prunable``
               blocks).
+``knot5``     five stroked rings on a pentagon (radius 0.16, half-width
+              0.024, strokes 6 px), 10 crossings, for
+              ``corpus/celtic_knot.adsl`` too (its five spare rings
+              pruned): a weave chosen among those planes can realise, not
+              a rule (``KNOT5_OUTER_OVER``: at each pair's outer crossing
+              the ring named is over, the other at the inner one).  Drawn
+              for the flip search's development (issue 21), so that
+              ``knot6`` stays the final check.
 ``squares``   two overlapping squares, A (orange) in front of B (teal);
               the shader's file values have B in front.
 ``olympic3``  three interlocking coloured rings, smaller and closer than
@@ -301,6 +309,45 @@ def knot6(flip=False):
     return img, params, orders, geometry
 
 
+KNOT5_OUTER_OVER = (0, 2, 2, 3, 0)   # pair (i, i+1): the ring over at its outer crossing
+
+
+def knot5_geometry():
+    """Five rings of radius 0.16 (half-width 0.024, strokes 6 px) on a
+    pentagon of circumradius 0.22 around the centre, the first at the top,
+    counter-clockwise; pair (i, i+1) crosses with ``KNOT5_OUTER_OVER[i]``
+    over at the outer crossing and the other ring over at the inner one.
+    Returns (centres, crossings, (radius, half-width, stroke))."""
+    n, big_r, r, w, stroke = 5, 0.22, 0.16, 0.024, 6.0 / SIZE
+    angles = [math.pi / 2 + 2 * math.pi * i / n for i in range(n)]
+    centres = [(0.5 + big_r * math.cos(a), 0.5 + big_r * math.sin(a)) for a in angles]
+    crossings = []
+    for i in range(n):
+        j = (i + 1) % n
+        p, q = circle_crossings(centres[i], r, centres[j], r)
+        outer, inner = (p, q) if np.linalg.norm(p - 0.5) > np.linalg.norm(q - 0.5) else (q, p)
+        over = KNOT5_OUTER_OVER[i]
+        under = j if over == i else i
+        crossings.append({"point": outer, "over": over, "under": under})
+        crossings.append({"point": inner, "over": under, "under": over})
+    return centres, crossings, (r, w, stroke)
+
+
+def knot5(flip=False):
+    centres, crossings, (r, w, stroke) = knot5_geometry()
+    tilts = _plane_tilts(centres, crossings, r, w)
+    img = draw_rings([(c, r, (255, 255, 255)) for c in centres], _drawn(crossings, flip), w, stroke)
+    spare = 10 - len(centres)
+    params = {"ring_center": [list(c) for c in centres] + [[0.5, 0.5]] * spare,
+              "ring_radius": [r] * len(centres) + [0.1] * spare,
+              "ring_tilt": [list(t) for t in tilts] + [[0.0, 0.0]] * spare,
+              "band_half_width": w, "stroke_width": stroke}
+    orders = [{"kind": "strokes", "point": list(x["point"]), "over": x["over"], "under": x["under"]}
+              for x in crossings]
+    geometry = {"centers": [list(c) for c in centres], "radius": r, "half_width": w, "stroke": stroke}
+    return img, params, orders, geometry
+
+
 SQ_A = (240, 140, 30)
 SQ_B = (30, 150, 150)
 
@@ -426,13 +473,14 @@ CHECK_SIZE = {"occlusion": 128}
 SCENES = {   # name -> (drawing, shader: a file name here, or a path from the repository root)
     "celtic6": (celtic6, "celtic6.adsl"),
     "knot6": (knot6, "corpus/celtic_knot.adsl"),
+    "knot5": (knot5, "corpus/celtic_knot.adsl"),
     "squares": (squares, "squares.adsl"),
     "olympic3": (olympic3, "olympic3.adsl"),
     "occlusion": (occlusion, "occlusion.adsl"),
 }
 
 
-PRUNED = {"knot6": ["i=6", "i=7", "i=8", "i=9"]}   # the @prunable blocks the true picture drops
+PRUNED = {"knot6": ["i=6", "i=7", "i=8", "i=9"], "knot5": ["i=5", "i=6", "i=7", "i=8", "i=9"]}   # the @prunable blocks the true picture drops
 
 
 def shader_path(shader: str) -> Path:
