@@ -69,7 +69,7 @@ def run(args) -> int:
                      backend=args.backend, freeze=args.freeze, time=args.time, step=args.step, lr=args.lr,
                      rv_scale=args.rv_scale, loss=args.loss, fp64=args.fp64, quiet=args.quiet, jobs=args.jobs,
                      early_stop=not getattr(args, "no_early_stop", False), history=history,
-                     resample=args.resample)
+                     resample=args.resample, flip_search=not getattr(args, "no_flip_search", False))
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

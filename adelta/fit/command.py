@@ -345,7 +345,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
         rv_scale=None,
         fp64: bool = False, quiet: bool = False, jobs: int | None = None, prune: bool = True,
         early_stop: bool = True, callback=None, stream=None, history=None,
-        resample: bool = False) -> FitResult:
+        resample: bool = False, flip_search: bool = True) -> FitResult:
     """Fit the parameters of ``shader_path`` to ``target_path`` (an image
     file, or an HxWx3 array, top row first) and write OUTDIR (``None``:
     write nothing).  The keyword options are the command's (``adelta fit
@@ -358,7 +358,9 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
     ``iters=None`` (the default) runs 400 iterations per restart, or with a
     ``time_budget`` lets each restart run for its share of it.
     ``early_stop=False`` (``--no-early-stop``) runs exactly ``iters``
-    gradient steps per restart (or its whole share of the budget).  ``history`` (``read_loss_csv`` of an
+    gradient steps per restart (or its whole share of the budget).
+    ``flip_search=False`` (``--no-flip-search``) turns off
+    ``adelta.fit.flips``.  ``history`` (``read_loss_csv`` of an
     earlier run, as ``--resume`` passes it): loss.csv and convergence.png
     continue it."""
     from adelta.api import Shader
@@ -443,7 +445,8 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
     config = FitConfig(shader_path=shader_path, size=size, iters=iters, method=method,
                        random_vars=bool(random_vars), lr=lr, loss=loss, step=step, backend=backend,
                        time=time, fp64=bool(fp64), frozen=frozen, seed=seed, time_budget=time_budget,
-                       early_stop=bool(early_stop), rv_scale=rv_scale, rv_overrides=rv_overrides)
+                       early_stop=bool(early_stop), rv_scale=rv_scale, rv_overrides=rv_overrides,
+                       flip_search=bool(flip_search))
     inits = initial_vectors(shader.layout, base, restarts, seed, frozen)
     printer = ProgressPrinter(stream, restarts, iters, time_budget, quiet, callback)
     if not quiet:
@@ -515,6 +518,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
         "seed": seed,
         "iters": iters,
         "early_stop": bool(early_stop),
+        "flip_search": bool(flip_search),
         "time_budget": time_budget,
         "resumed_after": previous if history else None,
         "lr": lr,

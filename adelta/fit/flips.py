@@ -50,13 +50,14 @@ def candidates(problem, theta) -> np.ndarray:
     """The free components whose discontinuities the grid does not sample
     at ``theta`` (the fit's uniforms: its dropped blocks stay dropped)."""
     from adelta.sampling import sampled_components
-    gone = set(problem.dropped_components().tolist()) if problem.pruned else set()
-    comps = [int(i) for i in problem.rv if int(i) not in gone]
-    if not comps:
+    if problem.rv.size == 0:
         return np.zeros(0, dtype=int)
-    sampled = sampled_components(problem.shader, (problem.width, problem.height), theta, comps,
+    gone = set(problem.dropped_components().tolist()) if problem.pruned else set()
+    # the test over all of ``problem.rv``: the programs the restart's first analysis built (a
+    # subset would build, and compile, programs of its own)
+    sampled = sampled_components(problem.shader, (problem.width, problem.height), theta, problem.rv,
                                  problem.config.backend, problem.config.time, uniforms=problem.uniforms)
-    out = [i for i in comps if not sampled.get(i, True)]
+    out = [int(i) for i in problem.rv if int(i) not in gone and not sampled.get(int(i), True)]
     return np.array(out[:MAX_CANDIDATES], dtype=int)
 
 

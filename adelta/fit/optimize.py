@@ -41,6 +41,22 @@ Random variables (paper section 7.2)
     scale 0 (no noise).  The logged loss never has noise.  The draws are
     the same on the numpy and OpenCL backends.
 
+The flip search (``adelta.fit.flips``)
+    Once the noise is off (the schedule's end, or the polish), a
+    discontinuity that no pixel pair straddles (a depth order wrong over a
+    whole overlap) has no edge on the grid, and no gradient moves it.  With
+    ``--method adelta`` and random variables, at the start of the first
+    stage of each cycle (and of each further full stage's cycle) that runs
+    noise-free, and before a noise-free "converged" stop, the best point is
+    searched for flips: each component the grid does not sample there
+    (``adelta.sampling.sampled_components``) is moved alone along a ladder
+    of fractions of its range, both ways, and the move with the lowest L2
+    is kept when it lowers the best L2 by more than ``IMPROVE_TOL`` (a row
+    of its own in the log; a flip found before a "converged" stop lets the
+    restart go on).  Each point is searched once; ``RestartResult.flips``
+    names the components moved.  ``FitConfig.flip_search=False``
+    (``--no-flip-search``) turns it off.
+
 Steps that know the image's scale
     Adam's step is about ``lr`` (1% of the range) per variable, whatever
     the image.  At the start of a restart and of every cycle of stages,
@@ -114,8 +130,8 @@ Iterations
     the new parameters whose full-resolution L2 is logged.  The log of a
     restart has a row for iteration 0 (the starting point, no step) and
     one per step, and a further row at the same iteration where pruning
-    or the plateau carry replaced the best point between stages (its L2);
-    "best" is always the lowest logged L2.
+    or the plateau carry replaced the best point between stages, or the
+    flip search did (its L2); "best" is always the lowest logged L2.
 
 Gradient methods
     ``adelta`` / ``ad``: one gradient program over every free component
