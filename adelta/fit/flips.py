@@ -42,8 +42,10 @@ from adelta.fit.schedule import IMPROVE_TOL
 # fractions of a component's range width, each tried both ways: geometric, 1.5x apart, so that a
 # flip whose window is narrower than a step of sampling.LADDER is still met
 MOVES = tuple(round(0.01 * 1.5 ** k, 4) for k in range(12))   # 0.01 .. 0.86
-MAX_SWEEPS = 3
+MAX_SWEEPS = 4
 MAX_CANDIDATES = 24
+PAIR_BEAM = 6        # single moves (the lowest L2 each, of distinct components) a pair starts from ...
+SIDE_TOL = 0.15      # ... among those that change the image and raise the L2 by at most 15%
 
 
 def candidates(problem, theta) -> np.ndarray:
@@ -61,6 +63,33 @@ def candidates(problem, theta) -> np.ndarray:
     return np.array(out[:MAX_CANDIDATES], dtype=int)
 
 
+def _single_moves(problem, theta, comps, ctx):
+    """(L2, component, value, image) of every single move of ``comps``
+    from ``theta`` (``MOVES`` both ways, clipped into the range)."""
+    out = []
+    for i in comps:
+        width = problem.width_norm[i]
+        for f in MOVES:
+            for sign in (1.0, -1.0):
+                v = min(max(theta[i] + sign * f * width, problem.range_lo[i]), problem.range_hi[i])
+                if v == theta[i]:
+                    continue
+                trial = theta.copy()
+                trial[i] = v
+                try:
+                    img = problem.render(trial, ctx=ctx)
+                except NonFiniteError:
+                    continue   # a point the fit may never visit
+                out.append((problem.l2.value(img), int(i), float(v), img))
+    return out
+
+
+def _moved(theta, i, v):
+    out = theta.copy()
+    out[i] = v
+    return out
+
+
 def flip_search(problem, theta, loss: float, ctx=(0, 0)):
     """Search for flips from ``theta`` (whose noiseless L2 is ``loss``).
     Returns ``(theta, loss, image, moved)``: the point reached, its L2 and
@@ -71,25 +100,30 @@ def flip_search(problem, theta, loss: float, ctx=(0, 0)):
     names = problem.layout.component_names
     best_img, moved = None, []
     for _ in range(MAX_SWEEPS):
-        found = None   # (loss, theta, image, component)
-        for i in candidates(problem, theta):
-            width = problem.width_norm[i]
-            for f in MOVES:
-                for sign in (1.0, -1.0):
-                    v = min(max(theta[i] + sign * f * width, problem.range_lo[i]), problem.range_hi[i])
-                    if v == theta[i]:
-                        continue
-                    trial = theta.copy()
-                    trial[i] = v
-                    try:
-                        img = problem.render(trial, ctx=ctx)
-                    except NonFiniteError:
-                        continue   # a point the fit may never visit
-                    value = problem.l2.value(img)
-                    if value < loss * (1.0 - IMPROVE_TOL) and (found is None or value < found[0]):
-                        found = (value, trial, img, int(i))
-        if found is None:
+        comps = candidates(problem, theta)
+        singles = _single_moves(problem, theta, comps, ctx)
+        goal = loss * (1.0 - IMPROVE_TOL)
+        found = min(singles, key=lambda m: m[0], default=None)
+        path = None
+        if found is not None and found[0] < goal:
+            path = [found]
+        else:
+            # pairs: a flip that puts one order right and another wrong costs about nothing;
+            # from the best such moves (one per component), a second move
+            side = {}
+            for m in sorted(singles, key=lambda m: m[0]):
+                if m[0] != loss and m[0] <= loss * (1.0 + SIDE_TOL) and m[1] not in side:
+                    side[m[1]] = m
+            for first in list(side.values())[:PAIR_BEAM]:
+                start = _moved(theta, first[1], first[2])
+                second = min(_single_moves(problem, start, [i for i in comps if i != first[1]], ctx),
+                             key=lambda m: m[0], default=None)
+                if second is not None and second[0] < goal and (path is None or second[0] < path[-1][0]):
+                    path = [first, second]
+        if path is None:
             break
-        loss, theta, best_img, i = found
-        moved.append(names[i])
+        for m in path:
+            theta = _moved(theta, m[1], m[2])
+            moved.append(names[m[1]])
+        loss, best_img = path[-1][0], path[-1][3]
     return theta, loss, best_img, moved
