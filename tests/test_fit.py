@@ -869,3 +869,5 @@ def test_an_exact_fit_counts_as_converged(tmp_path):
                  init=str(init))
     r = result.restarts[0]
     assert r.loss < 1e-10 and r.stopped == "converged" and r.iterations < 1000
+    # the stop says why: an exact fit, not a fall of less than 0.1%
+    assert "below 1e-10 (an exact fit)" in r.stop_rule and "fell by less" not in r.stop_rule
