@@ -189,8 +189,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-flip-search", action="store_true",
                    help="no flip search: by default, once the random-variable noise has decayed, "
                         "each parameter component whose discontinuities the image grid does not "
-                        "sample (a depth order, a crossing) is tried moved alone along its range, "
-                        "and a move that lowers the L2 is kept (method adelta)")
+                        "sample (a depth order, a crossing) is tried moved alone (and in pairs) "
+                        "along its range, and a move that lowers the L2 is kept (method adelta)")
     p.add_argument("--restarts", type=int, default=1,
                    help="restarts, run in parallel (default 1): restart 0 starts from the file's values "
                         "(or --init), the others near them (within 15%% of each range; a size, a range "
