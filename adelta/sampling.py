@@ -66,9 +66,11 @@ def candidates(shader, components=None) -> list[int]:
 
 
 def sampled_components(shader, size, theta, components=None, backend: str = "numpy",
-                       time: float = 0.0) -> dict[int, bool]:
+                       time: float = 0.0, uniforms=None) -> dict[int, bool]:
     """For each candidate component: does the image grid sample its
-    discontinuities at ``theta`` (see the module docstring)?"""
+    discontinuities at ``theta`` (see the module docstring)?  ``uniforms``
+    are set over the shader's own (a fit's pruning switches: its dropped
+    blocks stay dropped)."""
     from adelta.ir.ops import Op
     from adelta.transform.gradient import Wrt
     comps = candidates(shader, components)
@@ -82,7 +84,7 @@ def sampled_components(shader, size, theta, components=None, backend: str = "num
     parts = []
     for method in ("adelta", "ad"):
         prog = shader.gradient_program(wrt, method, False)
-        out = ev.gradient(prog, theta, ones, names, reduce=False)
+        out = ev.gradient(prog, theta, ones, names, uniforms=uniforms, reduce=False)
         parts.append(np.stack([np.asarray(out[n], dtype=np.float64) for n in names]))
     jump = np.abs(np.nan_to_num(parts[0] - parts[1], nan=0.0, posinf=0.0, neginf=0.0))
     width = shader.range_widths()[comps]

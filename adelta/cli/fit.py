@@ -68,7 +68,8 @@ def run(args) -> int:
                          backend=args.backend, freeze=args.freeze, time=args.time, step=args.step,
                          lr=args.lr, rv_scale=args.rv_scale, loss=args.loss, fp64=args.fp64, jobs=args.jobs,
                          early_stop=not getattr(args, "no_early_stop", False), history=history,
-                         resample=args.resample, progress=printer, while_writing=signals_deferred())
+                         resample=args.resample, progress=printer, while_writing=signals_deferred(),
+                         flip_search=not getattr(args, "no_flip_search", False))
     finally:
         printer.close()
     return 130 if result.interrupted else 0

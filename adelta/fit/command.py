@@ -249,7 +249,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
         time: float = 0.0, step: float | None = None, lr: float = DEFAULT_LR, loss: str = "multiscale",
         rv_scale=None, fp64: bool = False, jobs: int | None = None, prune: bool = True,
         early_stop: bool = True, progress=None, history=None, resample: bool = False,
-        while_writing=None) -> FitResult:
+        while_writing=None, flip_search: bool = True) -> FitResult:
     """Fit the parameters of ``shader_path`` to ``target_path`` (an image
     file, or an HxWx3 array, top row first) and write OUTDIR (``None``:
     write nothing).  The keyword options are the command's (``adelta fit
@@ -266,7 +266,9 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
     ``iters=None`` (the default) runs 400 iterations per restart, or with a
     ``time_budget`` lets each restart run for its share of it.
     ``early_stop=False`` (``--no-early-stop``) runs exactly ``iters``
-    gradient steps per restart (or its whole share of the budget).  ``history`` (``read_loss_csv`` of an
+    gradient steps per restart (or its whole share of the budget).
+    ``flip_search=False`` (``--no-flip-search``) turns off
+    ``adelta.fit.flips``.  ``history`` (``read_loss_csv`` of an
     earlier run, as ``--resume`` passes it): loss.csv and convergence.png
     continue it.  ``while_writing``: a context manager the outputs are
     written in (``adelta fit`` holds SIGINT and SIGTERM there, so that an
@@ -353,7 +355,8 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
     config = FitConfig(shader_path=shader_path, size=size, iters=iters, method=method,
                        random_vars=bool(random_vars), lr=lr, loss=loss, step=step, backend=backend,
                        time=time, fp64=bool(fp64), frozen=frozen, seed=seed, time_budget=time_budget,
-                       early_stop=bool(early_stop), rv_scale=rv_scale, rv_overrides=rv_overrides)
+                       early_stop=bool(early_stop), rv_scale=rv_scale, rv_overrides=rv_overrides,
+                       flip_search=bool(flip_search))
     inits = initial_vectors(shader.layout, base, restarts, seed, frozen)
     length = f"of {iters} iterations" if iters is not None else f"sharing {time_budget:g} s"
     report(Progress(START, plan=(iters,) * restarts, time_budget=time_budget,
@@ -419,6 +422,7 @@ def fit(shader_path, target_path, outdir=None, *, size=None, iters: int | None =
         "seed": seed,
         "iters": iters,
         "early_stop": bool(early_stop),
+        "flip_search": bool(flip_search),
         "time_budget": time_budget,
         "resumed_after": previous if history else None,
         "lr": lr,

@@ -41,6 +41,22 @@ Random variables (paper section 7.2)
     scale 0 (no noise).  The logged loss never has noise.  The draws are
     the same on the numpy and OpenCL backends.
 
+The flip search (``adelta.fit.flips``)
+    Once the noise is off (the schedule's end, or the polish), a
+    discontinuity that no pixel pair straddles (a depth order wrong over a
+    whole overlap) has no edge on the grid, and no gradient moves it.  With
+    ``--method adelta`` and random variables, at the start of the first
+    stage of each cycle (and of each further full stage's cycle) that runs
+    noise-free, and before a noise-free "converged" stop, the best point is
+    searched for flips: each component the grid does not sample there
+    (``adelta.sampling.sampled_components``) is moved alone along a ladder
+    of fractions of its range, both ways, and the move with the lowest L2
+    is kept when it lowers the best L2 by more than ``IMPROVE_TOL`` (a row
+    of its own in the log; a flip found before a "converged" stop lets the
+    restart go on).  Each point is searched once; ``RestartResult.flips``
+    names the components moved.  ``FitConfig.flip_search=False``
+    (``--no-flip-search``) turns it off.
+
 Steps that know the image's scale
     Adam's step is about ``lr`` (1% of the range) per variable, whatever
     the image.  At the start of a restart and of every cycle of stages,
@@ -114,8 +130,8 @@ Iterations
     the new parameters whose full-resolution L2 is logged.  The log of a
     restart has a row for iteration 0 (the starting point, no step) and
     one per step, and a further row at the same iteration where pruning
-    or the plateau carry replaced the best point between stages (its L2);
-    "best" is always the lowest logged L2.
+    or the plateau carry replaced the best point between stages, or the
+    flip search did (its L2); "best" is always the lowest logged L2.
 
 Gradient methods
     ``adelta`` / ``ad``: one gradient program over every free component
@@ -143,6 +159,7 @@ import numpy as np
 from adelta.diagnostics import OptionError
 from adelta.fit.config import (DEFAULT_LR, DEFAULT_STEPS, METHODS, FitConfig, NonFiniteError,  # noqa: F401
                                RestartResult, restart_seeds)
+from adelta.fit.flips import flip_search
 from adelta.fit.loss import l2
 from adelta.fit.problem import Problem
 from adelta.fit.schedule import (BUDGET_PLAN_ITERS, CYCLES, EXACT_L2, GROW, IMPROVE_TOL, NOISE_END,  # noqa: F401
@@ -225,6 +242,28 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                 p = max(p, (_time.monotonic() - m0) / (problem.deadline - m0))
         return max(0.0, 1.0 - p / NOISE_END)
 
+    # the flip search (adelta.fit.flips): once the noise is off, at most once per cycle of stages
+    # and before a noise-free "converged" stop, from the best point (each point searched once)
+    flips_on = cfg.flip_search and cfg.method == "adelta" and problem.random_vars
+    searched: set = set()
+    flipped: list = []
+    searched_cycle = -1
+
+    def try_flips() -> bool:
+        nonlocal state
+        key = state["theta"].tobytes()
+        if key in searched:
+            return False
+        searched.add(key)
+        theta, loss, img, moved = flip_search(problem, state["theta"], state["loss"], (restart, steps))
+        if not moved:
+            return False
+        searched.add(theta.tobytes())
+        state = {"theta": theta, "scales": state["scales"], "loss": loss, "image": img}
+        log(steps, loss)   # the flipped best: a row of its own at this iteration
+        flipped.extend(moved)
+        return True
+
     def capped(z):
         """Adam variables with each scale under its ceiling."""
         if not problem.random_vars:
@@ -281,6 +320,10 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                                                  state["scales"]))
                     problem.plateau = np.setdiff1d(problem.plateau, gone)
                     log(steps, state["loss"])   # the pruned best: a row of its own at this iteration
+            if flips_on and k > 0 and searched_cycle != k // per_cycle and noise_factor() == 0.0:
+                searched_cycle = k // per_cycle
+                if try_flips():
+                    progress_best, progress_step = state["loss"], steps
             theta_base, scales_base = state["theta"], state["scales"]
             if k % per_cycle == 0 or k >= len(plan):
                 caps = problem.step_caps(theta_base, cfg.lr, (restart, steps))
@@ -349,9 +392,16 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                 if problem.random_vars and noise_factor() > 0:
                     noise_off, progress_step = True, steps   # converged under noise: polish without it
                     continue
+                if flips_on and try_flips():   # a flip found: the fit goes on from it
+                    progress_best, progress_step = state["loss"], steps
+                    continue
                 stopped = "converged"
-                rule = (f"converged: the best L2 fell by less than {IMPROVE_TOL:.1%} in the last "
-                        f"{window} iterations")
+                if state["loss"] < EXACT_L2:
+                    rule = (f"converged: the best L2 ({state['loss']:.1e}) has been below {EXACT_L2:g} "
+                            f"(an exact fit) for the last {steps - progress_step} iterations")
+                else:
+                    rule = (f"converged: the best L2 fell by less than {IMPROVE_TOL:.1%} in the last "
+                            f"{window} iterations")
                 break
         if stopped == "iterations" and (by_budget or steps < cfg.iters) and (reason := halted()) is not None:
             stopped = reason
@@ -379,7 +429,8 @@ def optimise_restart(problem: Problem, restart: int, theta0: np.ndarray,
                          log_iteration=np.array(log_it, dtype=np.int64), log_seconds=np.array(log_s),
                          log_loss=np.array(log_l), stopped=stopped, stages=stages_run, error=error,
                          stop_rule=rule, no_gradient=no_gradient,
-                         pruned=tuple(sorted(problem.pruned, key=problem._label_order)))
+                         pruned=tuple(sorted(problem.pruned, key=problem._label_order)),
+                         flips=tuple(flipped))
 
 
 def full_l2(problem: Problem, theta) -> float:
