@@ -48,12 +48,11 @@ def test_celtic_target_matches_adelta_numpy_render():
 
     spp = mt.CELTIC_SPP
     shader = api.load(str(ROOT / "corpus" / "celtic_knot.adsl"))
-    backend = api.get_backend("numpy")
-    inputs = shader._inputs((SIZE * spp, SIZE * spp), mt.celtic_params(), 0.0)
-    n = CROP * spp
-    out = backend.evaluate(shader.program, n, n, inputs, dtype=np.float64)
-    fine = np.stack([np.asarray(out[c], np.float64) for c in "rgb"], axis=-1)  # bottom row first
-    mine = fine.reshape(CROP, spp, CROP, spp, 3).mean(axis=(1, 3))[::-1]  # top row first
+    n = CROP * spp   # the bottom-left n x n pixels of the SIZE*spp square render
+    ev = shader.evaluator((n, n), "numpy", fp64=True)
+    fine = ev.render(shader.values(mt.celtic_params()), uniforms=shader.uniforms(SIZE * spp, SIZE * spp),
+                     image_dtype=np.float64)   # top row first
+    mine = fine.reshape(CROP, spp, CROP, spp, 3).mean(axis=(1, 3))
 
     crop = target[SIZE - CROP:, :CROP]
     err = np.abs(mine - crop)
