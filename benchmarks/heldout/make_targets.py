@@ -248,24 +248,44 @@ def plane_weave_certificate():
     return y, float(np.abs(y @ rows).max())
 
 
-def knot6_geometry():
-    """Six rings of radius 0.185 (half-width 0.03, strokes 10 px) on a
-    hexagon of circumradius 0.26 around the centre, the first to the right,
-    counter-clockwise; at each pair's outer crossing the even ring is over,
-    at the inner one the odd ring (every pair interlocks).  Returns
-    (centres, crossings, (radius, half-width, stroke))."""
-    n, big_r, r, w, stroke = 6, 0.26, 0.185, 0.03, 10.0 / SIZE
-    angles = [2 * math.pi * i / n for i in range(n)]
+def ring_polygon(n, big_r, r, w, stroke_px, first_angle, outer_over):
+    """``n`` rings of radius ``r`` (half-width ``w``, strokes ``stroke_px``
+    px) on a regular polygon of circumradius ``big_r`` around the centre,
+    the first at ``first_angle``, counter-clockwise; pair (i, i+1) crosses
+    with ring ``outer_over[i]`` over at the outer crossing and the other
+    ring over at the inner one.  Returns (centres, crossings, (radius,
+    half-width, stroke))."""
+    stroke = stroke_px / SIZE
+    angles = [first_angle + 2 * math.pi * i / n for i in range(n)]
     centres = [(0.5 + big_r * math.cos(a), 0.5 + big_r * math.sin(a)) for a in angles]
     crossings = []
     for i in range(n):
         j = (i + 1) % n
         p, q = circle_crossings(centres[i], r, centres[j], r)
         outer, inner = (p, q) if np.linalg.norm(p - 0.5) > np.linalg.norm(q - 0.5) else (q, p)
-        even, odd = (i, j) if i % 2 == 0 else (j, i)
-        crossings.append({"point": outer, "over": even, "under": odd})
-        crossings.append({"point": inner, "over": odd, "under": even})
+        over = outer_over[i]
+        under = j if over == i else i
+        crossings.append({"point": outer, "over": over, "under": under})
+        crossings.append({"point": inner, "over": under, "under": over})
     return centres, crossings, (r, w, stroke)
+
+
+def knot6_geometry():
+    """Six rings of radius 0.185 (half-width 0.03, strokes 10 px) on a
+    hexagon of circumradius 0.26, the first to the right; at each pair's
+    outer crossing the even ring is over, at the inner one the odd ring
+    (every pair interlocks)."""
+    return ring_polygon(6, 0.26, 0.185, 0.03, 10.0, 0.0, [i if i % 2 == 0 else (i + 1) % 6 for i in range(6)])
+
+
+KNOT5_OUTER_OVER = (0, 2, 2, 3, 0)   # pair (i, i+1): the ring over at its outer crossing
+
+
+def knot5_geometry():
+    """Five rings of radius 0.16 (half-width 0.024, strokes 6 px) on a
+    pentagon of circumradius 0.22, the first at the top, with
+    ``KNOT5_OUTER_OVER``."""
+    return ring_polygon(5, 0.22, 0.16, 0.024, 6.0, math.pi / 2, KNOT5_OUTER_OVER)
 
 
 def _plane_tilts(centres, crossings, radius, half_width, margin=0.01):
@@ -292,49 +312,10 @@ def _plane_tilts(centres, crossings, radius, half_width, margin=0.01):
     return [[round(float(c), 4) for c in v[2 * i:2 * i + 2]] for i in range(n)]
 
 
-KNOT6_SPARE = [(0.5, 0.5), (0.5, 0.5), (0.5, 0.5), (0.5, 0.5)]   # pruned: any values
-
-
-def knot6(flip=False):
-    centres, crossings, (r, w, stroke) = knot6_geometry()
-    tilts = _plane_tilts(centres, crossings, r, w)
-    img = draw_rings([(c, r, (255, 255, 255)) for c in centres], _drawn(crossings, flip), w, stroke)
-    params = {"ring_center": [list(c) for c in centres] + [list(c) for c in KNOT6_SPARE],
-              "ring_radius": [r] * 6 + [0.1] * 4,
-              "ring_tilt": [list(t) for t in tilts] + [[0.0, 0.0]] * 4,
-              "band_half_width": w, "stroke_width": stroke}
-    orders = [{"kind": "strokes", "point": list(x["point"]), "over": x["over"], "under": x["under"]}
-              for x in crossings]
-    geometry = {"centers": [list(c) for c in centres], "radius": r, "half_width": w, "stroke": stroke}
-    return img, params, orders, geometry
-
-
-KNOT5_OUTER_OVER = (0, 2, 2, 3, 0)   # pair (i, i+1): the ring over at its outer crossing
-
-
-def knot5_geometry():
-    """Five rings of radius 0.16 (half-width 0.024, strokes 6 px) on a
-    pentagon of circumradius 0.22 around the centre, the first at the top,
-    counter-clockwise; pair (i, i+1) crosses with ``KNOT5_OUTER_OVER[i]``
-    over at the outer crossing and the other ring over at the inner one.
-    Returns (centres, crossings, (radius, half-width, stroke))."""
-    n, big_r, r, w, stroke = 5, 0.22, 0.16, 0.024, 6.0 / SIZE
-    angles = [math.pi / 2 + 2 * math.pi * i / n for i in range(n)]
-    centres = [(0.5 + big_r * math.cos(a), 0.5 + big_r * math.sin(a)) for a in angles]
-    crossings = []
-    for i in range(n):
-        j = (i + 1) % n
-        p, q = circle_crossings(centres[i], r, centres[j], r)
-        outer, inner = (p, q) if np.linalg.norm(p - 0.5) > np.linalg.norm(q - 0.5) else (q, p)
-        over = KNOT5_OUTER_OVER[i]
-        under = j if over == i else i
-        crossings.append({"point": outer, "over": over, "under": under})
-        crossings.append({"point": inner, "over": under, "under": over})
-    return centres, crossings, (r, w, stroke)
-
-
-def knot5(flip=False):
-    centres, crossings, (r, w, stroke) = knot5_geometry()
+def ring_knot(geometry, flip=False):
+    """A knot target of ``ring_polygon``'s geometry for
+    corpus/celtic_knot.adsl (ten rings: the spare ones pruned, any values)."""
+    centres, crossings, (r, w, stroke) = geometry
     tilts = _plane_tilts(centres, crossings, r, w)
     img = draw_rings([(c, r, (255, 255, 255)) for c in centres], _drawn(crossings, flip), w, stroke)
     spare = 10 - len(centres)
@@ -346,6 +327,14 @@ def knot5(flip=False):
               for x in crossings]
     geometry = {"centers": [list(c) for c in centres], "radius": r, "half_width": w, "stroke": stroke}
     return img, params, orders, geometry
+
+
+def knot6(flip=False):
+    return ring_knot(knot6_geometry(), flip)
+
+
+def knot5(flip=False):
+    return ring_knot(knot5_geometry(), flip)
 
 
 SQ_A = (240, 140, 30)
